@@ -1,0 +1,72 @@
+#!/usr/bin/env bash
+# The one test command of CoordiNet-rs (README "Test"). On a fresh machine it installs what it needs
+# (rustup targets and components, qemu-system-arm, defmt-print), then runs every check on the host,
+# the no_std builds for both Cortex-M targets, and the conformance suite under QEMU on Cortex-M7 and
+# Cortex-M4F. Every step runs even if an earlier one failed; the summary at the end says what ran on
+# which target, and the exit code is non-zero if any step failed.
+#
+#   scripts/test.sh            everything
+#   SKIP_INSTALL=1 scripts/test.sh   do not try to install anything
+set -uo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+
+steps=()
+results=()
+failed=0
+run_step() {
+    local name=$1
+    shift
+    echo
+    echo "=== $name"
+    echo "+ $*"
+    local start=$SECONDS
+    if "$@"; then
+        results+=("PASS  $(printf '%4ds' $((SECONDS - start)))  $name")
+    else
+        results+=("FAIL  $(printf '%4ds' $((SECONDS - start)))  $name")
+        failed=$((failed + 1))
+    fi
+    steps+=("$name")
+}
+
+install_prerequisites() {
+    [[ ${SKIP_INSTALL:-0} == 1 ]] && return 0
+    rustup component add rustfmt clippy llvm-tools || return 1
+    rustup target add thumbv7em-none-eabihf thumbv8m.main-none-eabihf || return 1
+    if ! command -v qemu-system-arm >/dev/null; then
+        local sudo=""
+        [[ $(id -u) != 0 ]] && sudo=sudo
+        $sudo apt-get update -qq && $sudo apt-get install -y -qq qemu-system-arm >/dev/null || return 1
+    fi
+    if ! command -v defmt-print >/dev/null; then
+        cargo install defmt-print --locked --quiet || return 1
+    fi
+    qemu-system-arm --version | head -n1
+}
+
+fw() { (cd "$root/coordinet-fw" && "$@"); }
+
+run_step "install prerequisites (rustup targets, qemu-system-arm, defmt-print)" install_prerequisites
+run_step "format (cargo fmt --check, both workspaces)" bash -c 'cargo fmt --all --check && cd coordinet-fw && cargo fmt --all --check'
+run_step "clippy -D warnings (host workspace, all targets)" cargo clippy --workspace --all-targets --locked -- -D warnings
+run_step "clippy -D warnings (firmware workspace, thumbv7em)" fw cargo clippy --all-targets --no-deps --locked -- -D warnings
+run_step "clippy -D warnings (firmware workspace, thumbv8m.main)" \
+    fw cargo clippy --all-targets --no-deps --locked --target thumbv8m.main-none-eabihf -- -D warnings
+run_step "host tests (x86_64, cargo test --workspace)" cargo test --workspace --locked --no-fail-fast
+for target in thumbv7em-none-eabihf thumbv8m.main-none-eabihf; do
+    run_step "no_std build: coordinet-core + coordinet-ekf --no-default-features ($target)" \
+        cargo build --locked -p coordinet-core -p coordinet-ekf --no-default-features --target "$target"
+done
+# The firmware snapshot check builds the QEMU binaries, runs the conformance suite, diffs its
+# per-case output with coordinet-fw/expected/, and checks the panic/HardFault exit codes.
+run_step "conformance suite on Cortex-M7 + Cortex-M4F (qemu mps2-an500, mps2-an386)" \
+    fw env MACHINES="mps2-an500 mps2-an386" ./check-output.sh
+run_step "conformance suite on Cortex-M55 (qemu mps3-an547)" \
+    fw env TARGET=thumbv8m.main-none-eabihf MACHINES=mps3-an547 ./check-output.sh
+
+echo
+echo "=== summary"
+printf '%s\n' "${results[@]}"
+echo "steps: $(( ${#steps[@]} - failed )) passed, $failed failed"
+[[ $failed == 0 ]]
