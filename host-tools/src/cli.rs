@@ -1,0 +1,77 @@
+//! The command line: one clap-derived [`Cli`] with one subcommand per module of [`crate::cmd`].
+//!
+//! Adding a subcommand (the ONNX tools `export`, `inspect`, `run`, `verify`, `bench` are next) is:
+//! a module `cmd/NAME.rs` with a `NAMEArgs` struct (clap `Args`) and `pub fn run(&NAMEArgs) ->
+//! Result<(), CliError>`, one variant in [`Command`], one arm in [`crate::cmd::run`]. Shared file
+//! formats go in [`crate::io`], never in a command module.
+
+use crate::cmd::{eval::EvalArgs, filter::FilterArgs, simulate::SimulateArgs};
+use clap::{Parser, Subcommand};
+
+const AFTER_HELP: &str = "\
+Exit codes: 0 success; 1 runtime failure (an output could not be written, a computation failed);
+2 usage or input error (bad arguments, missing or malformed input file; the message names file and line);
+3 a check performed by the command failed.
+
+Example (RobotCar, see docs/robotcar.md):
+  coordinet simulate --gt ins.csv --times stereo.timestamps -o meas.csv --outliers 0.05 --seed 1
+  coordinet filter meas.csv -o ekf.tum
+  coordinet eval meas.csv ekf.tum --gt ins.csv --interpolate";
+
+/// CoordiNet-rs host tools: measurement simulation, EKF filtering and evaluation of pose trajectories.
+#[derive(Debug, Parser)]
+#[command(name = "coordinet", version, about, after_help = AFTER_HELP)]
+pub struct Cli {
+    /// The subcommand.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Every subcommand.
+#[derive(Debug, Subcommand)]
+#[non_exhaustive]
+pub enum Command {
+    /// Turn a ground-truth trajectory into CoordiNet-like measurements at camera times.
+    Simulate(SimulateArgs),
+    /// Run the EKF over a measurement CSV; write the filtered trajectory (TUM) and a per-update report.
+    Filter(FilterArgs),
+    /// Evaluate trajectories against ground truth with the paper's metrics.
+    Eval(EvalArgs),
+}
+
+/// Parses `N` comma-separated finite numbers (`"1,2.5,3"`); a single number is repeated when
+/// `broadcast` is set (`"2"` → `[2, 2, 2]`).
+pub fn parse_numbers<const N: usize>(text: &str, broadcast: bool) -> Result<[f64; N], String> {
+    let values: Vec<f64> = text
+        .split(',')
+        .map(|s| {
+            let s = s.trim();
+            s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| format!("`{s}` is not a finite number"))
+        })
+        .collect::<Result<_, _>>()?;
+    match values.len() {
+        1 if broadcast => Ok([values[0]; N]),
+        n if n == N => Ok(core::array::from_fn(|i| values[i])),
+        n => Err(format!("expected {N} comma-separated numbers{}, got {n}", if broadcast { " (or one)" } else { "" })),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn cli_definition_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn number_lists() {
+        assert_eq!(parse_numbers::<4>("1,2,3,4", false), Ok([1.0, 2.0, 3.0, 4.0]));
+        assert_eq!(parse_numbers::<3>("2", true), Ok([2.0; 3]));
+        assert!(parse_numbers::<3>("2", false).is_err());
+        assert!(parse_numbers::<2>("1,nan", false).unwrap_err().contains("nan"));
+        assert!(parse_numbers::<2>("1,2,3", false).unwrap_err().contains("expected 2"));
+    }
+}

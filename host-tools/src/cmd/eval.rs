@@ -1,0 +1,249 @@
+//! `coordinet eval`: the paper's metrics for one or more trajectories against ground truth (see
+//! [`crate::evaluation`]), as a table, a markdown table (with raw/estimate ratios) or JSON.
+
+use crate::evaluation::{EvalOptions, Evaluation, evaluate};
+use crate::exit::CliError;
+use crate::io::{self, TrajectoryFormat};
+use crate::trajectory::{Measurement, StampedPose, Trajectory};
+use clap::Args;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+const EXAMPLES: &str = "\
+EST and GT may each be a TUM trajectory, a measurement CSV or a RobotCar ins.csv (detected from the
+first line). RobotCar frame: x = northing, y = easting, z = down (NED, metres), orientation from
+roll, pitch, yaw as given. With several EST files, the first is the baseline of the ratio columns
+(baseline error / this error: above 1 means better than the baseline).
+
+Examples:
+  coordinet eval ekf.tum --gt ins.csv
+  coordinet eval meas.csv ekf.tum --gt ins.csv --interpolate --markdown
+  coordinet eval meas.csv --gt ins.csv --only-accepted ekf.updates.csv --json
+  coordinet filter test.csv -o ekf.tum --cov calibrated \
+      --calib \"$(coordinet eval calibration.csv --gt calibration-gt.tum --calib-factors)\"";
+
+/// Arguments of `coordinet eval`.
+#[derive(Debug, Args)]
+#[command(after_help = EXAMPLES)]
+pub struct EvalArgs {
+    /// Trajectories to evaluate (TUM, measurement CSV or RobotCar ins.csv).
+    #[arg(required = true, value_name = "EST")]
+    pub estimates: Vec<PathBuf>,
+    /// Ground truth (TUM, measurement CSV or RobotCar ins.csv).
+    #[arg(long, value_name = "GT")]
+    pub gt: PathBuf,
+    /// Name of each EST in the output, in order (default: the file name).
+    #[arg(long, value_name = "NAME")]
+    pub label: Vec<String>,
+    /// Largest time difference between an estimate and its ground-truth sample (s).
+    #[arg(long, value_name = "S", default_value_t = 0.02)]
+    pub max_dt: f64,
+    /// Interpolate the ground truth at the estimate times (linear/slerp) instead of taking the nearest sample.
+    #[arg(long)]
+    pub interpolate: bool,
+    /// Steps shorter than this (m) are merged by the smoothness score.
+    #[arg(long, value_name = "M", default_value_t = 0.001)]
+    pub min_step: f64,
+    /// Evaluate only the estimates whose update was accepted in this `filter` report.
+    #[arg(long, value_name = "REPORT.csv")]
+    pub only_accepted: Option<PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long, conflicts_with_all = ["markdown", "calib_factors"])]
+    pub json: bool,
+    /// Print only the variance calibration factors of a measurement CSV as `FX,FY,FZ,FR`, the
+    /// format `filter --calib` takes.
+    #[arg(long, conflicts_with = "markdown")]
+    pub calib_factors: bool,
+    /// Print a markdown table.
+    #[arg(long)]
+    pub markdown: bool,
+}
+
+/// One evaluated trajectory.
+#[derive(Debug, serde::Serialize)]
+struct Row {
+    label: String,
+    path: PathBuf,
+    format: TrajectoryFormat,
+    #[serde(flatten)]
+    evaluation: Evaluation,
+}
+
+/// Runs `coordinet eval`.
+pub fn run(args: &EvalArgs) -> Result<(), CliError> {
+    if !(args.max_dt.is_finite() && args.max_dt >= 0.0) {
+        return Err(CliError::input(format!("--max-dt must be a finite number >= 0, got {}", args.max_dt)));
+    }
+    if !(args.min_step.is_finite() && args.min_step >= 0.0) {
+        return Err(CliError::input(format!("--min-step must be a finite number >= 0, got {}", args.min_step)));
+    }
+    if !args.label.is_empty() && args.label.len() != args.estimates.len() {
+        return Err(CliError::input(format!(
+            "{} --label given for {} EST files: give one per file or none",
+            args.label.len(),
+            args.estimates.len()
+        )));
+    }
+    let (gt_format, gt) = io::read_trajectory(&args.gt).map_err(CliError::reading)?;
+    let accepted = match &args.only_accepted {
+        Some(p) => Some(io::read_accepted_times(p).map_err(CliError::reading)?),
+        None => None,
+    };
+    let options = EvalOptions { max_dt: args.max_dt, interpolate: args.interpolate, min_step: args.min_step };
+
+    let mut rows = Vec::with_capacity(args.estimates.len());
+    for (k, path) in args.estimates.iter().enumerate() {
+        let (format, mut traj) = io::read_trajectory(path).map_err(CliError::reading)?;
+        if let Some(times) = &accepted {
+            traj = keep_accepted(traj, times);
+        }
+        let evaluation = evaluate(&traj.poses, traj.measurements.as_deref(), &gt.poses, &options).ok_or_else(|| {
+            CliError::input(format!(
+                "{}: no estimate is within {} s of a ground-truth sample of {}{}",
+                path.display(),
+                args.max_dt,
+                args.gt.display(),
+                if accepted.is_some() { " (after --only-accepted)" } else { "" }
+            ))
+        })?;
+        let label = args.label.get(k).cloned().unwrap_or_else(|| file_label(path));
+        rows.push(Row { label, path: path.clone(), format, evaluation });
+    }
+
+    let text = if args.calib_factors {
+        let Some([x, y, z, r]) = rows[0].evaluation.variance_calibration else {
+            return Err(CliError::input(format!(
+                "{}: --calib-factors needs a measurement CSV (with variances) as EST",
+                rows[0].path.display()
+            )));
+        };
+        format!("{x},{y},{z},{r}\n")
+    } else if args.json {
+        let doc = serde_json::json!({
+            "ground_truth": { "path": args.gt, "format": gt_format, "poses": gt.poses.len() },
+            "max_dt": args.max_dt,
+            "interpolate": args.interpolate,
+            "min_step": args.min_step,
+            "estimates": rows,
+        });
+        serde_json::to_string_pretty(&doc).map_err(CliError::runtime)? + "\n"
+    } else if args.markdown {
+        markdown(&rows)
+    } else {
+        table(&rows, &args.gt, gt_format)
+    };
+    print!("{text}");
+    Ok(())
+}
+
+fn file_label(path: &Path) -> String {
+    path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned())
+}
+
+/// Keeps the rows whose time is (within 1 µs) one of the accepted update times (both sorted).
+fn keep_accepted(traj: Trajectory, accepted: &[f64]) -> Trajectory {
+    let is_accepted = |t: f64| {
+        let i = accepted.partition_point(|&a| a < t - 1e-6);
+        accepted.get(i).is_some_and(|&a| (a - t).abs() <= 1e-6)
+    };
+    let poses: Vec<StampedPose> = traj.poses.into_iter().filter(|p| is_accepted(p.t)).collect();
+    let measurements: Option<Vec<Measurement>> =
+        traj.measurements.map(|m| m.into_iter().filter(|m| is_accepted(m.t)).collect());
+    Trajectory { poses, measurements }
+}
+
+fn fmt_opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "-".to_string(), |v| format!("{v:.digits$}"))
+}
+
+/// `baseline / value`, the improvement factor of a row over the first one.
+fn ratio(baseline: f64, value: f64) -> Option<f64> {
+    (value > 0.0).then(|| baseline / value)
+}
+
+fn table(rows: &[Row], gt: &Path, gt_format: TrajectoryFormat) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "ground truth: {} ({gt_format})", gt.display());
+    let width = rows.iter().map(|r| r.label.len()).max().unwrap_or(0).max(8);
+    let _ = writeln!(
+        s,
+        "{:<width$}  {:>7}  {:>8} {:>8} {:>8}  {:>8} {:>8} {:>8}  {:>7}",
+        "estimate", "frames", "t med", "t mean", "t max", "r med", "r mean", "r max", "s"
+    );
+    let _ = writeln!(s, "{:<width$}  {:>7}  {:>26}  {:>26}", "", "", "translation (m)", "rotation (deg)");
+    for r in rows {
+        let e = &r.evaluation;
+        let _ = writeln!(
+            s,
+            "{:<width$}  {:>7}  {:>8.3} {:>8.3} {:>8.3}  {:>8.3} {:>8.3} {:>8.3}  {:>7}",
+            r.label,
+            e.associated,
+            e.translation_m.median,
+            e.translation_m.mean,
+            e.translation_m.max,
+            e.rotation_deg.median,
+            e.rotation_deg.mean,
+            e.rotation_deg.max,
+            fmt_opt(e.smoothness, 4)
+        );
+    }
+    for r in rows {
+        let e = &r.evaluation;
+        if e.associated < e.estimates {
+            let _ =
+                writeln!(s, "{}: {} of {} estimates not associated", r.label, e.estimates - e.associated, e.estimates);
+        }
+        if let Some([x, y, z, rot]) = e.variance_calibration {
+            let _ = writeln!(
+                s,
+                "{}: variance calibration factors (median e²/σ² ÷ 0.455) x {x:.3}, y {y:.3}, z {z:.3}, R {rot:.3}",
+                r.label
+            );
+        }
+    }
+    s
+}
+
+fn markdown(rows: &[Row]) -> String {
+    let mut s = String::new();
+    let ratios = rows.len() > 1;
+    s.push_str("| estimate | frames | median t (m) | mean t (m) | max t (m) | median r (°) | mean r (°) | max r (°) | smoothness s |");
+    if ratios {
+        s.push_str(" max ratio | mean ratio | s ratio |");
+    }
+    s.push('\n');
+    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    if ratios {
+        s.push_str("---:|---:|---:|");
+    }
+    s.push('\n');
+    let base = &rows[0].evaluation;
+    for r in rows {
+        let e = &r.evaluation;
+        let _ = write!(
+            s,
+            "| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
+            r.label,
+            e.associated,
+            e.translation_m.median,
+            e.translation_m.mean,
+            e.translation_m.max,
+            e.rotation_deg.median,
+            e.rotation_deg.mean,
+            e.rotation_deg.max,
+            fmt_opt(e.smoothness, 3)
+        );
+        if ratios {
+            let s_ratio = base.smoothness.zip(e.smoothness).and_then(|(b, v)| ratio(b, v));
+            let _ = write!(
+                s,
+                " {} | {} | {} |",
+                fmt_opt(ratio(base.translation_m.max, e.translation_m.max), 1),
+                fmt_opt(ratio(base.translation_m.mean, e.translation_m.mean), 2),
+                fmt_opt(s_ratio, 1)
+            );
+        }
+        s.push('\n');
+    }
+    s
+}

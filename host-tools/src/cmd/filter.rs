@@ -1,0 +1,221 @@
+//! `coordinet filter`: the EKF over a measurement CSV (see [`crate::filtering`]), writing the
+//! filtered trajectory (TUM) and the per-update report (CSV, [`crate::io::update_report`]).
+
+use crate::cli::parse_numbers;
+use crate::exit::CliError;
+use crate::filtering::{FilterRun, FilterScalar, run_filter};
+use crate::io::{self, atomic::PendingFile};
+use clap::{Args, ValueEnum};
+use coordinet_ekf::{CovarianceMode, FilterConfig, Gate, RotationCovariance};
+use nalgebra::RealField;
+use std::path::{Path, PathBuf};
+
+const EXAMPLES: &str = "\
+Defaults are robot_localization's (process noise, initial covariance) with the chi-square 99.9% gate
+(22.458 for the 6-DoF pose). The report lists, per measurement, the outcome (initialised, accepted,
+rejected-gate, rejected-invalid:REASON), d^2, the gate threshold and the state covariance diagonal.
+
+Examples:
+  coordinet filter meas.csv -o ekf.tum                       # learned covariance, gated
+  coordinet filter meas.csv -o ekf.tum --cov fixed --fixed-var 4,0.0001
+  coordinet filter meas.csv -o ekf.tum --cov calibrated --calib 4,4,4,4 --report updates.csv
+  coordinet filter meas.csv -o ekf.tum --gate off --rotation-cov paper";
+
+/// Where the measurement covariance comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CovArg {
+    /// The network's per-frame variances.
+    Learned,
+    /// The network's variances times the --calib factors.
+    Calibrated,
+    /// The same --fixed-var variances for every frame.
+    Fixed,
+}
+
+/// How σ²_R is spread over roll, pitch, yaw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RotationCovArg {
+    /// The paper's diag(σ²R, σ²R, σ²R) on roll, pitch, yaw.
+    Paper,
+    /// Isotropic in the rotation tangent space, mapped through the Euler-angle Jacobian.
+    Jacobian,
+}
+
+/// Scalar type of the filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PrecisionArg {
+    /// Single precision, as on the ECU.
+    F32,
+    /// Double precision.
+    F64,
+}
+
+/// The gate setting.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum GateArg {
+    /// No gating.
+    Off,
+    /// Reject when d² exceeds this.
+    Threshold(f64),
+}
+
+fn parse_gate(s: &str) -> Result<GateArg, String> {
+    if s.eq_ignore_ascii_case("off") {
+        return Ok(GateArg::Off);
+    }
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(GateArg::Threshold(v)),
+        _ => Err(format!("`{s}` is neither `off` nor a positive chi-square threshold")),
+    }
+}
+
+/// Arguments of `coordinet filter`.
+#[derive(Debug, Args)]
+#[command(after_help = EXAMPLES)]
+pub struct FilterArgs {
+    /// Measurement CSV (header t,x,y,z,qx,qy,qz,qw,var_tx,var_ty,var_tz,var_r).
+    #[arg(value_name = "MEAS.csv")]
+    pub measurements: PathBuf,
+    /// Filtered trajectory, TUM format (t tx ty tz qx qy qz qw).
+    #[arg(short, long, value_name = "OUT.tum")]
+    pub output: PathBuf,
+    /// Per-update report CSV [default: OUT with its extension replaced by .updates.csv].
+    #[arg(long, value_name = "PATH")]
+    pub report: Option<PathBuf>,
+    /// Measurement covariance.
+    #[arg(long, value_enum, default_value_t = CovArg::Learned)]
+    pub cov: CovArg,
+    /// Mahalanobis gate: a chi-square threshold on d², or `off` [default: 99.9% quantile for the measured DoF].
+    #[arg(long, value_name = "CHI2|off", value_parser = parse_gate)]
+    pub gate: Option<GateArg>,
+    /// Calibration factors for --cov calibrated: FX,FY,FZ,FR (or one for all).
+    #[arg(long, value_name = "FX,FY,FZ,FR", value_parser = |s: &str| parse_numbers::<4>(s, true))]
+    pub calib: Option<[f64; 4]>,
+    /// Variances for --cov fixed: VT (m², every axis), VR (rad²).
+    #[arg(long, value_name = "VT,VR", value_parser = |s: &str| parse_numbers::<2>(s, false))]
+    pub fixed_var: Option<[f64; 2]>,
+    /// Rotation covariance mapping [default: the filter's default, jacobian].
+    #[arg(long, value_enum)]
+    pub rotation_cov: Option<RotationCovArg>,
+    /// Multiply robot_localization's default process noise Q by this factor (1: the defaults).
+    #[arg(long, value_name = "F", default_value_t = 1.0)]
+    pub process_noise_scale: f64,
+    /// Planar vehicle mode: fuse only x, y, yaw.
+    #[arg(long)]
+    pub planar: bool,
+    /// Scalar type of the filter.
+    #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
+    pub precision: PrecisionArg,
+    /// Print the summary as JSON on stdout (it goes to stderr as text otherwise).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `OUT.tum` → `OUT.updates.csv`.
+pub fn default_report_path(output: &Path) -> PathBuf {
+    output.with_extension("updates.csv")
+}
+
+fn config<T: RealField + Copy>(args: &FilterArgs) -> Result<FilterConfig<T>, CliError> {
+    let t = nalgebra::convert::<f64, T>;
+    let covariance = match (args.cov, args.calib, args.fixed_var) {
+        (CovArg::Learned, None, None) => CovarianceMode::Learned,
+        (CovArg::Calibrated, Some([fx, fy, fz, fr]), None) => {
+            CovarianceMode::Calibrated { translation_factors: [t(fx), t(fy), t(fz)], rotation_factor: t(fr) }
+        }
+        (CovArg::Fixed, None, Some([vt, vr])) => {
+            CovarianceMode::Fixed { var_translation: [t(vt); 3], var_rotation: t(vr) }
+        }
+        (CovArg::Calibrated, None, _) => return Err(CliError::input("--cov calibrated needs --calib FX,FY,FZ,FR")),
+        (CovArg::Fixed, _, None) => return Err(CliError::input("--cov fixed needs --fixed-var VT,VR")),
+        (_, Some(_), _) => return Err(CliError::input("--calib is only used with --cov calibrated")),
+        (_, _, Some(_)) => return Err(CliError::input("--fixed-var is only used with --cov fixed")),
+    };
+    if !(args.process_noise_scale.is_finite() && args.process_noise_scale > 0.0) {
+        return Err(CliError::input(format!("--process-noise-scale must be > 0, got {}", args.process_noise_scale)));
+    }
+    let mut config = FilterConfig::<T> { covariance, planar: args.planar, ..FilterConfig::default() };
+    let scale = t(args.process_noise_scale);
+    config.process_noise = config.process_noise.map(|q| q * scale);
+    if let Some(gate) = args.gate {
+        config.gate = match gate {
+            GateArg::Off => Gate::Disabled,
+            GateArg::Threshold(v) => Gate::Threshold(t(v)),
+        };
+    }
+    if let Some(r) = args.rotation_cov {
+        config.rotation_covariance = match r {
+            RotationCovArg::Paper => RotationCovariance::PaperDiagonal,
+            RotationCovArg::Jacobian => RotationCovariance::TangentIsotropic,
+        };
+    }
+    config.validate().map_err(CliError::input)?;
+    Ok(config)
+}
+
+fn filter<T: FilterScalar>(
+    args: &FilterArgs,
+    measurements: &[crate::trajectory::Measurement],
+) -> Result<FilterRun, CliError> {
+    let config = config::<T>(args)?;
+    let bar = crate::progress::bar(measurements.len(), "filter");
+    let run = run_filter(measurements, config, || bar.inc(1)).map_err(CliError::input)?;
+    bar.finish_and_clear();
+    Ok(run)
+}
+
+/// Runs `coordinet filter`.
+pub fn run(args: &FilterArgs) -> Result<(), CliError> {
+    // Check the options before reading anything.
+    match args.precision {
+        PrecisionArg::F32 => config::<f32>(args).map(|_| ())?,
+        PrecisionArg::F64 => config::<f64>(args).map(|_| ())?,
+    }
+    let report_path = args.report.clone().unwrap_or_else(|| default_report_path(&args.output));
+    if report_path == args.output {
+        return Err(CliError::input("--report must differ from the output trajectory"));
+    }
+    let measurements = io::read_measurements(&args.measurements).map_err(CliError::reading)?;
+    let run = match args.precision {
+        PrecisionArg::F32 => filter::<f32>(args, &measurements)?,
+        PrecisionArg::F64 => filter::<f64>(args, &measurements)?,
+    };
+    if run.poses.is_empty() {
+        return Err(CliError::input(format!(
+            "{}: the filter accepted no measurement, nothing to write",
+            args.measurements.display()
+        )));
+    }
+
+    let mut tum = PendingFile::create(&args.output).map_err(CliError::writing)?;
+    io::tum::write_tum(tum.writer(), &run.poses).map_err(|e| CliError::writing(tum.wrap(e)))?;
+    let mut report = PendingFile::create(&report_path).map_err(CliError::writing)?;
+    io::update_report::write_report(report.writer(), &run.rows).map_err(|e| CliError::writing(report.wrap(e)))?;
+    io::atomic::commit_all(vec![tum, report]).map_err(CliError::writing)?;
+
+    let s = &run.summary;
+    if args.json {
+        let doc = serde_json::json!({
+            "measurements_path": args.measurements,
+            "output": args.output,
+            "report": report_path,
+            "summary": s,
+        });
+        println!("{}", serde_json::to_string_pretty(&doc).map_err(CliError::runtime)?);
+    } else {
+        eprintln!(
+            "filter: {} measurements: {} initialised, {} accepted, {} rejected by the gate, {} invalid, \
+             {} with adjusted variances; wrote {} poses to {} and the report to {}",
+            s.measurements,
+            s.initialised,
+            s.accepted,
+            s.rejected_gate,
+            s.rejected_invalid,
+            s.variances_adjusted,
+            s.poses,
+            args.output.display(),
+            report_path.display()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,90 @@
+//! Exit codes and the error type every subcommand returns.
+//!
+//! | code | meaning |
+//! |---|---|
+//! | 0 | success |
+//! | 1 | runtime failure: an output could not be written, or a computation failed on valid input |
+//! | 2 | usage or input error: bad arguments (clap), or an input file that is missing or malformed |
+//! | 3 | a check the command performs did not pass (reserved for `verify`-style commands) |
+//!
+//! Scripts can rely on these: 2 means "fix the command line or the input", 1 means "the same
+//! command may succeed on another machine or after freeing disk space".
+
+use crate::io::FileError;
+use std::fmt;
+
+/// Success.
+pub const EXIT_OK: u8 = 0;
+/// Runtime failure.
+pub const EXIT_RUNTIME: u8 = 1;
+/// Usage or input error (also clap's code for bad arguments).
+pub const EXIT_USAGE: u8 = 2;
+/// A check performed by the command failed.
+pub const EXIT_CHECK_FAILED: u8 = 3;
+
+/// Which class of failure, deciding the exit code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum FailureKind {
+    /// Exit code 1.
+    Runtime,
+    /// Exit code 2.
+    Input,
+    /// Exit code 3.
+    CheckFailed,
+}
+
+/// A failed command: the message printed on stderr and the class that picks the exit code.
+#[derive(Debug)]
+pub struct CliError {
+    /// The class of failure.
+    pub kind: FailureKind,
+    /// What to tell the user (one or more lines, no trailing newline).
+    pub message: String,
+}
+
+impl CliError {
+    /// A usage or input error (exit 2).
+    pub fn input(message: impl fmt::Display) -> Self {
+        CliError { kind: FailureKind::Input, message: message.to_string() }
+    }
+
+    /// A runtime failure (exit 1).
+    pub fn runtime(message: impl fmt::Display) -> Self {
+        CliError { kind: FailureKind::Runtime, message: message.to_string() }
+    }
+
+    /// A failed check (exit 3).
+    pub fn check_failed(message: impl fmt::Display) -> Self {
+        CliError { kind: FailureKind::CheckFailed, message: message.to_string() }
+    }
+
+    /// An error while reading an input file: input error, except when the OS failed to read a file
+    /// that exists (permissions, I/O error), which is a runtime failure; a missing file is an input error.
+    pub fn reading(e: FileError) -> Self {
+        let runtime = matches!(&e.kind, crate::io::IoErrorKind::Os(os) if os.kind() != std::io::ErrorKind::NotFound);
+        if runtime { CliError::runtime(e) } else { CliError::input(e) }
+    }
+
+    /// An error while writing an output file (always a runtime failure).
+    pub fn writing(e: FileError) -> Self {
+        CliError::runtime(e)
+    }
+
+    /// The process exit code for this error.
+    pub fn exit_code(&self) -> u8 {
+        match self.kind {
+            FailureKind::Runtime => EXIT_RUNTIME,
+            FailureKind::Input => EXIT_USAGE,
+            FailureKind::CheckFailed => EXIT_CHECK_FAILED,
+        }
+    }
+}
+
+impl fmt::Display for CliError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for CliError {}

@@ -1,0 +1,143 @@
+//! CoordiNet measurement CSV: one network output per row,
+//! `t,x,y,z,qx,qy,qz,qw,var_tx,var_ty,var_tz,var_r`.
+//!
+//! - `t`: seconds; strictly increasing.
+//! - `x,y,z`: position (m); `qx,qy,qz,qw`: orientation, scalar last (normalised on reading, zero rejected).
+//! - `var_tx,var_ty,var_tz`: predicted variances of the position errors (m²), the paper's σ²_Tx..Tz.
+//! - `var_r`: predicted rotation variance (rad²): the variance of each component of the rotation
+//!   error vector, the paper's σ²_R (its Σ repeats it on the three rotation axes).
+//!
+//! Columns may come in any order; all twelve are required and no other is allowed. Every value
+//! must be finite. Variances are *not* checked for sign here: negative or zero variances are passed
+//! to the filter, whose documented policy floors them and reports it.
+
+use super::csv_columns::{ColumnCsv, ExtraColumns};
+use super::error::{FileError, IoErrorKind};
+use super::fields::IncreasingTime;
+use crate::trajectory::Measurement;
+use coordinet_core::geom::{Pose, quat_to_xyzw};
+use std::io::{Read, Write};
+use std::path::Path;
+
+/// The header, in the order the writer uses.
+pub const HEADER: [&str; 12] = ["t", "x", "y", "z", "qx", "qy", "qz", "qw", "var_tx", "var_ty", "var_tz", "var_r"];
+
+/// True when a CSV header line (already split on commas and trimmed) is a measurement header.
+pub fn is_measurement_header(fields: &[&str]) -> bool {
+    fields.contains(&"var_r") || fields.first() == Some(&"t")
+}
+
+/// Parses a measurement CSV; `path` is only used in error messages.
+pub fn parse_measurements(input: impl Read, path: &Path) -> Result<Vec<Measurement>, FileError> {
+    let csv = ColumnCsv::open(input, path, &HEADER, ExtraColumns::Reject)?;
+    let mut out = Vec::new();
+    let mut order = IncreasingTime::default();
+    csv.for_each_row(|place, fields| {
+        let mut v = [0.0; 12];
+        for (i, (column, text)) in HEADER.iter().zip(fields).enumerate() {
+            v[i] = place.finite(column, text)?;
+        }
+        order.check(place, v[0])?;
+        let pose = Pose::from_xyz_xyzw([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]])
+            .ok_or_else(|| place.error(IoErrorKind::ZeroQuaternion))?;
+        out.push(Measurement { t: v[0], pose, var_t: [v[8], v[9], v[10]], var_r: v[11] });
+        Ok(())
+    })?;
+    if out.is_empty() {
+        return Err(FileError::file(path, IoErrorKind::Empty));
+    }
+    Ok(out)
+}
+
+/// Writes `rows` as a measurement CSV (header first; shortest round-trip number formatting).
+pub fn write_measurements(mut w: impl Write, rows: &[Measurement]) -> std::io::Result<()> {
+    writeln!(w, "{}", HEADER.join(","))?;
+    for m in rows {
+        let p = m.pose.translation;
+        let [qx, qy, qz, qw] = quat_to_xyzw(&m.pose.rotation);
+        let [vx, vy, vz] = m.var_t;
+        writeln!(w, "{},{},{},{},{},{},{},{},{},{},{},{}", m.t, p.x, p.y, p.z, qx, qy, qz, qw, vx, vy, vz, m.var_r)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HEAD: &str = "t,x,y,z,qx,qy,qz,qw,var_tx,var_ty,var_tz,var_r\n";
+
+    fn parse(text: &str) -> Result<Vec<Measurement>, FileError> {
+        parse_measurements(text.as_bytes(), Path::new("meas.csv"))
+    }
+
+    #[test]
+    fn round_trips_and_accepts_any_column_order() {
+        let text = format!("{HEAD}0.5,1,2,3,0,0,0,1,4,4,1,0.0001\n1.0,1.5,2,3,0,0,0.1,1,4.5,4,1,2e-4\n");
+        let rows = parse(&text).unwrap();
+        let mut out = Vec::new();
+        write_measurements(&mut out, &rows).unwrap();
+        assert_eq!(parse_measurements(out.as_slice(), Path::new("x")).unwrap(), rows);
+        let shuffled = "var_r,t,x,y,z,qw,qx,qy,qz,var_tx,var_ty,var_tz\n0.0001,0.5,1,2,3,1,0,0,0,4,4,1\n";
+        assert_eq!(parse(shuffled).unwrap()[0], rows[0]);
+    }
+
+    proptest::proptest! {
+        /// Any finite measurements with increasing times survive write → parse (variances exactly,
+        /// including zero and negative ones, which the reader passes on to the filter's policy).
+        #[test]
+        fn write_parse_round_trip(
+            rows in proptest::collection::vec(
+                (0.0f64..1.0, proptest::array::uniform3(-1e7f64..1e7), proptest::array::uniform4(-1.0f64..1.0),
+                 proptest::array::uniform4(-1.0f64..1e3)),
+                1..30,
+            )
+        ) {
+            let mut t = 0.0;
+            let ms: Vec<Measurement> = rows
+                .iter()
+                .filter_map(|(dt, p, q, v)| {
+                    t += dt + 1e-6;
+                    let pose = Pose::from_xyz_xyzw(*p, *q)?;
+                    Some(Measurement { t, pose, var_t: [v[0], v[1], v[2]], var_r: v[3] })
+                })
+                .collect();
+            proptest::prop_assume!(!ms.is_empty());
+            let mut out = Vec::new();
+            write_measurements(&mut out, &ms).unwrap();
+            let back = parse_measurements(out.as_slice(), Path::new("x")).unwrap();
+            proptest::prop_assert_eq!(back.len(), ms.len());
+            for (a, b) in back.iter().zip(&ms) {
+                proptest::prop_assert_eq!((a.t, a.pose.translation, a.var_t, a.var_r), (b.t, b.pose.translation, b.var_t, b.var_r));
+                proptest::prop_assert!((a.pose.rotation.coords - b.pose.rotation.coords).norm() < 1e-15);
+            }
+        }
+    }
+
+    #[test]
+    fn header_errors() {
+        let e = parse("t,x,y,z,qx,qy,qz,qw,var_tx,var_ty,var_tz,var_r,extra\n").unwrap_err();
+        assert!(e.to_string().starts_with("meas.csv:1: unknown column `extra`"), "{e}");
+        let e = parse("t,x,y,z,qx,qy,qz,qw,var_tx,var_ty,var_tz\n").unwrap_err();
+        assert_eq!(e.to_string(), "meas.csv:1: missing column `var_r`");
+        let e = parse("t,x,x,z,qx,qy,qz,qw,var_tx,var_ty,var_tz,var_r\n").unwrap_err();
+        assert_eq!(e.to_string(), "meas.csv:1: duplicate column `x`");
+        let e = parse(HEAD).unwrap_err();
+        assert_eq!(e.to_string(), "meas.csv: no data rows");
+    }
+
+    #[test]
+    fn row_errors_name_the_line() {
+        let ok = "0,1,2,3,0,0,0,1,4,4,1,0.0001\n";
+        let e = parse(&format!("{HEAD}{ok}1,1,2,3,0,0,0,1,4,4,1\n")).unwrap_err();
+        assert_eq!(e.to_string(), "meas.csv:3: expected 12 fields, found 11");
+        let e = parse(&format!("{HEAD}{ok}1,1,2,3,0,0,0,1,4,NaN,1,0.1\n")).unwrap_err();
+        assert_eq!(e.to_string(), "meas.csv:3: column `var_ty`: value is not finite");
+        let e = parse(&format!("{HEAD}{ok}{ok}")).unwrap_err();
+        assert!(e.to_string().starts_with("meas.csv:3: timestamp 0 is not after"), "{e}");
+        let e = parse(&format!("{HEAD}1,1,2,3,0,0,0,1,4,4,1,abc\n")).unwrap_err();
+        assert_eq!(e.to_string(), "meas.csv:2: column `var_r`: `abc` is not a valid number");
+        let e = parse(&format!("{HEAD}1,1,2,3,0,0,0,0,4,4,1,0.1\n")).unwrap_err();
+        assert_eq!(e.to_string(), "meas.csv:2: quaternion has zero norm");
+    }
+}

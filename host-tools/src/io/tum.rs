@@ -1,0 +1,125 @@
+//! TUM RGB-D trajectory files, as read and written by `evo` and the TUM benchmark tools:
+//! one pose per line, `timestamp tx ty tz qx qy qz qw`, separated by spaces (or tabs), timestamps in
+//! seconds, quaternion scalar last. Blank lines and lines starting with `#` are ignored.
+//!
+//! The reader requires exactly eight finite fields per line, strictly increasing timestamps and a
+//! non-zero quaternion (it is normalised). The writer prints every number in Rust's shortest
+//! round-trip form, so reading a written file gives back the same `f64` values.
+
+use super::error::{FileError, IoErrorKind};
+use super::fields::{IncreasingTime, Place};
+use crate::trajectory::StampedPose;
+use coordinet_core::geom::{Pose, quat_to_xyzw};
+use std::io::{BufRead, Write};
+use std::path::Path;
+
+const COLUMNS: [&str; 8] = ["timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw"];
+
+/// Parses a TUM trajectory from `reader`; `path` is only used in error messages.
+pub fn parse_tum(reader: impl BufRead, path: &Path) -> Result<Vec<StampedPose>, FileError> {
+    let mut poses = Vec::new();
+    let mut order = IncreasingTime::default();
+    for (index, line) in reader.lines().enumerate() {
+        let place = Place { path, line: index as u64 + 1 };
+        let line = line.map_err(|e| place.error(IoErrorKind::Os(e)))?;
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let fields: Vec<&str> = line.split_whitespace().collect();
+        if fields.len() != COLUMNS.len() {
+            return Err(place.error(IoErrorKind::FieldCount { expected: COLUMNS.len(), found: fields.len() }));
+        }
+        let mut v = [0.0; 8];
+        for (i, (column, text)) in COLUMNS.iter().zip(&fields).enumerate() {
+            v[i] = place.finite(column, text)?;
+        }
+        order.check(place, v[0])?;
+        let pose = Pose::from_xyz_xyzw([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]])
+            .ok_or_else(|| place.error(IoErrorKind::ZeroQuaternion))?;
+        poses.push(StampedPose { t: v[0], pose });
+    }
+    if poses.is_empty() {
+        return Err(FileError::file(path, IoErrorKind::Empty));
+    }
+    Ok(poses)
+}
+
+/// Writes `poses` in TUM format, preceded by a `#` comment naming the columns.
+pub fn write_tum(mut w: impl Write, poses: &[StampedPose]) -> std::io::Result<()> {
+    writeln!(w, "# {}", COLUMNS.join(" "))?;
+    for p in poses {
+        let t = p.pose.translation;
+        let [qx, qy, qz, qw] = quat_to_xyzw(&p.pose.rotation);
+        writeln!(w, "{} {} {} {} {} {} {} {}", p.t, t.x, t.y, t.z, qx, qy, qz, qw)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Vec<StampedPose>, FileError> {
+        parse_tum(text.as_bytes(), Path::new("est.tum"))
+    }
+
+    #[test]
+    fn round_trips_exactly() {
+        let text = "# comment\n\n1.5 1 2 3 0 0 0 1\n2.25\t-1e3 0.1 5736393.709887 0.1 0.2 0.3 0.9\n";
+        let poses = parse(text).unwrap();
+        assert_eq!(poses.len(), 2);
+        let mut out = Vec::new();
+        write_tum(&mut out, &poses).unwrap();
+        let again = parse_tum(out.as_slice(), Path::new("x")).unwrap();
+        assert_eq!(poses, again);
+        assert_eq!(again[1].pose.translation.z, 5736393.709887);
+    }
+
+    proptest::proptest! {
+        /// Any finite poses with increasing times survive write → parse bit for bit.
+        #[test]
+        fn write_parse_round_trip(
+            rows in proptest::collection::vec(
+                (0.0f64..10.0, proptest::array::uniform3(-1e7f64..1e7), proptest::array::uniform4(-1.0f64..1.0)),
+                1..30,
+            )
+        ) {
+            let mut t = 1.4e9;
+            let poses: Vec<StampedPose> = rows
+                .iter()
+                .filter_map(|(dt, p, q)| {
+                    t += dt + 1e-6;
+                    Pose::from_xyz_xyzw(*p, *q).map(|pose| StampedPose { t, pose })
+                })
+                .collect();
+            proptest::prop_assume!(!poses.is_empty());
+            let mut out = Vec::new();
+            write_tum(&mut out, &poses).unwrap();
+            let back = parse_tum(out.as_slice(), Path::new("x")).unwrap();
+            proptest::prop_assert_eq!(back.len(), poses.len());
+            for (a, b) in back.iter().zip(&poses) {
+                proptest::prop_assert_eq!(a.t, b.t);
+                proptest::prop_assert_eq!(a.pose.translation, b.pose.translation);
+                // Re-normalising an already unit quaternion may move the last bit.
+                proptest::prop_assert!((a.pose.rotation.coords - b.pose.rotation.coords).norm() < 1e-15);
+            }
+        }
+    }
+
+    #[test]
+    fn errors_name_the_line() {
+        let e = parse("1 0 0 0 0 0 0 1\n2 0 0 0 0 0 1\n").unwrap_err();
+        assert_eq!(e.to_string(), "est.tum:2: expected 8 fields, found 7");
+        let e = parse("1 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n").unwrap_err();
+        assert!(e.to_string().starts_with("est.tum:2: timestamp 1 is not after"), "{e}");
+        let e = parse("1 0 nan 0 0 0 0 1\n").unwrap_err();
+        assert_eq!(e.to_string(), "est.tum:1: column `ty`: value is not finite");
+        let e = parse("1 0 x 0 0 0 0 1\n").unwrap_err();
+        assert_eq!(e.to_string(), "est.tum:1: column `ty`: `x` is not a valid number");
+        let e = parse("1 0 0 0 0 0 0 0\n").unwrap_err();
+        assert_eq!(e.to_string(), "est.tum:1: quaternion has zero norm");
+        let e = parse("# only a comment\n").unwrap_err();
+        assert_eq!(e.to_string(), "est.tum: no data rows");
+    }
+}

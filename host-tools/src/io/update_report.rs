@@ -1,0 +1,116 @@
+//! The filter's per-update report CSV, one row per input measurement:
+//!
+//! `t,outcome,accepted,d2,threshold,variances_adjusted,p_x,p_y,p_z,p_roll,p_pitch,p_yaw,p_vx,p_vy,p_vz,p_vroll,p_vpitch,p_vyaw,p_ax,p_ay,p_az`
+//!
+//! - `outcome`: `initialised` (the measurement initialised or re-initialised the filter), `accepted`
+//!   (fused), `rejected-gate` (Mahalanobis gate), `rejected-invalid` (refused by the filter's input
+//!   validation; the reason is in `outcome` after a colon, e.g. `rejected-invalid:position[0] out of range`).
+//! - `accepted`: 1 when the measurement changed the state (initialised or accepted), else 0.
+//! - `d2`, `threshold`: the squared Mahalanobis distance of the innovation and the gate's threshold
+//!   (empty when not computed: initialisation, invalid input, gate off).
+//! - `variances_adjusted`: 1 when the filter's variance policy floored or capped a variance.
+//! - `p_*`: the diagonal of the state covariance after the update, in the 15-state order of
+//!   `coordinet_ekf` (m², rad², (m/s)², ...).
+
+use super::csv_columns::{ColumnCsv, ExtraColumns};
+use super::error::{FileError, IoErrorKind, excerpt};
+use std::io::{Read, Write};
+use std::path::Path;
+
+/// Names of the covariance-diagonal columns, in state order.
+pub const COVARIANCE_COLUMNS: [&str; 15] = [
+    "p_x", "p_y", "p_z", "p_roll", "p_pitch", "p_yaw", "p_vx", "p_vy", "p_vz", "p_vroll", "p_vpitch", "p_vyaw", "p_ax",
+    "p_ay", "p_az",
+];
+
+/// One row of the report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UpdateRow {
+    /// Measurement time (s).
+    pub t: f64,
+    /// What happened (see the module docs for the vocabulary).
+    pub outcome: String,
+    /// Whether the measurement changed the state.
+    pub accepted: bool,
+    /// Squared Mahalanobis distance, when computed.
+    pub d2: Option<f64>,
+    /// Gate threshold, when gating was applied.
+    pub threshold: Option<f64>,
+    /// Whether a variance was floored or capped.
+    pub variances_adjusted: bool,
+    /// Diagonal of the state covariance after this measurement.
+    pub covariance_diagonal: [f64; 15],
+}
+
+/// Writes the report (header first).
+pub fn write_report(mut w: impl Write, rows: &[UpdateRow]) -> std::io::Result<()> {
+    writeln!(w, "t,outcome,accepted,d2,threshold,variances_adjusted,{}", COVARIANCE_COLUMNS.join(","))?;
+    let opt = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+    for r in rows {
+        // The outcome may carry a reason with spaces but never a comma or quote.
+        let outcome = r.outcome.replace([',', '"'], ";");
+        write!(
+            w,
+            "{},{},{},{},{},{}",
+            r.t,
+            outcome,
+            u8::from(r.accepted),
+            opt(r.d2),
+            opt(r.threshold),
+            u8::from(r.variances_adjusted)
+        )?;
+        for p in r.covariance_diagonal {
+            write!(w, ",{p}")?;
+        }
+        writeln!(w)?;
+    }
+    Ok(())
+}
+
+/// Reads the times of the accepted updates (`accepted == 1`) from a report.
+pub fn parse_accepted_times(input: impl Read, path: &Path) -> Result<Vec<f64>, FileError> {
+    let csv = ColumnCsv::open(input, path, &["t", "accepted"], ExtraColumns::Ignore)?;
+    let mut out = Vec::new();
+    csv.for_each_row(|place, f| {
+        let t = place.finite("t", f[0])?;
+        match f[1] {
+            "1" => out.push(t),
+            "0" => {}
+            other => {
+                return Err(place.error(IoErrorKind::NotANumber {
+                    column: "accepted".into(),
+                    text: excerpt(other),
+                    expected: "flag (0 or 1)",
+                }));
+            }
+        }
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn accepted_times_round_trip() {
+        let row = |t: f64, accepted| UpdateRow {
+            t,
+            outcome: if accepted { "accepted".into() } else { "rejected-invalid:a, b".into() },
+            accepted,
+            d2: accepted.then_some(3.5),
+            threshold: Some(22.458),
+            variances_adjusted: false,
+            covariance_diagonal: [0.5; 15],
+        };
+        let rows = [row(1403772868.967902, true), row(1403772869.030401, false), row(1403772869.1, true)];
+        let mut out = Vec::new();
+        write_report(&mut out, &rows).unwrap();
+        let text = String::from_utf8(out.clone()).unwrap();
+        assert!(text.lines().nth(2).unwrap().starts_with("1403772869.030401,rejected-invalid:a; b,0,,22.458,0,0.5"));
+        assert_eq!(parse_accepted_times(out.as_slice(), Path::new("r")).unwrap(), vec![rows[0].t, rows[2].t]);
+        let e = parse_accepted_times("t,accepted\n1,yes\n".as_bytes(), Path::new("r.csv")).unwrap_err();
+        assert_eq!(e.to_string(), "r.csv:2: column `accepted`: `yes` is not a valid flag (0 or 1)");
+    }
+}

@@ -1,0 +1,27 @@
+//! # host-tools: the `coordinet` command-line tool
+//!
+//! A library with a thin binary (`src/main.rs`), so the integration tests can call every piece
+//! directly as well as run the binary.
+//!
+//! Layers:
+//! - [`cli`]: the clap command line ([`cli::Cli`]); [`cmd`]: one module per subcommand (arguments
+//!   and glue only); [`exit`]: the error type and the exit codes scripts rely on.
+//! - [`io`]: every file format (TUM, measurement CSV, RobotCar `ins.csv` and timestamps, the
+//!   filter's update report), validated on reading, written atomically.
+//! - [`trajectory`]: the in-memory types and the two time operations (interpolation, association).
+//! - [`simulation`], [`filtering`], [`evaluation`]: the work behind `simulate`, `filter` and
+//!   `eval`. Geometry and metrics come from `coordinet_core`, the filter from `coordinet_ekf`;
+//!   nothing numerical is re-implemented here.
+//! - [`progress`]: progress bars that stay silent off a terminal.
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod cli;
+pub mod cmd;
+pub mod evaluation;
+pub mod exit;
+pub mod filtering;
+pub mod io;
+pub mod progress;
+pub mod simulation;
+pub mod trajectory;
