@@ -33,7 +33,7 @@ mod rotation;
 pub use angle::wrap_angle;
 pub use pose::{Pose, se3_exp, se3_log};
 pub use rotation::{
-    canonical_hemisphere, quat_from_matrix, quat_from_rpy, quat_from_xyzw, quat_to_rpy, quat_to_xyzw,
+    canonical_hemisphere, quat_from_matrix, quat_from_rpy, quat_from_xyzw, quat_to_matrix, quat_to_rpy, quat_to_xyzw,
     rotation_distance, rotation_distance_matrix, slerp, so3_exp, so3_log,
 };
 

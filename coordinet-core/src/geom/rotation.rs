@@ -5,8 +5,16 @@ use nalgebra::{Quaternion, Rotation3};
 
 /// Builds a unit quaternion from `[x, y, z, w]` (scalar last), normalising it.
 ///
-/// Returns `None` when a component is not finite or the norm is too small to normalise
-/// (below `1e-6` times the largest component scale), so a zero or NaN network output is caught here.
+/// Returns `None` when a component is not finite or the norm is below 1e-12, so a zero or NaN
+/// network output is caught here.
+///
+/// # Example
+/// ```
+/// use coordinet_core::geom::{quat_from_xyzw, quat_to_xyzw};
+/// let q = quat_from_xyzw([0.0f32, 0.0, 2.0, 0.0]).unwrap(); // 180° about z, normalised
+/// assert_eq!(quat_to_xyzw(&q), [0.0, 0.0, 1.0, 0.0]);
+/// assert!(quat_from_xyzw([0.0f32; 4]).is_none());
+/// ```
 #[must_use]
 pub fn quat_from_xyzw<T: RealField + Copy>(xyzw: [T; 4]) -> Option<UnitQuaternion<T>> {
     let [x, y, z, w] = xyzw;
@@ -49,6 +57,14 @@ pub fn canonical_hemisphere<T: RealField + Copy>(q: &UnitQuaternion<T>) -> UnitQ
 }
 
 /// Quaternion for roll/pitch/yaw with `R = Rz(yaw)·Ry(pitch)·Rx(roll)` (tf2 / robot_localization).
+///
+/// # Example
+/// ```
+/// use coordinet_core::geom::{quat_from_rpy, quat_to_rpy};
+/// let q = quat_from_rpy(0.1f64, -0.2, 3.0);
+/// let [roll, pitch, yaw] = quat_to_rpy(&q);
+/// assert!((roll - 0.1).abs() < 1e-12 && (pitch + 0.2).abs() < 1e-12 && (yaw - 3.0).abs() < 1e-12);
+/// ```
 #[must_use]
 pub fn quat_from_rpy<T: RealField + Copy>(roll: T, pitch: T, yaw: T) -> UnitQuaternion<T> {
     let half: T = lit(0.5);
@@ -93,6 +109,12 @@ pub fn quat_to_rpy<T: RealField + Copy>(q: &UnitQuaternion<T>) -> [T; 3] {
     [super::wrap_angle(roll), pitch, super::wrap_angle(yaw)]
 }
 
+/// The rotation matrix of a unit quaternion (`p' = R·p`).
+#[must_use]
+pub fn quat_to_matrix<T: RealField + Copy>(q: &UnitQuaternion<T>) -> Matrix3<T> {
+    q.to_rotation_matrix().into_inner()
+}
+
 /// Unit quaternion of a rotation matrix.
 ///
 /// Returns `None` unless `m` is finite and a proper rotation within `tolerance`
@@ -131,6 +153,14 @@ pub fn so3_exp<T: RealField + Copy>(phi: &Vector3<T>) -> UnitQuaternion<T> {
 
 /// SO(3) logarithm: the rotation vector of `q`, with angle in [0, π].
 ///
+/// # Example
+/// ```
+/// use coordinet_core::geom::{so3_exp, so3_log};
+/// use nalgebra::Vector3;
+/// let phi = Vector3::new(0.0f64, 0.0, 3.141);
+/// assert!((so3_log(&so3_exp(&phi)) - phi).norm() < 1e-12);
+/// ```
+///
 /// `q` and `−q` give the same result (except exactly at θ = π, where both `±axis·π` are valid and the
 /// one of [`canonical_hemisphere`] is returned). Uses `2·atan2(|v|, w)` so the angle is exact near 0 and π.
 #[must_use]
@@ -154,6 +184,14 @@ pub fn so3_log<T: RealField + Copy>(q: &UnitQuaternion<T>) -> Vector3<T> {
 ///
 /// `2·atan2(|v|, |w|)` of the relative quaternion `a⁻¹·b`: exact near 0 and π, symmetric, and the
 /// same for `q` and `−q`. This is the paper's rotation loss `L_R` (equation 1) in a better-conditioned form.
+///
+/// # Example
+/// ```
+/// use coordinet_core::geom::{quat_from_rpy, rotation_distance};
+/// let a = quat_from_rpy(0.0f32, 0.0, 0.0);
+/// let b = quat_from_rpy(0.0f32, 0.0, 1e-4);
+/// assert!((rotation_distance(&a, &b) - 1e-4).abs() < 1e-10); // acos(w) would give ~3.5e-4 in f32
+/// ```
 #[must_use]
 pub fn rotation_distance<T: RealField + Copy>(a: &UnitQuaternion<T>, b: &UnitQuaternion<T>) -> T {
     let rel = a.inverse() * b;

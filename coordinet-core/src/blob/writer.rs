@@ -1,0 +1,994 @@
+//! The blob writer (`alloc` feature): [`ModelBuilder`] collects tensors and ops, quantises and
+//! packs weights with the kernels' own functions ([`crate::nn::pack`], [`crate::nn::coordconv`],
+//! [`crate::nn::requant`]), plans the arena ([`super::planner`]) and serialises with the layout
+//! constants of [`super::format`]. [`ModelBuilder::finish`] parses its own output with
+//! [`Model::parse`] before returning it, so a blob this writer returns is one the device accepts.
+//!
+//! Everything is deterministic: the same calls produce the same bytes on every host.
+
+use alloc::string::String;
+use alloc::vec::Vec;
+use core::fmt;
+
+use super::align::AlignedBuf;
+use super::error::BlobError;
+use super::format::{
+    self, ActivationCode, DType, FORMAT_MAJOR, FORMAT_MINOR, HEADER_LEN, MAGIC, META_LEN, NO_TENSOR, OP_LEN, OP_PARAMS,
+    OpCode, PLAN_ENTRY_LEN, SECTION_ENTRY_LEN, SectionKind, Storage, TABLE_HEADER_LEN, TENSOR_LEN, align_up, conv,
+    header, meta, misc, op, param, plan, section, tensor,
+};
+use super::parse::{Model, QuatOrder};
+use super::planner::{self, Buffer};
+use super::tensor::Shape;
+use crate::nn::activation::{Activation, QuantParams, build_lut_i8};
+use crate::nn::coordconv::{CoordSpec, coordconv_bias_map_f32, coordconv_bias_map_i32, split_coordconv_weights};
+use crate::nn::pack::{pack_conv_weights_f32, pack_conv_weights_i8, quantize_weights_per_channel};
+use crate::nn::reference::{AddI8Params, CwapWeighting, MulI8Params};
+use crate::nn::requant::Requant;
+use crate::nn::shape::{Conv2dGeometry, PoolGeometry, window_output_size};
+
+/// A tensor of the model under construction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct TensorId(pub u16);
+
+/// Element type and quantisation of an activation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ValueType {
+    /// f32.
+    F32,
+    /// int8 with per-tensor quantisation.
+    I8(QuantParams),
+}
+
+/// Why a model could not be built.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum BuildError {
+    /// An operand has the wrong type, shape or quantisation for the op (message says which).
+    Invalid(String),
+    /// The kernels' geometry check rejected the op.
+    Geometry(crate::nn::shape::ShapeError),
+    /// Too many tensors or ops for the format.
+    TooLarge,
+    /// Inputs or outputs were not declared.
+    Incomplete(&'static str),
+    /// The written blob did not parse (a writer bug; the error says where).
+    SelfCheck(BlobError),
+}
+
+impl fmt::Display for BuildError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            BuildError::Invalid(m) => write!(f, "invalid op: {m}"),
+            BuildError::Geometry(e) => write!(f, "geometry rejected: {e}"),
+            BuildError::TooLarge => write!(f, "too many tensors or ops for the blob format"),
+            BuildError::Incomplete(what) => write!(f, "model incomplete: {what}"),
+            BuildError::SelfCheck(e) => write!(f, "written blob failed its own parse: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for BuildError {}
+
+impl From<crate::nn::shape::ShapeError> for BuildError {
+    fn from(e: crate::nn::shape::ShapeError) -> Self {
+        BuildError::Geometry(e)
+    }
+}
+
+fn invalid<T>(msg: &str) -> Result<T, BuildError> {
+    Err(BuildError::Invalid(String::from(msg)))
+}
+
+/// Everything in the metadata section except the tensor ids (set by the builder).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MetadataSpec {
+    /// Per-channel pixel mean (first C used).
+    pub mean: [f32; 4],
+    /// Per-channel pixel standard deviation (first C used, > 0).
+    pub std: [f32; 4],
+    /// Translation scale.
+    pub t_scale: [f32; 3],
+    /// Translation offset.
+    pub t_offset: [f32; 3],
+    /// Quaternion order of the raw pose output.
+    pub quat_order: QuatOrder,
+    /// Variance calibration factors (default 1).
+    pub calibration: [f32; 4],
+    /// Source model name (at most 64 bytes of UTF-8; longer names are cut at a char boundary).
+    pub source_name: String,
+    /// SHA-256 of the source model, zero if unknown.
+    pub source_hash: [u8; 32],
+}
+
+impl Default for MetadataSpec {
+    fn default() -> Self {
+        MetadataSpec {
+            mean: [0.0; 4],
+            std: [1.0; 4],
+            t_scale: [1.0; 3],
+            t_offset: [0.0; 3],
+            quat_order: QuatOrder::Xyzw,
+            calibration: [1.0; 4],
+            source_name: String::new(),
+            source_hash: [0; 32],
+        }
+    }
+}
+
+/// A convolution's hyper-parameters (output channels, window, stride, padding, dilation,
+/// groups, fused activation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConvSpec {
+    /// Output channels.
+    pub out_c: usize,
+    /// Kernel `[h, w]`.
+    pub kernel: [usize; 2],
+    /// Stride `[h, w]`.
+    pub stride: [usize; 2],
+    /// Padding `[top, left, bottom, right]`.
+    pub pad: [usize; 4],
+    /// Dilation `[h, w]`.
+    pub dilation: [usize; 2],
+    /// Groups.
+    pub groups: usize,
+    /// Fused activation.
+    pub activation: Activation,
+    /// int8 with a smooth activation (SiLU, sigmoid, hard-swish): quantisation of the
+    /// pre-activation values (the requantisation target; a lookup table maps it to the output).
+    pub pre_activation: Option<QuantParams>,
+}
+
+impl ConvSpec {
+    /// Square kernel `k`, stride `s`, symmetric padding `p`, dense, no activation.
+    pub fn new(out_c: usize, k: usize, s: usize, p: usize) -> Self {
+        ConvSpec {
+            out_c,
+            kernel: [k, k],
+            stride: [s, s],
+            pad: [p; 4],
+            dilation: [1, 1],
+            groups: 1,
+            activation: Activation::None,
+            pre_activation: None,
+        }
+    }
+
+    /// With `groups` groups.
+    pub fn groups(mut self, groups: usize) -> Self {
+        self.groups = groups;
+        self
+    }
+
+    /// With a fused activation.
+    pub fn activation(mut self, a: Activation) -> Self {
+        self.activation = a;
+        self
+    }
+}
+
+/// A pooling window.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PoolSpec {
+    /// Window `[h, w]`.
+    pub kernel: [usize; 2],
+    /// Stride `[h, w]`.
+    pub stride: [usize; 2],
+    /// Padding `[top, left, bottom, right]`.
+    pub pad: [usize; 4],
+}
+
+impl PoolSpec {
+    /// Square window `k`, stride `s`, symmetric padding `p`.
+    pub fn new(k: usize, s: usize, p: usize) -> Self {
+        PoolSpec { kernel: [k, k], stride: [s, s], pad: [p; 4] }
+    }
+}
+
+#[derive(Debug, Clone)]
+enum QuantSpec {
+    None,
+    PerTensor(QuantParams),
+    PerChannel(Vec<f32>),
+}
+
+#[derive(Debug, Clone)]
+struct TensorSpec {
+    dtype: DType,
+    storage: Storage,
+    shape: Shape,
+    quant: QuantSpec,
+    data: Vec<u8>,
+}
+
+#[derive(Debug, Clone)]
+struct OpSpec {
+    code: OpCode,
+    activation: ActivationCode,
+    inputs: Vec<u16>,
+    output: u16,
+    consts: [u16; 6],
+    params: [i32; OP_PARAMS],
+}
+
+/// Arena plan statistics of a written blob.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PlanReport {
+    /// Activation bytes of the plan (multiple of 16).
+    pub activation_bytes: usize,
+    /// Scratch bytes.
+    pub scratch_bytes: usize,
+    /// Largest sum of sizes of simultaneously live activations: no plan can do better.
+    pub lower_bound: usize,
+}
+
+/// Builds a blob. See the module docs.
+#[derive(Debug, Clone, Default)]
+pub struct ModelBuilder {
+    meta: MetadataSpec,
+    tensors: Vec<TensorSpec>,
+    ops: Vec<OpSpec>,
+    input: Option<u16>,
+    outputs: Option<(u16, u16)>,
+}
+
+fn to_bytes_f32(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn to_bytes_i32(v: &[i32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn to_bytes_i8(v: &[i8]) -> Vec<u8> {
+    v.iter().map(|&x| x as u8).collect()
+}
+
+/// Activation code and the f32 clip bounds (params slots) of an activation.
+fn activation_code(a: Activation) -> Result<(ActivationCode, Option<(f32, f32)>), BuildError> {
+    Ok(match a {
+        Activation::None => (ActivationCode::None, None),
+        Activation::Relu => (ActivationCode::Relu, None),
+        Activation::Relu6 => (ActivationCode::Relu6, None),
+        Activation::Silu => (ActivationCode::Silu, None),
+        Activation::Sigmoid => (ActivationCode::Sigmoid, None),
+        Activation::HardSwish => (ActivationCode::HardSwish, None),
+        Activation::Clip { min, max } => (ActivationCode::Clip, Some((min, max))),
+        #[allow(unreachable_patterns)]
+        _ => return invalid("activation not supported by the blob format"),
+    })
+}
+
+fn f32_bits(v: f32) -> i32 {
+    v.to_bits() as i32
+}
+
+impl ModelBuilder {
+    /// An empty model with default metadata.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The metadata to write.
+    pub fn metadata_mut(&mut self) -> &mut MetadataSpec {
+        &mut self.meta
+    }
+
+    fn push_tensor(&mut self, t: TensorSpec) -> Result<TensorId, BuildError> {
+        if self.tensors.len() >= format::MAX_TENSORS {
+            return Err(BuildError::TooLarge);
+        }
+        self.tensors.push(t);
+        Ok(TensorId((self.tensors.len() - 1) as u16))
+    }
+
+    fn activation_tensor(&mut self, hwc: [usize; 3], ty: ValueType) -> Result<TensorId, BuildError> {
+        let shape = Shape::from_dims(&hwc.map(|d| d as u32)).ok_or(BuildError::TooLarge)?;
+        let (dtype, quant) = match ty {
+            ValueType::F32 => (DType::F32, QuantSpec::None),
+            ValueType::I8(q) => {
+                q.validate()?;
+                (DType::I8, QuantSpec::PerTensor(q))
+            }
+        };
+        self.push_tensor(TensorSpec { dtype, storage: Storage::Arena, shape, quant, data: Vec::new() })
+    }
+
+    fn constant(&mut self, dims: &[u32], dtype: DType, quant: QuantSpec, data: Vec<u8>) -> Result<u16, BuildError> {
+        let shape = Shape::from_dims(dims).ok_or(BuildError::TooLarge)?;
+        Ok(self.push_tensor(TensorSpec { dtype, storage: Storage::Constant, shape, quant, data })?.0)
+    }
+
+    fn info(&self, t: TensorId) -> Result<(&TensorSpec, [usize; 3]), BuildError> {
+        let spec = match self.tensors.get(t.0 as usize) {
+            Some(s) if s.storage == Storage::Arena => s,
+            _ => return invalid("operand is not an activation of this builder"),
+        };
+        let hwc = spec.shape.as_hwc().ok_or(BuildError::Invalid(String::from("operand is not [H, W, C]")))?;
+        Ok((spec, hwc))
+    }
+
+    fn value_type(&self, t: TensorId) -> Result<ValueType, BuildError> {
+        let (s, _) = self.info(t)?;
+        Ok(match (&s.dtype, &s.quant) {
+            (DType::F32, _) => ValueType::F32,
+            (DType::I8, QuantSpec::PerTensor(q)) => ValueType::I8(*q),
+            _ => return invalid("operand has no usable type"),
+        })
+    }
+
+    fn push_op(&mut self, op: OpSpec) -> Result<(), BuildError> {
+        if self.ops.len() >= format::MAX_OPS {
+            return Err(BuildError::TooLarge);
+        }
+        self.ops.push(op);
+        Ok(())
+    }
+
+    fn op(code: OpCode, inputs: &[TensorId], output: TensorId) -> OpSpec {
+        OpSpec {
+            code,
+            activation: ActivationCode::None,
+            inputs: inputs.iter().map(|t| t.0).collect(),
+            output: output.0,
+            consts: [NO_TENSOR; 6],
+            params: [0; OP_PARAMS],
+        }
+    }
+
+    /// Declares the model input `[h, w, c]` (`c` in 1..=4).
+    pub fn input(&mut self, h: usize, w: usize, c: usize, ty: ValueType) -> Result<TensorId, BuildError> {
+        if self.input.is_some() {
+            return invalid("input declared twice");
+        }
+        if !(1..=4).contains(&c) {
+            return invalid("the input must have 1 to 4 channels");
+        }
+        let id = self.activation_tensor([h, w, c], ty)?;
+        self.input = Some(id.0);
+        Ok(id)
+    }
+
+    /// Declares the pose output (7 values: t, then q in the metadata's order) and the
+    /// log-variance output (4 values: s for Tx, Ty, Tz, R).
+    pub fn outputs(&mut self, pose: TensorId, logvar: TensorId) {
+        self.outputs = Some((pose.0, logvar.0));
+    }
+
+    fn conv_geometry(&self, x: TensorId, spec: &ConvSpec, in_c: usize) -> Result<Conv2dGeometry, BuildError> {
+        let (_, [in_h, in_w, _]) = self.info(x)?;
+        let out = |i, k, s, d, lo, hi| window_output_size(i, k, s, d, lo, hi).unwrap_or(0);
+        let g = Conv2dGeometry {
+            in_h,
+            in_w,
+            in_c,
+            out_h: out(in_h, spec.kernel[0], spec.stride[0], spec.dilation[0], spec.pad[0], spec.pad[2]),
+            out_w: out(in_w, spec.kernel[1], spec.stride[1], spec.dilation[1], spec.pad[1], spec.pad[3]),
+            out_c: spec.out_c,
+            k_h: spec.kernel[0],
+            k_w: spec.kernel[1],
+            stride_h: spec.stride[0],
+            stride_w: spec.stride[1],
+            pad_top: spec.pad[0],
+            pad_left: spec.pad[1],
+            pad_bottom: spec.pad[2],
+            pad_right: spec.pad[3],
+            dilation_h: spec.dilation[0],
+            dilation_w: spec.dilation[1],
+            groups: spec.groups,
+        };
+        g.validate()?;
+        Ok(g)
+    }
+
+    /// A convolution. `weights` are PyTorch OIHW `[out_c][in_c/groups][k_h][k_w]`, `bias` has
+    /// `out_c` values. For an int8 input, weights are quantised per output channel and the bias
+    /// to int32 at `in_scale * w_scale`; `out` must then be int8.
+    pub fn conv2d(
+        &mut self,
+        x: TensorId,
+        spec: &ConvSpec,
+        weights: &[f32],
+        bias: &[f32],
+        out: ValueType,
+    ) -> Result<TensorId, BuildError> {
+        let (_, [_, _, in_c]) = self.info(x)?;
+        let g = self.conv_geometry(x, spec, in_c)?;
+        self.conv_common(x, g, spec, weights, bias, None, out)
+    }
+
+    /// A CoordConv: a convolution over `x` concatenated with two constant coordinate channels
+    /// described by `coords`. `weights` are PyTorch OIHW over `in_c + 2` input channels (the
+    /// coordinate channels last, as `torch.cat([x, coords], 1)`); the coordinate part becomes a
+    /// precomputed position-dependent bias ([`crate::nn::coordconv`]). Requires `groups == 1`.
+    pub fn coord_conv(
+        &mut self,
+        x: TensorId,
+        spec: &ConvSpec,
+        coords: CoordSpec,
+        weights: &[f32],
+        bias: &[f32],
+        out: ValueType,
+    ) -> Result<TensorId, BuildError> {
+        let (_, [_, _, in_c]) = self.info(x)?;
+        let g = self.conv_geometry(x, spec, in_c)?;
+        let mut real = alloc::vec![0.0f32; g.weight_len()];
+        let mut coord = alloc::vec![0.0f32; g.out_c * 2 * g.k_h * g.k_w];
+        split_coordconv_weights(&g, weights, &mut real, &mut coord)?;
+        self.conv_common(x, g, spec, &real, bias, Some((coords, coord)), out)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn conv_common(
+        &mut self,
+        x: TensorId,
+        g: Conv2dGeometry,
+        spec: &ConvSpec,
+        weights: &[f32],
+        bias: &[f32],
+        coord: Option<(CoordSpec, Vec<f32>)>,
+        out: ValueType,
+    ) -> Result<TensorId, BuildError> {
+        if weights.len() != g.weight_len() || bias.len() != g.out_c {
+            return invalid("conv weights or bias have the wrong length");
+        }
+        let in_ty = self.value_type(x)?;
+        let (code, clip) = activation_code(spec.activation)?;
+        let wdims = [g.out_c as u32, g.k_h as u32, g.k_w as u32, g.in_per_group() as u32];
+        let map_dims = [g.out_h as u32, g.out_w as u32, g.out_c as u32];
+        let mut o =
+            Self::op(if coord.is_some() { OpCode::CoordConv } else { OpCode::Conv2d }, &[x], TensorId(NO_TENSOR));
+        o.activation = code;
+        let geo = [
+            g.k_h,
+            g.k_w,
+            g.stride_h,
+            g.stride_w,
+            g.pad_top,
+            g.pad_left,
+            g.pad_bottom,
+            g.pad_right,
+            g.dilation_h,
+            g.dilation_w,
+            g.groups,
+        ];
+        for (slot, v) in o.params.iter_mut().zip(geo) {
+            *slot = i32::try_from(v).map_err(|_| BuildError::TooLarge)?;
+        }
+        match (in_ty, out) {
+            (ValueType::F32, ValueType::F32) => {
+                if let Some((lo, hi)) = clip {
+                    o.params[param::CLIP_MIN] = f32_bits(lo);
+                    o.params[param::CLIP_MAX] = f32_bits(hi);
+                }
+                let mut packed = alloc::vec![0.0f32; g.weight_len()];
+                pack_conv_weights_f32(&g, weights, &mut packed)?;
+                o.consts[conv::C_WEIGHTS] =
+                    self.constant(&wdims, DType::F32, QuantSpec::None, to_bytes_f32(&packed))?;
+                o.consts[conv::C_BIAS] =
+                    self.constant(&[g.out_c as u32], DType::F32, QuantSpec::None, to_bytes_f32(bias))?;
+                if let Some((cs, cw)) = coord {
+                    let mut map = alloc::vec![0.0f32; g.bias_map_len()];
+                    coordconv_bias_map_f32(&g, &cs, &cw, &mut map)?;
+                    o.consts[conv::C_POSITION_BIAS] =
+                        self.constant(&map_dims, DType::F32, QuantSpec::None, to_bytes_f32(&map))?;
+                }
+            }
+            (ValueType::I8(in_q), ValueType::I8(out_q)) => {
+                let smooth = !spec.activation.is_clamp();
+                let (target, act_min, act_max, lut) = if smooth {
+                    let Some(pre) = spec.pre_activation else {
+                        return invalid("int8 conv with a smooth activation needs pre_activation quantisation");
+                    };
+                    pre.validate()?;
+                    (pre, -128, 127, Some(build_lut_i8(spec.activation, pre, out_q)?))
+                } else {
+                    let (lo, hi) = spec
+                        .activation
+                        .int8_clamp(out_q.scale, out_q.zero_point)
+                        .ok_or(BuildError::Invalid(String::from("activation clamp out of range")))?;
+                    (out_q, lo, hi, None)
+                };
+                let mut q = alloc::vec![0i8; g.weight_len()];
+                let mut scales = alloc::vec![0.0f32; g.out_c];
+                quantize_weights_per_channel(&g, weights, &mut q, &mut scales)?;
+                let mut packed = alloc::vec![0i8; g.weight_len()];
+                pack_conv_weights_i8(&g, &q, &mut packed)?;
+                let bias_scale: Vec<f32> = scales.iter().map(|s| in_q.scale * s).collect();
+                let qbias: Vec<i32> = bias
+                    .iter()
+                    .zip(&bias_scale)
+                    .map(|(b, s)| {
+                        libm::round(f64::from(*b) / f64::from(*s)).clamp(f64::from(i32::MIN), f64::from(i32::MAX))
+                            as i32
+                    })
+                    .collect();
+                let mut requant = Vec::with_capacity(2 * g.out_c);
+                for s in &scales {
+                    let r = Requant::from_real(f64::from(in_q.scale) * f64::from(*s) / f64::from(target.scale))
+                        .ok_or(BuildError::Invalid(String::from("requantisation multiplier out of range")))?;
+                    requant.push(r.multiplier);
+                    requant.push(r.shift);
+                }
+                o.params[param::ACT_MIN] = i32::from(act_min);
+                o.params[param::ACT_MAX] = i32::from(act_max);
+                o.params[param::KERNEL_ZERO_POINT] = target.zero_point;
+                if smooth {
+                    o.params[param::PRE_SCALE] = f32_bits(target.scale);
+                }
+                o.consts[conv::C_WEIGHTS] =
+                    self.constant(&wdims, DType::I8, QuantSpec::PerChannel(scales), to_bytes_i8(&packed))?;
+                o.consts[conv::C_BIAS] =
+                    self.constant(&[g.out_c as u32], DType::I32, QuantSpec::None, to_bytes_i32(&qbias))?;
+                o.consts[conv::C_REQUANT] =
+                    self.constant(&[g.out_c as u32, 2], DType::I32, QuantSpec::None, to_bytes_i32(&requant))?;
+                if let Some(t) = lut {
+                    o.consts[conv::C_LUT] = self.constant(&[256], DType::I8, QuantSpec::None, to_bytes_i8(&t))?;
+                }
+                if let Some((cs, cw)) = coord {
+                    let mut map = alloc::vec![0i32; g.bias_map_len()];
+                    coordconv_bias_map_i32(&g, &cs, &cw, &bias_scale, &mut map)?;
+                    o.consts[conv::C_POSITION_BIAS] =
+                        self.constant(&map_dims, DType::I32, QuantSpec::None, to_bytes_i32(&map))?;
+                }
+            }
+            _ => return invalid("conv: input and output must both be f32 or both int8"),
+        }
+        let y = self.activation_tensor([g.out_h, g.out_w, g.out_c], out)?;
+        o.output = y.0;
+        self.push_op(o)?;
+        Ok(y)
+    }
+
+    fn int8_act(&self, a: Activation, out: QuantParams) -> Result<(ActivationCode, i32, i32), BuildError> {
+        let (code, _) = activation_code(a)?;
+        if !a.is_clamp() {
+            return invalid("int8 add/mul support clamp activations only");
+        }
+        let (lo, hi) = a.int8_clamp(out.scale, out.zero_point).ok_or(BuildError::Invalid(String::from("bad clamp")))?;
+        Ok((code, i32::from(lo), i32::from(hi)))
+    }
+
+    /// Residual add `act(a + b)` of two tensors of the same shape.
+    pub fn add(&mut self, a: TensorId, b: TensorId, act: Activation, out: ValueType) -> Result<TensorId, BuildError> {
+        let (_, hwc) = self.info(a)?;
+        if self.info(b)?.1 != hwc {
+            return invalid("add: shapes differ");
+        }
+        let mut o = Self::op(OpCode::Add, &[a, b], TensorId(NO_TENSOR));
+        match (self.value_type(a)?, self.value_type(b)?, out) {
+            (ValueType::F32, ValueType::F32, ValueType::F32) => {
+                let (code, clip) = activation_code(act)?;
+                o.activation = code;
+                if let Some((lo, hi)) = clip {
+                    o.params[param::CLIP_MIN] = f32_bits(lo);
+                    o.params[param::CLIP_MAX] = f32_bits(hi);
+                }
+            }
+            (ValueType::I8(qa), ValueType::I8(qb), ValueType::I8(qo)) => {
+                let (code, lo, hi) = self.int8_act(act, qo)?;
+                o.activation = code;
+                let p = AddI8Params::from_quant(qa, qb, qo, lo as i8, hi as i8)
+                    .ok_or(BuildError::Invalid(String::from("add: quantisation out of range")))?;
+                o.params[misc::ADD_LEFT_SHIFT] = p.left_shift;
+                for (slot, r) in [
+                    (misc::ADD_A_REQUANT, p.a_requant),
+                    (misc::ADD_B_REQUANT, p.b_requant),
+                    (misc::ADD_OUT_REQUANT, p.out_requant),
+                ] {
+                    o.params[slot] = r.multiplier;
+                    o.params[slot + 1] = r.shift;
+                }
+                o.params[param::ACT_MIN] = lo;
+                o.params[param::ACT_MAX] = hi;
+            }
+            _ => return invalid("add: mixed types"),
+        }
+        let y = self.activation_tensor(hwc, out)?;
+        o.output = y.0;
+        self.push_op(o)?;
+        Ok(y)
+    }
+
+    /// Channel-broadcast multiply `act(x[h, w, c] * s[0, 0, c])` (squeeze-excitation).
+    pub fn mul(&mut self, x: TensorId, s: TensorId, act: Activation, out: ValueType) -> Result<TensorId, BuildError> {
+        let (_, hwc) = self.info(x)?;
+        if self.info(s)?.1 != [1, 1, hwc[2]] {
+            return invalid("mul: gate must be [1, 1, C]");
+        }
+        let mut o = Self::op(OpCode::Mul, &[x, s], TensorId(NO_TENSOR));
+        match (self.value_type(x)?, self.value_type(s)?, out) {
+            (ValueType::F32, ValueType::F32, ValueType::F32) => {
+                let (code, clip) = activation_code(act)?;
+                o.activation = code;
+                if let Some((lo, hi)) = clip {
+                    o.params[param::CLIP_MIN] = f32_bits(lo);
+                    o.params[param::CLIP_MAX] = f32_bits(hi);
+                }
+            }
+            (ValueType::I8(qa), ValueType::I8(qb), ValueType::I8(qo)) => {
+                let (code, lo, hi) = self.int8_act(act, qo)?;
+                o.activation = code;
+                let p = MulI8Params::from_quant(qa, qb, qo, lo as i8, hi as i8)
+                    .ok_or(BuildError::Invalid(String::from("mul: quantisation out of range")))?;
+                o.params[misc::REQUANT] = p.requant.multiplier;
+                o.params[misc::REQUANT + 1] = p.requant.shift;
+                o.params[param::ACT_MIN] = lo;
+                o.params[param::ACT_MAX] = hi;
+            }
+            _ => return invalid("mul: mixed types"),
+        }
+        let y = self.activation_tensor(hwc, out)?;
+        o.output = y.0;
+        self.push_op(o)?;
+        Ok(y)
+    }
+
+    fn pool(&mut self, code: OpCode, x: TensorId, p: &PoolSpec, include_pad: bool) -> Result<TensorId, BuildError> {
+        let (_, [in_h, in_w, c]) = self.info(x)?;
+        let out = |i, k, s, lo, hi| window_output_size(i, k, s, 1, lo, hi).unwrap_or(0);
+        let g = PoolGeometry {
+            in_h,
+            in_w,
+            channels: c,
+            out_h: out(in_h, p.kernel[0], p.stride[0], p.pad[0], p.pad[2]),
+            out_w: out(in_w, p.kernel[1], p.stride[1], p.pad[1], p.pad[3]),
+            k_h: p.kernel[0],
+            k_w: p.kernel[1],
+            stride_h: p.stride[0],
+            stride_w: p.stride[1],
+            pad_top: p.pad[0],
+            pad_left: p.pad[1],
+            pad_bottom: p.pad[2],
+            pad_right: p.pad[3],
+        };
+        g.validate()?;
+        let ty = self.value_type(x)?;
+        let mut o = Self::op(code, &[x], TensorId(NO_TENSOR));
+        let vals = [g.k_h, g.k_w, g.stride_h, g.stride_w, g.pad_top, g.pad_left, g.pad_bottom, g.pad_right];
+        for (slot, v) in o.params.iter_mut().zip(vals) {
+            *slot = i32::try_from(v).map_err(|_| BuildError::TooLarge)?;
+        }
+        if code == OpCode::AvgPool {
+            o.params[conv::COUNT_INCLUDE_PAD] = i32::from(include_pad);
+        }
+        let y = self.activation_tensor([g.out_h, g.out_w, c], ty)?;
+        o.output = y.0;
+        self.push_op(o)?;
+        Ok(y)
+    }
+
+    /// Max pooling (int8: quantisation kept).
+    pub fn max_pool(&mut self, x: TensorId, p: &PoolSpec) -> Result<TensorId, BuildError> {
+        self.pool(OpCode::MaxPool, x, p, false)
+    }
+
+    /// Average pooling (int8: quantisation kept).
+    pub fn avg_pool(&mut self, x: TensorId, p: &PoolSpec, count_include_pad: bool) -> Result<TensorId, BuildError> {
+        self.pool(OpCode::AvgPool, x, p, count_include_pad)
+    }
+
+    /// Global average pooling to `[1, 1, C]`: f32 to f32, int8 to f32 (dequantising head), or
+    /// int8 to int8 (integer-only requantisation).
+    pub fn global_avg_pool(&mut self, x: TensorId, out: ValueType) -> Result<TensorId, BuildError> {
+        let (_, [h, w, c]) = self.info(x)?;
+        let mut o = Self::op(OpCode::GlobalAvgPool, &[x], TensorId(NO_TENSOR));
+        match (self.value_type(x)?, out) {
+            (ValueType::F32, ValueType::F32) | (ValueType::I8(_), ValueType::F32) => {}
+            (ValueType::I8(qi), ValueType::I8(qo)) => {
+                let r = Requant::from_real(f64::from(qi.scale) / (f64::from(qo.scale) * (h * w) as f64))
+                    .ok_or(BuildError::Invalid(String::from("global pool multiplier")))?;
+                o.params[misc::REQUANT] = r.multiplier;
+                o.params[misc::REQUANT + 1] = r.shift;
+            }
+            _ => return invalid("global_avg_pool: f32 input needs f32 output"),
+        }
+        let y = self.activation_tensor([1, 1, c], out)?;
+        o.output = y.0;
+        self.push_op(o)?;
+        Ok(y)
+    }
+
+    /// Channel concatenation of 2 to 4 tensors of the same type, quantisation and spatial size.
+    pub fn concat(&mut self, xs: &[TensorId]) -> Result<TensorId, BuildError> {
+        if !(2..=format::MAX_OP_INPUTS).contains(&xs.len()) {
+            return invalid("concat takes 2 to 4 inputs");
+        }
+        let first = *xs.first().ok_or(BuildError::Incomplete("concat inputs"))?;
+        let ty = self.value_type(first)?;
+        let (_, [h, w, _]) = self.info(first)?;
+        let mut c = 0;
+        for &x in xs {
+            let (_, [xh, xw, xc]) = self.info(x)?;
+            if (xh, xw) != (h, w) || self.value_type(x)? != ty {
+                return invalid("concat: inputs differ in size, type or quantisation");
+            }
+            c += xc;
+        }
+        let mut o = Self::op(OpCode::Concat, xs, TensorId(NO_TENSOR));
+        let y = self.activation_tensor([h, w, c], ty)?;
+        o.output = y.0;
+        self.push_op(o)?;
+        Ok(y)
+    }
+
+    /// Channels `start .. start + len` of `x`.
+    pub fn slice(&mut self, x: TensorId, start: usize, len: usize) -> Result<TensorId, BuildError> {
+        let (_, [h, w, c]) = self.info(x)?;
+        if len == 0 || start + len > c {
+            return invalid("slice: channel range outside the tensor");
+        }
+        let ty = self.value_type(x)?;
+        let mut o = Self::op(OpCode::Slice, &[x], TensorId(NO_TENSOR));
+        o.params[misc::SLICE_START] = start as i32;
+        o.params[misc::SLICE_LEN] = len as i32;
+        let y = self.activation_tensor([h, w, len], ty)?;
+        o.output = y.0;
+        self.push_op(o)?;
+        Ok(y)
+    }
+
+    /// CWAP: `k` estimates starting at channel `est_first` of `est`, weighted over positions by
+    /// the confidence channel `conf_index` of `conf` (`est` and `conf` may be the same tensor).
+    /// The output is f32 `[1, 1, k]`.
+    pub fn cwap(
+        &mut self,
+        est: TensorId,
+        est_first: usize,
+        k: usize,
+        conf: TensorId,
+        conf_index: usize,
+        weighting: CwapWeighting,
+    ) -> Result<TensorId, BuildError> {
+        let mut o = Self::op(OpCode::Cwap, &[est, conf], TensorId(NO_TENSOR));
+        o.params[misc::CWAP_EST_FIRST] = est_first as i32;
+        o.params[misc::CWAP_K] = k as i32;
+        o.params[misc::CWAP_CONF_INDEX] = conf_index as i32;
+        o.params[misc::CWAP_WEIGHTING] = match weighting {
+            CwapWeighting::Softmax => 0,
+            CwapWeighting::Normalized => 1,
+            #[allow(unreachable_patterns)]
+            _ => return invalid("unknown CWAP weighting"),
+        };
+        let y = self.activation_tensor([1, 1, k], ValueType::F32)?;
+        o.output = y.0;
+        self.push_op(o)?;
+        Ok(y)
+    }
+
+    /// f32 to int8.
+    pub fn quantize(&mut self, x: TensorId, q: QuantParams) -> Result<TensorId, BuildError> {
+        let (_, hwc) = self.info(x)?;
+        let mut o = Self::op(OpCode::Quantize, &[x], TensorId(NO_TENSOR));
+        let y = self.activation_tensor(hwc, ValueType::I8(q))?;
+        o.output = y.0;
+        self.push_op(o)?;
+        Ok(y)
+    }
+
+    /// int8 to f32.
+    pub fn dequantize(&mut self, x: TensorId) -> Result<TensorId, BuildError> {
+        let (_, hwc) = self.info(x)?;
+        let mut o = Self::op(OpCode::Dequantize, &[x], TensorId(NO_TENSOR));
+        let y = self.activation_tensor(hwc, ValueType::F32)?;
+        o.output = y.0;
+        self.push_op(o)?;
+        Ok(y)
+    }
+
+    /// Live ranges of the arena tensors, as the parser defines them.
+    fn live_ranges(&self, input: u16, pose: u16, logvar: u16) -> Result<Vec<Option<Buffer>>, BuildError> {
+        let n_ops = self.ops.len();
+        let mut out: Vec<Option<Buffer>> = alloc::vec![None; self.tensors.len()];
+        for (t, spec) in self.tensors.iter().enumerate() {
+            if spec.storage != Storage::Arena {
+                continue;
+            }
+            let size = spec.shape.elems() * spec.dtype.size();
+            let producer = self.ops.iter().position(|o| o.output as usize == t);
+            let first = match producer {
+                Some(i) => i,
+                None if t == input as usize => 0,
+                None => continue, // declared but unused: no arena, parse would reject; dropped below
+            };
+            let last_use = self.ops.iter().rposition(|o| o.inputs.contains(&(t as u16))).unwrap_or(first);
+            let last = if t == pose as usize || t == logvar as usize { n_ops } else { last_use.max(first) };
+            if let Some(slot) = out.get_mut(t) {
+                *slot = Some(Buffer { size, first, last });
+            }
+        }
+        Ok(out)
+    }
+
+    /// Plans the arena, serialises, and parses the result back. Returns the blob bytes and the
+    /// plan statistics.
+    pub fn finish(&self) -> Result<(Vec<u8>, PlanReport), BuildError> {
+        let input = self.input.ok_or(BuildError::Incomplete("input"))?;
+        let (pose, logvar) = self.outputs.ok_or(BuildError::Incomplete("outputs"))?;
+        if self.ops.is_empty() {
+            return Err(BuildError::Incomplete("ops"));
+        }
+        let ranges = self.live_ranges(input, pose, logvar)?;
+        let ids: Vec<usize> = (0..ranges.len()).filter(|&t| ranges.get(t).is_some_and(|r| r.is_some())).collect();
+        let buffers: Vec<Buffer> = ids.iter().filter_map(|&t| ranges.get(t).copied().flatten()).collect();
+        let (offsets, activation_bytes) = planner::plan_greedy(&buffers);
+        let lower_bound = planner::lower_bound(&buffers);
+        let mut arena_offset = alloc::vec![None; self.tensors.len()];
+        for (k, &t) in ids.iter().enumerate() {
+            if let (Some(slot), Some(&off), Some(b)) = (arena_offset.get_mut(t), offsets.get(k), buffers.get(k)) {
+                *slot = Some((off, *b));
+            }
+        }
+        // Pass 1 with a generous scratch to learn the scratch need from the parser's own resolve;
+        // pass 2 with the exact need.
+        let probe = self.serialise(input, pose, logvar, &arena_offset, activation_bytes, 1 << 24)?;
+        let buf = AlignedBuf::from_bytes(&probe);
+        let model = Model::parse(buf.as_bytes()).map_err(BuildError::SelfCheck)?;
+        let scratch = align_up(crate::model::max_scratch(&model));
+        let bytes = self.serialise(input, pose, logvar, &arena_offset, activation_bytes, scratch)?;
+        let buf = AlignedBuf::from_bytes(&bytes);
+        Model::parse(buf.as_bytes()).map_err(BuildError::SelfCheck)?;
+        Ok((bytes, PlanReport { activation_bytes, scratch_bytes: scratch, lower_bound }))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn serialise(
+        &self,
+        input: u16,
+        pose: u16,
+        logvar: u16,
+        arena: &[Option<(usize, Buffer)>],
+        activation_bytes: usize,
+        scratch_bytes: usize,
+    ) -> Result<Vec<u8>, BuildError> {
+        let u32_of = |v: usize| u32::try_from(v).map_err(|_| BuildError::TooLarge);
+        // Data section: every constant's data then its per-channel scales, each 16-aligned.
+        let mut data: Vec<u8> = Vec::new();
+        let mut places: Vec<(usize, usize)> = Vec::with_capacity(self.tensors.len());
+        for t in &self.tensors {
+            let (mut d_off, mut s_off) = (0, 0);
+            if t.storage == Storage::Constant {
+                d_off = data.len();
+                data.extend_from_slice(&t.data);
+                data.resize(align_up(data.len()), 0);
+                if let QuantSpec::PerChannel(scales) = &t.quant {
+                    s_off = data.len();
+                    data.extend(to_bytes_f32(scales));
+                    data.resize(align_up(data.len()), 0);
+                }
+            }
+            places.push((d_off, s_off));
+        }
+
+        let mut meta_b = alloc::vec![0u8; META_LEN];
+        let m = &self.meta;
+        let put = |b: &mut [u8], off: usize, v: &[u8]| {
+            if let Some(d) = b.get_mut(off..off + v.len()) {
+                d.copy_from_slice(v);
+            }
+        };
+        let input_hwc = self.tensors.get(input as usize).and_then(|t| t.shape.as_hwc()).unwrap_or([0; 3]);
+        put(&mut meta_b, meta::INPUT_TENSOR, &input.to_le_bytes());
+        put(&mut meta_b, meta::POSE_TENSOR, &pose.to_le_bytes());
+        put(&mut meta_b, meta::LOGVAR_TENSOR, &logvar.to_le_bytes());
+        put(
+            &mut meta_b,
+            meta::QUAT_ORDER,
+            &[match m.quat_order {
+                QuatOrder::Xyzw => 0,
+                QuatOrder::Wxyz => 1,
+            }],
+        );
+        for (i, d) in input_hwc.iter().enumerate() {
+            put(&mut meta_b, meta::INPUT_H + 4 * i, &u32_of(*d)?.to_le_bytes());
+        }
+        let c = input_hwc[2].min(4);
+        for i in 0..c {
+            put(&mut meta_b, meta::MEAN + 4 * i, &m.mean[i].to_le_bytes());
+            put(&mut meta_b, meta::STD + 4 * i, &m.std[i].to_le_bytes());
+        }
+        put(&mut meta_b, meta::T_SCALE, &to_bytes_f32(&m.t_scale));
+        put(&mut meta_b, meta::T_OFFSET, &to_bytes_f32(&m.t_offset));
+        put(&mut meta_b, meta::CALIBRATION, &to_bytes_f32(&m.calibration));
+        let mut name_len = m.source_name.len().min(meta::SOURCE_NAME_LEN);
+        while !m.source_name.is_char_boundary(name_len) {
+            name_len -= 1;
+        }
+        put(&mut meta_b, meta::SOURCE_NAME, m.source_name.as_bytes().get(..name_len).unwrap_or(&[]));
+        put(&mut meta_b, meta::SOURCE_HASH, &m.source_hash);
+
+        let mut tens = alloc::vec![0u8; TABLE_HEADER_LEN + TENSOR_LEN * self.tensors.len()];
+        put(&mut tens, 0, &u32_of(self.tensors.len())?.to_le_bytes());
+        for (i, (t, (d_off, s_off))) in self.tensors.iter().zip(&places).enumerate() {
+            let base = TABLE_HEADER_LEN + i * TENSOR_LEN;
+            let (qk, scale, zp) = match &t.quant {
+                QuantSpec::None => (0u8, 0.0f32, 0i32),
+                QuantSpec::PerTensor(q) => (1, q.scale, q.zero_point),
+                QuantSpec::PerChannel(_) => (2, 0.0, 0),
+            };
+            put(&mut tens, base + tensor::DTYPE, &[t.dtype as u8, t.storage as u8, qk, t.shape.rank]);
+            for (k, d) in t.shape.dims.iter().enumerate() {
+                put(&mut tens, base + tensor::DIMS + 4 * k, &d.to_le_bytes());
+            }
+            if t.storage == Storage::Constant {
+                put(&mut tens, base + tensor::DATA_OFFSET, &u32_of(*d_off)?.to_le_bytes());
+                put(&mut tens, base + tensor::DATA_LEN, &u32_of(t.data.len())?.to_le_bytes());
+            }
+            put(&mut tens, base + tensor::SCALE, &scale.to_le_bytes());
+            put(&mut tens, base + tensor::ZERO_POINT, &zp.to_le_bytes());
+            put(&mut tens, base + tensor::CHANNEL_SCALES, &u32_of(*s_off)?.to_le_bytes());
+        }
+
+        let mut ops_b = alloc::vec![0u8; TABLE_HEADER_LEN + OP_LEN * self.ops.len()];
+        put(&mut ops_b, 0, &u32_of(self.ops.len())?.to_le_bytes());
+        for (i, o) in self.ops.iter().enumerate() {
+            let base = TABLE_HEADER_LEN + i * OP_LEN;
+            put(&mut ops_b, base + op::CODE, &(o.code as u16).to_le_bytes());
+            put(&mut ops_b, base + op::ACTIVATION, &[o.activation as u8]);
+            for k in 0..format::MAX_OP_INPUTS {
+                let id = o.inputs.get(k).copied().unwrap_or(NO_TENSOR);
+                put(&mut ops_b, base + op::INPUTS + 2 * k, &id.to_le_bytes());
+            }
+            put(&mut ops_b, base + op::OUTPUT, &o.output.to_le_bytes());
+            for (k, c) in o.consts.iter().enumerate() {
+                put(&mut ops_b, base + op::CONSTS + 2 * k, &c.to_le_bytes());
+            }
+            for (k, p) in o.params.iter().enumerate() {
+                put(&mut ops_b, base + op::PARAMS + 4 * k, &p.to_le_bytes());
+            }
+        }
+
+        let mut plan_b = alloc::vec![0u8; TABLE_HEADER_LEN + PLAN_ENTRY_LEN * self.tensors.len()];
+        put(&mut plan_b, plan::COUNT, &u32_of(self.tensors.len())?.to_le_bytes());
+        put(&mut plan_b, plan::ACTIVATION_BYTES, &u32_of(activation_bytes)?.to_le_bytes());
+        put(&mut plan_b, plan::SCRATCH_BYTES, &u32_of(scratch_bytes)?.to_le_bytes());
+        for t in 0..self.tensors.len() {
+            let base = TABLE_HEADER_LEN + t * PLAN_ENTRY_LEN;
+            let (off, first, last) = match arena.get(t).copied().flatten() {
+                Some((off, b)) => (u32_of(off)?, b.first as u16, b.last as u16),
+                None => (plan::NOT_IN_ARENA, 0, 0),
+            };
+            put(&mut plan_b, base + plan::ENTRY_OFFSET, &off.to_le_bytes());
+            put(&mut plan_b, base + plan::ENTRY_FIRST, &first.to_le_bytes());
+            put(&mut plan_b, base + plan::ENTRY_LAST, &last.to_le_bytes());
+        }
+
+        let sections: [(SectionKind, &[u8]); 5] = [
+            (SectionKind::Meta, &meta_b),
+            (SectionKind::Tensors, &tens),
+            (SectionKind::Ops, &ops_b),
+            (SectionKind::Plan, &plan_b),
+            (SectionKind::Data, &data),
+        ];
+        let table_end = HEADER_LEN + SECTION_ENTRY_LEN * sections.len();
+        let mut out = alloc::vec![0u8; align_up(table_end)];
+        for (i, (kind, body)) in sections.iter().enumerate() {
+            let base = HEADER_LEN + i * SECTION_ENTRY_LEN;
+            let offset = out.len();
+            put(&mut out, base + section::KIND, &(*kind as u32).to_le_bytes());
+            put(&mut out, base + section::OFFSET, &u32_of(offset)?.to_le_bytes());
+            put(&mut out, base + section::LEN, &u32_of(body.len())?.to_le_bytes());
+            put(&mut out, base + section::FLAGS, &section::FLAG_REQUIRED.to_le_bytes());
+            out.extend_from_slice(body);
+            out.resize(align_up(out.len()), 0);
+        }
+        let total = u32_of(out.len())?;
+        put(&mut out, header::MAGIC, &MAGIC);
+        put(&mut out, header::MAJOR, &FORMAT_MAJOR.to_le_bytes());
+        put(&mut out, header::MINOR, &FORMAT_MINOR.to_le_bytes());
+        put(&mut out, header::TOTAL_LEN, &total.to_le_bytes());
+        put(&mut out, header::HEADER_LEN, &(HEADER_LEN as u16).to_le_bytes());
+        put(&mut out, header::SECTION_COUNT, &(sections.len() as u16).to_le_bytes());
+        let crc = format::blob_crc(&out);
+        put(&mut out, header::CRC, &crc.to_le_bytes());
+        Ok(out)
+    }
+}
+
+/// Recomputes the CRC of a blob in place (tests and tools that patch fields deliberately).
+pub fn fix_crc(bytes: &mut [u8]) {
+    let crc = format::blob_crc(bytes);
+    if let Some(d) = bytes.get_mut(header::CRC..header::CRC + 4) {
+        d.copy_from_slice(&crc.to_le_bytes());
+    }
+}

@@ -1,0 +1,352 @@
+//! Optimised int8 convolution (dense, grouped, pointwise), built on the 16-bit dual MAC.
+//!
+//! Bit-exact with [`crate::nn::reference::conv2d_i8`] (same integer sum, same requantisation).
+//!
+//! ## Algorithm
+//!
+//! 1. Once per call and chunk of up to [`WEIGHT_CHUNK_WORDS`]` / (2 ceil(K/4))` output channels
+//!    (`K = k_h k_w in_c / groups`, normally all channels of a group): each weight row (OHWI,
+//!    contiguous) is expanded to 16 bits for `SMLAD`: word `g` of the row, `[w0, w1, w2, w3]`
+//!    = weights `4g..4g+4` (the last one zero-padded), becomes the pair `SXTB16(w) = (w0, w2)`,
+//!    `SXTB16(w, ROR 8) = (w1, w3)`. The input zero point is folded into a per-channel effective
+//!    bias `bias[o] - zp * sum(w[o])`.
+//! 2. Output pixels in blocks of [`PIXELS_PER_BLOCK`] (4): the block's input windows are copied
+//!    once per chunk into an im2col buffer of sign-extended 16-bit values, *raw* (padding = the
+//!    input zero point, so it cancels against the effective bias exactly), in the same order:
+//!    for reduction group `g` and pixel `j`, words `(x0, x2)` and `(x1, x3)` at `(g * 4 + j) * 2`.
+//!    This costs about one instruction per value when `in_c / groups` is a multiple of 4 (word
+//!    copy + 2 `SXTB16`) and is amortised over all channels of the chunk; other channel counts use
+//!    a per-value copy. An unpadded 1x1 convolution (the fast 1x1 path) copies one input pixel per
+//!    output pixel with no tap arithmetic.
+//! 3. Per output channel: [`crate::nn::dsp::dot_groups`] (assembly on the DSP targets): per 4
+//!    reduction steps and 4 pixels (16 MACs) 1 `LDRD` (weights), 2 `LDM` (inputs), 8 `SMLAD`,
+//!    unrolled 4 times: 46 instructions per 64 MACs (0.72 per MAC); then requantisation of the
+//!    4 accumulators.
+//!
+//! Depthwise convolutions go to the `depthwise_i8` module instead.
+//!
+//! ## Scratch
+//!
+//! [`conv2d_i8_scratch_words`]: `4 * out_c` (effective biases, prepared multipliers)
+//! `+ (2 * ceil(K/4) + 4) * chunk` (expanded
+//! weights and accumulators, `chunk <= out_c / groups` channels, at most [`WEIGHT_CHUNK_WORDS`] words unless one
+//! channel alone is larger) `+ 8 * ceil(K/4)` (im2col block) words; `4 * out_c` for depthwise.
+
+use crate::nn::conv_params::ConvI8Params;
+use crate::nn::dsp::{
+    DOT_COLS, DOT_PIXELS, dot_groups, expand_weight_word, load_word, pack_i16x2, sxtb16, sxtb16_ror8,
+};
+use crate::nn::requant::PreparedRequant;
+use crate::nn::shape::{Conv2dGeometry, ShapeError, check_len, valid_taps};
+
+/// Output pixels per im2col block (accumulators per weight pair).
+pub const PIXELS_PER_BLOCK: usize = DOT_PIXELS;
+const N: usize = PIXELS_PER_BLOCK;
+/// Words per reduction group of 4 in one block.
+const COLS: usize = DOT_COLS;
+/// Scratch budget (words) for expanded weights; a chunk holds as many output channels as fit
+/// (at least one).
+pub const WEIGHT_CHUNK_WORDS: usize = 8192;
+
+/// Output channels per weight chunk.
+fn chunk_channels(g: &Conv2dGeometry) -> usize {
+    let per_channel = 2 * g.reduction_len().div_ceil(4);
+    (WEIGHT_CHUNK_WORDS / per_channel.max(1)).clamp(1, g.out_per_group().max(1))
+}
+
+/// Scratch words (`u32`) [`conv2d_i8`] needs for this geometry.
+pub fn conv2d_i8_scratch_words(g: &Conv2dGeometry) -> usize {
+    if crate::nn::depthwise_i8::handles(g) {
+        crate::nn::depthwise_i8::scratch_words(g)
+    } else {
+        let groups4 = g.reduction_len().div_ceil(4);
+        let chunk = chunk_channels(g);
+        4 * g.out_c + (2 * groups4 + N) * chunk + groups4 * COLS
+    }
+}
+
+/// Optimised int8 convolution. Lengths: `input` `g.input_len()`, `weights` `g.weight_len()`
+/// (packed, [`crate::nn::pack`]), `bias` `g.out_c`, `output` `g.output_len()`, `scratch` at least
+/// [`conv2d_i8_scratch_words`] words (contents on entry irrelevant, clobbered).
+pub fn conv2d_i8(
+    g: &Conv2dGeometry,
+    params: &ConvI8Params<'_>,
+    input: &[i8],
+    weights: &[i8],
+    bias: &[i32],
+    output: &mut [i8],
+    scratch: &mut [u32],
+) -> Result<(), ShapeError> {
+    g.validate()?;
+    check_len("input", g.input_len(), input.len())?;
+    check_len("weights", g.weight_len(), weights.len())?;
+    check_len("bias", g.bias_len(), bias.len())?;
+    check_len("output", g.output_len(), output.len())?;
+    params.validate(g)?;
+    let need = conv2d_i8_scratch_words(g);
+    if scratch.len() < need {
+        return Err(ShapeError::LengthMismatch { what: "scratch", expected: need, actual: scratch.len() });
+    }
+    if crate::nn::depthwise_i8::handles(g) {
+        crate::nn::depthwise_i8::depthwise_i8(g, params, input, weights, bias, output, &mut scratch[..need]);
+    } else {
+        gemm_conv(g, params, input, weights, bias, output, &mut scratch[..need]);
+    }
+    Ok(())
+}
+
+/// Expands one OHWI weight row into `SMLAD` pairs (the last word zero-padded).
+fn expand_row(row: &[i8], dst: &mut [[u32; 2]]) {
+    let (w4, tail) = row.as_chunks::<4>();
+    for (d, w) in dst.iter_mut().zip(w4) {
+        *d = expand_weight_word(load_word(w));
+    }
+    if !tail.is_empty() {
+        let mut b = [0i8; 4];
+        b[..tail.len()].copy_from_slice(tail);
+        if let Some(d) = dst.get_mut(w4.len()) {
+            *d = expand_weight_word(load_word(&b));
+        }
+    }
+}
+
+/// Writes the 16-bit value `v` of reduction index `k`, pixel `j` into the im2col block.
+#[inline(always)]
+fn put_half(cols: &mut [[u32; COLS]], k: usize, j: usize, v: i32) {
+    if let Some(c) = cols.get_mut(k / 4) {
+        let r = k % 4;
+        let word = &mut c[2 * j + (r & 1)];
+        let sh = 16 * (r >> 1);
+        *word = (*word & !(0xffff << sh)) | (u32::from(v as i16 as u16) << sh);
+    }
+}
+
+/// Copies a run of input values (a multiple of 4) into pixel column `j` of consecutive groups.
+#[inline(always)]
+fn copy_run(px: &[i8], dst: &mut [[u32; COLS]], j: usize) {
+    if j >= N {
+        return;
+    }
+    // Two groups per iteration (the copy is ~1 instruction per value).
+    let (x8, x_rest) = px.as_chunks::<8>();
+    let (d2, d_rest) = dst.as_chunks_mut::<2>();
+    for (d, x) in d2.iter_mut().zip(x8) {
+        let (a, b) = x.split_at(4);
+        let (a, b) = (load_word(a.try_into().unwrap_or(&[0; 4])), load_word(b.try_into().unwrap_or(&[0; 4])));
+        d[0][2 * j] = sxtb16(a);
+        d[0][2 * j + 1] = sxtb16_ror8(a);
+        d[1][2 * j] = sxtb16(b);
+        d[1][2 * j + 1] = sxtb16_ror8(b);
+    }
+    let done = x8.len().min(d2.len());
+    let rest_dst = if done == d2.len() { d_rest } else { &mut [] };
+    let rest_src = if done == x8.len() { x_rest } else { &[] };
+    for (c, x4) in rest_dst.iter_mut().zip(rest_src.as_chunks::<4>().0) {
+        let x = load_word(x4);
+        c[2 * j] = sxtb16(x);
+        c[2 * j + 1] = sxtb16_ror8(x);
+    }
+}
+
+/// Fills the im2col block for the pixels `start .. start + n` (n <= 4) of group `grp`.
+fn im2col(g: &Conv2dGeometry, zp: i32, input: &[i8], grp: usize, start: usize, n: usize, cols: &mut [[u32; COLS]]) {
+    let ipg = g.in_per_group();
+    let zp_pair = pack_i16x2(zp as i16, zp as i16);
+    let fast = ipg.is_multiple_of(4);
+    let unpadded_1x1 =
+        fast && g.k_h == 1 && g.k_w == 1 && g.pad_top == 0 && g.pad_left == 0 && g.pad_bottom == 0 && g.pad_right == 0;
+    // With one group and dense columns, the k_w taps of a kernel row are one contiguous run of
+    // k_w * in_c values in both the input and the reduction order.
+    let row_runs = fast && g.groups == 1 && g.dilation_w == 1;
+    for j in 0..n {
+        let p = start + j;
+        let (oy, ox) = (p / g.out_w, p % g.out_w);
+        if unpadded_1x1 {
+            // Fast 1x1 path: the window is one input pixel, always inside the input.
+            let src = (oy * g.stride_h * g.in_w + ox * g.stride_w) * g.in_c + grp * ipg;
+            copy_run(input.get(src..src + ipg).unwrap_or(&[]), cols, j);
+            continue;
+        }
+        let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
+        let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
+        for ky in 0..g.k_h {
+            let row_inside = ky >= ky0 && ky < ky1;
+            if row_runs && row_inside && kx0 == 0 && kx1 == g.k_w {
+                let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
+                let ix = ox * g.stride_w - g.pad_left;
+                let src = (iy * g.in_w + ix) * g.in_c;
+                let len = g.k_w * g.in_c;
+                let k0 = ky * g.k_w * ipg;
+                let dst = cols.get_mut(k0 / 4..(k0 + len) / 4).unwrap_or(&mut []);
+                copy_run(input.get(src..src + len).unwrap_or(&[]), dst, j);
+                continue;
+            }
+            for kx in 0..g.k_w {
+                let k0 = (ky * g.k_w + kx) * ipg;
+                let inside = row_inside && kx >= kx0 && kx < kx1;
+                let px = if inside {
+                    let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
+                    let ix = ox * g.stride_w + kx * g.dilation_w - g.pad_left;
+                    let src = (iy * g.in_w + ix) * g.in_c + grp * ipg;
+                    input.get(src..src + ipg)
+                } else {
+                    None
+                };
+                if fast {
+                    let dst = cols.get_mut(k0 / 4..k0 / 4 + ipg / 4).unwrap_or(&mut []);
+                    match px {
+                        Some(px) => copy_run(px, dst, j),
+                        None => {
+                            for c in dst.iter_mut() {
+                                c[2 * j] = zp_pair;
+                                c[2 * j + 1] = zp_pair;
+                            }
+                        }
+                    }
+                } else {
+                    for i in 0..ipg {
+                        let v = px.and_then(|s| s.get(i)).map_or(zp, |&x| i32::from(x));
+                        put_half(cols, k0 + i, j, v);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Requantises the accumulators of channels `c0 .. c0 + accs.len()` for the block's pixels
+/// `start .. start + n` into the (contiguous) output rows. Out of line so that it gets its own
+/// registers; specialised per activation kind.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn write_block(
+    params: &ConvI8Params<'_>,
+    prepared: &[[u32; 3]],
+    accs: &[[u32; N]],
+    output: &mut [i8],
+    out_c: usize,
+    start: usize,
+    n: usize,
+    c0: usize,
+) {
+    let (zp, lo, hi) = (params.output_zero_point, i32::from(params.act_min), i32::from(params.act_max));
+    match params.lut {
+        None if lo == -128 && hi == 127 => {
+            store(prepared, accs, output, out_c, start, n, c0, |v| (v.saturating_add(zp)).clamp(-128, 127) as i8)
+        }
+        None => store(prepared, accs, output, out_c, start, n, c0, |v| v.saturating_add(zp).max(lo).min(hi) as i8),
+        Some(t) => store(prepared, accs, output, out_c, start, n, c0, |v| {
+            crate::nn::activation::lut_lookup(t, v.saturating_add(zp).max(lo).min(hi) as i8)
+        }),
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn store(
+    prepared: &[[u32; 3]],
+    accs: &[[u32; N]],
+    output: &mut [i8],
+    out_c: usize,
+    start: usize,
+    n: usize,
+    c0: usize,
+    f: impl Fn(i32) -> i8,
+) {
+    let first = start * out_c + c0;
+    let len = accs.len();
+    if n == N {
+        // Full block: the 4 output rows as disjoint slices, one multiplier per channel.
+        let rows = output.get_mut(first..).and_then(|t| {
+            let (r0, t) = t.split_at_mut_checked(out_c)?;
+            let (r1, t) = t.split_at_mut_checked(out_c)?;
+            let (r2, r3) = t.split_at_mut_checked(out_c)?;
+            Some((r0.get_mut(..len)?, r1.get_mut(..len)?, r2.get_mut(..len)?, r3.get_mut(..len)?))
+        });
+        if let Some((r0, r1, r2, r3)) = rows {
+            let outs = r0.iter_mut().zip(r1.iter_mut()).zip(r2.iter_mut()).zip(r3.iter_mut());
+            for ((((y0, y1), y2), y3), (a, rq)) in outs.zip(accs.iter().zip(prepared)) {
+                let rq = PreparedRequant::from_words(rq);
+                *y0 = f(rq.apply(a[0] as i32));
+                *y1 = f(rq.apply(a[1] as i32));
+                *y2 = f(rq.apply(a[2] as i32));
+                *y3 = f(rq.apply(a[3] as i32));
+            }
+            return;
+        }
+    }
+    for j in 0..n.min(N) {
+        let base = (start + j) * out_c + c0;
+        let Some(row) = output.get_mut(base..base + accs.len()) else { return };
+        for ((y, a), rq) in row.iter_mut().zip(accs).zip(prepared) {
+            *y = f(PreparedRequant::from_words(rq).apply(a[j] as i32));
+        }
+    }
+}
+
+fn gemm_conv(
+    g: &Conv2dGeometry,
+    params: &ConvI8Params<'_>,
+    input: &[i8],
+    weights: &[i8],
+    bias: &[i32],
+    output: &mut [i8],
+    scratch: &mut [u32],
+) {
+    let k = g.reduction_len();
+    let groups4 = k.div_ceil(4);
+    let zp = params.input_zero_point;
+    let chunk = chunk_channels(g);
+    let (eff_bias, rest) = scratch.split_at_mut(g.out_c.min(scratch.len()));
+    let (prepared, rest) = rest.split_at_mut((3 * g.out_c).min(rest.len()));
+    let prepared = prepared.as_chunks_mut::<3>().0;
+    for (p, &r) in prepared.iter_mut().zip(params.requant) {
+        *p = PreparedRequant::new(r).to_words();
+    }
+    let (wexp, rest) = rest.split_at_mut((2 * groups4 * chunk).min(rest.len()));
+    let (acc_buf, cols) = rest.split_at_mut((N * chunk).min(rest.len()));
+    let acc_buf = acc_buf.as_chunks_mut::<N>().0;
+    let wexp = wexp.as_chunks_mut::<2>().0;
+    let cols = cols.as_chunks_mut::<COLS>().0;
+    // Effective bias: bias - zp * sum(w) (wrapping, like the accumulation itself).
+    for ((e, &b), row) in eff_bias.iter_mut().zip(bias).zip(weights.chunks_exact(k)) {
+        let s: i32 = row.iter().map(|&w| i32::from(w)).sum();
+        *e = b.wrapping_sub(zp.wrapping_mul(s)) as u32;
+    }
+    let npix = g.out_h * g.out_w;
+    let opg = g.out_per_group();
+    for grp in 0..g.groups {
+        let mut c0 = grp * opg;
+        let group_end = c0 + opg;
+        while c0 < group_end {
+            let c1 = (c0 + chunk).min(group_end);
+            let rows = weights.get(c0 * k..c1 * k).unwrap_or(&[]);
+            for (row, dst) in rows.chunks_exact(k).zip(wexp.chunks_exact_mut(groups4)) {
+                expand_row(row, dst);
+            }
+            let ebs = eff_bias.get(c0..c1).unwrap_or(&[]);
+            let rqs = prepared.get(c0..c1).unwrap_or(&[]);
+            let mut start = 0;
+            while start < npix {
+                let n = N.min(npix - start);
+                im2col(g, zp, input, grp, start, n, cols);
+                for (i, ((wrow, &eb), acc_out)) in
+                    wexp.chunks_exact(groups4).zip(ebs).zip(acc_buf.iter_mut()).enumerate()
+                {
+                    let mut acc = [eb as i32; N];
+                    if let Some(pb) = params.position_bias {
+                        for (j, a) in acc.iter_mut().enumerate().take(n) {
+                            *a = a.wrapping_add(pb.get((start + j) * g.out_c + c0 + i).copied().unwrap_or(0));
+                        }
+                    }
+                    dot_groups(wrow, cols, &mut acc);
+                    *acc_out = acc.map(|a| a as u32);
+                }
+                let accs = acc_buf.get(..c1 - c0).unwrap_or(&[]);
+                write_block(params, rqs, accs, output, g.out_c, start, n, c0);
+                start += n;
+            }
+            c0 = c1;
+        }
+    }
+}

@@ -1,0 +1,316 @@
+//! Element-wise and channel ops: residual Add, channel-broadcast Mul (squeeze-excitation),
+//! channel Concat and channel Slice, f32 and int8.
+//!
+//! int8 Add follows TFLite: both inputs shifted left by `left_shift` (20) and rescaled to a
+//! common scale `2 * max(s_a, s_b)`, summed, then rescaled to the output. int8 Mul:
+//! `y = zp_out + requant((a - zp_a) * (b - zp_b))` with multiplier `s_a * s_b / s_out`. Both clamp
+//! to `[act_min, act_max]`.
+
+use crate::nn::activation::{Activation, QuantParams};
+use crate::nn::requant::Requant;
+use crate::nn::shape::{ShapeError, check_len, elements};
+
+/// Residual add, f32: `out = act(a + b)`; all slices the same length.
+pub fn add_f32(a: &[f32], b: &[f32], activation: Activation, out: &mut [f32]) -> Result<(), ShapeError> {
+    check_len("b", a.len(), b.len())?;
+    check_len("out", a.len(), out.len())?;
+    for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
+        *o = activation.apply(x + y);
+    }
+    Ok(())
+}
+
+/// Parameters of an int8 residual add (TFLite scheme); build with [`AddI8Params::from_quant`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct AddI8Params {
+    /// Zero point of `a`.
+    pub a_zero_point: i32,
+    /// Zero point of `b`.
+    pub b_zero_point: i32,
+    /// Zero point of the output.
+    pub out_zero_point: i32,
+    /// Left shift applied to both inputs before rescaling, `[0, 20]` (TFLite uses 20).
+    pub left_shift: i32,
+    /// Multiplier of `a`: `s_a / (2 max(s_a, s_b))`.
+    pub a_requant: Requant,
+    /// Multiplier of `b`.
+    pub b_requant: Requant,
+    /// Output multiplier `2 max(s_a, s_b) / (2^left_shift s_out)`.
+    pub out_requant: Requant,
+    /// Output lower clamp.
+    pub act_min: i8,
+    /// Output upper clamp.
+    pub act_max: i8,
+}
+
+impl AddI8Params {
+    /// Host side: TFLite's parameter derivation from the three quantisations and a clamp.
+    pub fn from_quant(a: QuantParams, b: QuantParams, out: QuantParams, act_min: i8, act_max: i8) -> Option<Self> {
+        a.validate().ok()?;
+        b.validate().ok()?;
+        out.validate().ok()?;
+        let left_shift = 20;
+        let twice_max = 2.0 * f64::from(a.scale.max(b.scale));
+        Some(Self {
+            a_zero_point: a.zero_point,
+            b_zero_point: b.zero_point,
+            out_zero_point: out.zero_point,
+            left_shift,
+            a_requant: Requant::from_real(f64::from(a.scale) / twice_max)?,
+            b_requant: Requant::from_real(f64::from(b.scale) / twice_max)?,
+            out_requant: Requant::from_real(twice_max / (f64::from(1u32 << left_shift) * f64::from(out.scale)))?,
+            act_min,
+            act_max,
+        })
+    }
+
+    fn validate(&self) -> Result<(), ShapeError> {
+        let zp_ok = |z: i32| (-128..=127).contains(&z);
+        if zp_ok(self.a_zero_point)
+            && zp_ok(self.b_zero_point)
+            && zp_ok(self.out_zero_point)
+            && (0..=20).contains(&self.left_shift)
+            && self.a_requant.is_valid()
+            && self.b_requant.is_valid()
+            && self.out_requant.is_valid()
+            && self.act_min <= self.act_max
+        {
+            Ok(())
+        } else {
+            Err(ShapeError::BadQuantization)
+        }
+    }
+}
+
+/// Residual add, int8 (integer only); all slices the same length.
+pub fn add_i8(p: &AddI8Params, a: &[i8], b: &[i8], out: &mut [i8]) -> Result<(), ShapeError> {
+    check_len("b", a.len(), b.len())?;
+    check_len("out", a.len(), out.len())?;
+    p.validate()?;
+    for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+        let xa = (i32::from(x) - p.a_zero_point) << p.left_shift;
+        let yb = (i32::from(y) - p.b_zero_point) << p.left_shift;
+        let sum = p.a_requant.apply(xa) + p.b_requant.apply(yb);
+        *o = crate::nn::requant::requantize_to_i8(sum, p.out_requant, p.out_zero_point, p.act_min, p.act_max);
+    }
+    Ok(())
+}
+
+fn check_broadcast(positions: usize, channels: usize, a: usize, b: usize, out: usize) -> Result<(), ShapeError> {
+    elements(&[positions, channels])?;
+    check_len("a", positions * channels, a)?;
+    check_len("b", channels, b)?;
+    check_len("out", positions * channels, out)
+}
+
+/// Channel-broadcast multiply, f32: `out[p][c] = act(a[p][c] * b[c])` (`[H,W,C] * [1,1,C]`).
+pub fn mul_channel_broadcast_f32(
+    positions: usize,
+    channels: usize,
+    a: &[f32],
+    b: &[f32],
+    activation: Activation,
+    out: &mut [f32],
+) -> Result<(), ShapeError> {
+    check_broadcast(positions, channels, a.len(), b.len(), out.len())?;
+    for (orow, arow) in out.chunks_exact_mut(channels).zip(a.chunks_exact(channels)) {
+        for ((o, x), s) in orow.iter_mut().zip(arow).zip(b) {
+            *o = activation.apply(x * s);
+        }
+    }
+    Ok(())
+}
+
+/// Parameters of an int8 multiply.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct MulI8Params {
+    /// Zero point of `a`.
+    pub a_zero_point: i32,
+    /// Zero point of `b`.
+    pub b_zero_point: i32,
+    /// Zero point of the output.
+    pub out_zero_point: i32,
+    /// `s_a * s_b / s_out`.
+    pub requant: Requant,
+    /// Output lower clamp.
+    pub act_min: i8,
+    /// Output upper clamp.
+    pub act_max: i8,
+}
+
+impl MulI8Params {
+    /// Host side: parameters from the three quantisations.
+    pub fn from_quant(a: QuantParams, b: QuantParams, out: QuantParams, act_min: i8, act_max: i8) -> Option<Self> {
+        a.validate().ok()?;
+        b.validate().ok()?;
+        out.validate().ok()?;
+        Some(Self {
+            a_zero_point: a.zero_point,
+            b_zero_point: b.zero_point,
+            out_zero_point: out.zero_point,
+            requant: Requant::from_real(f64::from(a.scale) * f64::from(b.scale) / f64::from(out.scale))?,
+            act_min,
+            act_max,
+        })
+    }
+}
+
+/// Channel-broadcast multiply, int8: `out[p][c] = clamp(zp + requant((a - zp_a)(b[c] - zp_b)))`.
+pub fn mul_channel_broadcast_i8(
+    positions: usize,
+    channels: usize,
+    p: &MulI8Params,
+    a: &[i8],
+    b: &[i8],
+    out: &mut [i8],
+) -> Result<(), ShapeError> {
+    check_broadcast(positions, channels, a.len(), b.len(), out.len())?;
+    let zp_ok = |z: i32| (-128..=127).contains(&z);
+    if !(zp_ok(p.a_zero_point) && zp_ok(p.b_zero_point) && zp_ok(p.out_zero_point) && p.requant.is_valid())
+        || p.act_min > p.act_max
+    {
+        return Err(ShapeError::BadQuantization);
+    }
+    for (orow, arow) in out.chunks_exact_mut(channels).zip(a.chunks_exact(channels)) {
+        for ((o, &x), &s) in orow.iter_mut().zip(arow).zip(b) {
+            let prod = (i32::from(x) - p.a_zero_point) * (i32::from(s) - p.b_zero_point);
+            *o = crate::nn::requant::requantize_to_i8(prod, p.requant, p.out_zero_point, p.act_min, p.act_max);
+        }
+    }
+    Ok(())
+}
+
+/// One input of a channel concatenation: `[positions][channels]`.
+#[derive(Debug, Clone, Copy)]
+pub struct ConcatInput<'a, T> {
+    /// The tensor, `positions * channels` values.
+    pub data: &'a [T],
+    /// Its channel count.
+    pub channels: usize,
+}
+
+/// Channel concatenation (f32, or int8 when all inputs share the output quantisation):
+/// `out[p] = [in_0[p], in_1[p], ...]`. `out` has `positions * sum(channels)` values.
+pub fn concat_channels<T: Copy>(
+    positions: usize,
+    inputs: &[ConcatInput<'_, T>],
+    out: &mut [T],
+) -> Result<(), ShapeError> {
+    let total: usize =
+        inputs.iter().map(|i| i.channels).try_fold(0usize, |a, c| a.checked_add(c)).ok_or(ShapeError::TooLarge)?;
+    elements(&[positions, total])?;
+    for inp in inputs {
+        elements(&[positions, inp.channels])?;
+        check_len("concat input", positions * inp.channels, inp.data.len())?;
+    }
+    check_len("out", positions * total, out.len())?;
+    for (p, orow) in out.chunks_exact_mut(total).enumerate() {
+        let mut off = 0;
+        for inp in inputs {
+            let c = inp.channels;
+            orow[off..off + c].copy_from_slice(&inp.data[p * c..(p + 1) * c]);
+            off += c;
+        }
+    }
+    Ok(())
+}
+
+/// Requantises an int8 tensor to another quantisation (for a concat of differently quantised
+/// inputs: call once per input into a scratch, or before the concat):
+/// `out = clamp(out_zp + requant(x - in_zp))`, `requant = s_in / s_out`.
+pub fn requantize_i8(
+    in_zero_point: i32,
+    out_zero_point: i32,
+    requant: Requant,
+    input: &[i8],
+    out: &mut [i8],
+) -> Result<(), ShapeError> {
+    check_len("out", input.len(), out.len())?;
+    if !(-128..=127).contains(&in_zero_point) || !(-128..=127).contains(&out_zero_point) || !requant.is_valid() {
+        return Err(ShapeError::BadQuantization);
+    }
+    for (o, &x) in out.iter_mut().zip(input) {
+        *o = crate::nn::requant::requantize_to_i8(i32::from(x) - in_zero_point, requant, out_zero_point, -128, 127);
+    }
+    Ok(())
+}
+
+/// Channel slice: `out[p] = input[p][start .. start + len]` from `[positions][in_channels]`.
+pub fn slice_channels<T: Copy>(
+    positions: usize,
+    in_channels: usize,
+    start: usize,
+    len: usize,
+    input: &[T],
+    out: &mut [T],
+) -> Result<(), ShapeError> {
+    elements(&[positions, in_channels])?;
+    if len == 0 || start.checked_add(len).is_none_or(|e| e > in_channels) {
+        return Err(ShapeError::ChannelOutOfRange);
+    }
+    check_len("input", positions * in_channels, input.len())?;
+    check_len("out", positions * len, out.len())?;
+    for (orow, irow) in out.chunks_exact_mut(len).zip(input.chunks_exact(in_channels)) {
+        orow.copy_from_slice(&irow[start..start + len]);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn add_i8_golden() {
+        let qa = QuantParams { scale: 0.1, zero_point: -5 };
+        let qb = QuantParams { scale: 0.05, zero_point: 3 };
+        let qo = QuantParams { scale: 0.2, zero_point: 1 };
+        let p = AddI8Params::from_quant(qa, qb, qo, -128, 127).unwrap();
+        let a = [-128i8, -5, 0, 50, 127];
+        let b = [127i8, 3, -100, 60, 127];
+        let mut o = [0i8; 5];
+        add_i8(&p, &a, &b, &mut o).unwrap();
+        // real: a' = 0.1 (a + 5), b' = 0.05 (b - 3); out = (a' + b') / 0.2 + 1
+        for i in 0..5 {
+            let real = 0.1 * (f64::from(a[i]) + 5.0) + 0.05 * (f64::from(b[i]) - 3.0);
+            let want = (real / 0.2 + 1.0).round().clamp(-128.0, 127.0);
+            assert!((f64::from(o[i]) - want).abs() <= 1.0, "{i}: {} vs {want}", o[i]);
+        }
+        assert_eq!(o, [-30, 1, -22, 43, 98]);
+    }
+
+    #[test]
+    fn mul_concat_slice() {
+        let mut o = [0f32; 4];
+        mul_channel_broadcast_f32(2, 2, &[1.0, 2.0, 3.0, 4.0], &[10.0, 0.5], Activation::None, &mut o).unwrap();
+        assert_eq!(o, [10.0, 1.0, 30.0, 2.0]);
+        let p = MulI8Params::from_quant(
+            QuantParams { scale: 0.5, zero_point: 0 },
+            QuantParams { scale: 1.0 / 128.0, zero_point: -128 },
+            QuantParams { scale: 0.5, zero_point: 0 },
+            -128,
+            127,
+        )
+        .unwrap();
+        let mut q = [0i8; 4];
+        mul_channel_broadcast_i8(2, 2, &p, &[10, -20, 100, 7], &[127, -64], &mut q).unwrap();
+        assert_eq!(q, [20, -10, 127, 4]);
+        let mut c = [0i8; 6];
+        concat_channels(
+            2,
+            &[ConcatInput { data: &[1i8, 2], channels: 1 }, ConcatInput { data: &[3, 4, 5, 6], channels: 2 }],
+            &mut c,
+        )
+        .unwrap();
+        assert_eq!(c, [1, 3, 4, 2, 5, 6]);
+        let mut s = [0i8; 2];
+        slice_channels(2, 3, 1, 1, &c, &mut s).unwrap();
+        assert_eq!(s, [3, 5]);
+        assert_eq!(slice_channels(2, 3, 2, 2, &c, &mut s), Err(ShapeError::ChannelOutOfRange));
+        let mut r = [0i8; 3];
+        requantize_i8(0, 0, Requant::IDENTITY, &[-128, 0, 127], &mut r).unwrap();
+        assert_eq!(r, [-128, 0, 127]);
+    }
+}

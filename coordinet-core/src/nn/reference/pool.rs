@@ -1,0 +1,243 @@
+//! Pooling: max, average and global average, f32 and int8.
+//!
+//! Padding semantics (PyTorch): max pooling ignores padded positions; average pooling divides by
+//! the full window `k_h * k_w` when `count_include_pad` (padded positions count as zeros,
+//! PyTorch's default) and by the number of in-bounds positions otherwise. int8 average pooling
+//! keeps the input quantisation (as TFLite): `y = zp + round(sum(x - zp) / count)`, rounding half
+//! away from zero in integer arithmetic (a padded zero is `x = zp`).
+
+use crate::nn::activation::QuantParams;
+use crate::nn::requant::Requant;
+use crate::nn::shape::{PoolGeometry, ShapeError, check_len, elements, valid_taps};
+
+fn check(g: &PoolGeometry, input: usize, output: usize) -> Result<(), ShapeError> {
+    g.validate()?;
+    check_len("input", g.input_len(), input)?;
+    check_len("output", g.output_len(), output)
+}
+
+/// Calls `f(out_index_base, in_pixel_indices)` style: for every output pixel, the in-bounds
+/// window rows `[y0, y1)` and columns `[x0, x1)`.
+#[inline(always)]
+fn windows(g: &PoolGeometry, mut f: impl FnMut(usize, (usize, usize), (usize, usize))) {
+    for oy in 0..g.out_h {
+        let (ty0, ty1) = valid_taps(oy, g.stride_h, 1, g.pad_top, g.k_h, g.in_h);
+        let y0 = oy * g.stride_h + ty0 - g.pad_top;
+        let y1 = oy * g.stride_h + ty1 - g.pad_top;
+        for ox in 0..g.out_w {
+            let (tx0, tx1) = valid_taps(ox, g.stride_w, 1, g.pad_left, g.k_w, g.in_w);
+            let x0 = ox * g.stride_w + tx0 - g.pad_left;
+            let x1 = ox * g.stride_w + tx1 - g.pad_left;
+            f((oy * g.out_w + ox) * g.channels, (y0, y1), (x0, x1));
+        }
+    }
+}
+
+fn max_pool<T: Copy + PartialOrd>(g: &PoolGeometry, input: &[T], output: &mut [T]) -> Result<(), ShapeError> {
+    check(g, input.len(), output.len())?;
+    windows(g, |base, (y0, y1), (x0, x1)| {
+        for c in 0..g.channels {
+            let mut m = input[(y0 * g.in_w + x0) * g.channels + c];
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let v = input[(y * g.in_w + x) * g.channels + c];
+                    // NaN propagates as in PyTorch (a NaN is never replaced).
+                    if v > m || v.partial_cmp(&v).is_none() {
+                        m = v;
+                    }
+                }
+            }
+            output[base + c] = m;
+        }
+    });
+    Ok(())
+}
+
+/// Max pooling, f32. Lengths: `input` `g.input_len()`, `output` `g.output_len()`.
+pub fn max_pool_f32(g: &PoolGeometry, input: &[f32], output: &mut [f32]) -> Result<(), ShapeError> {
+    max_pool(g, input, output)
+}
+
+/// Max pooling, int8 (output quantisation = input quantisation). Lengths as [`max_pool_f32`].
+pub fn max_pool_i8(g: &PoolGeometry, input: &[i8], output: &mut [i8]) -> Result<(), ShapeError> {
+    max_pool(g, input, output)
+}
+
+fn window_count(g: &PoolGeometry, count_include_pad: bool, y: (usize, usize), x: (usize, usize)) -> usize {
+    if count_include_pad { g.k_h * g.k_w } else { (y.1 - y.0) * (x.1 - x.0) }
+}
+
+/// Average pooling, f32 (sums in f64). Lengths as [`max_pool_f32`].
+pub fn avg_pool_f32(
+    g: &PoolGeometry,
+    count_include_pad: bool,
+    input: &[f32],
+    output: &mut [f32],
+) -> Result<(), ShapeError> {
+    check(g, input.len(), output.len())?;
+    windows(g, |base, y, x| {
+        let n = window_count(g, count_include_pad, y, x) as f64;
+        for c in 0..g.channels {
+            let mut s = 0.0f64;
+            for yy in y.0..y.1 {
+                for xx in x.0..x.1 {
+                    s += f64::from(input[(yy * g.in_w + xx) * g.channels + c]);
+                }
+            }
+            output[base + c] = (s / n) as f32;
+        }
+    });
+    Ok(())
+}
+
+/// Average pooling, int8, quantisation kept; `zero_point` is the tensor's zero point. Lengths
+/// as [`max_pool_f32`].
+pub fn avg_pool_i8(
+    g: &PoolGeometry,
+    count_include_pad: bool,
+    zero_point: i32,
+    input: &[i8],
+    output: &mut [i8],
+) -> Result<(), ShapeError> {
+    check(g, input.len(), output.len())?;
+    if !(-128..=127).contains(&zero_point) {
+        return Err(ShapeError::BadQuantization);
+    }
+    // A window has at most MAX_DIM^2 elements of |x - zp| <= 255: use i64 to stay exact.
+    windows(g, |base, y, x| {
+        let n = window_count(g, count_include_pad, y, x) as i64;
+        for c in 0..g.channels {
+            let mut s = 0i64;
+            for yy in y.0..y.1 {
+                for xx in x.0..x.1 {
+                    s += i64::from(input[(yy * g.in_w + xx) * g.channels + c]) - i64::from(zero_point);
+                }
+            }
+            let q = if s >= 0 { (s + n / 2) / n } else { (s - n / 2) / n };
+            output[base + c] = (q + i64::from(zero_point)).clamp(-128, 127) as i8;
+        }
+    });
+    Ok(())
+}
+
+/// Validates a global pooling shape: `positions = h * w`, `channels`.
+fn check_global(positions: usize, channels: usize, input: usize, output: usize) -> Result<(), ShapeError> {
+    elements(&[positions, channels])?;
+    check_len("input", positions * channels, input)?;
+    check_len("output", channels, output)
+}
+
+/// Global average pooling, f32: `[positions, channels] -> [channels]` (sums in f64).
+pub fn global_avg_pool_f32(
+    positions: usize,
+    channels: usize,
+    input: &[f32],
+    output: &mut [f32],
+) -> Result<(), ShapeError> {
+    check_global(positions, channels, input.len(), output.len())?;
+    for (c, out) in output.iter_mut().enumerate() {
+        let s: f64 = (0..positions).map(|p| f64::from(input[p * channels + c])).sum();
+        *out = (s / positions as f64) as f32;
+    }
+    Ok(())
+}
+
+/// Global average pooling of an int8 tensor into f32 (the dequantising head of an int8 model):
+/// `out[c] = scale * (sum(x - zp) / positions)`.
+pub fn global_avg_pool_i8_to_f32(
+    positions: usize,
+    channels: usize,
+    quant: QuantParams,
+    input: &[i8],
+    output: &mut [f32],
+) -> Result<(), ShapeError> {
+    check_global(positions, channels, input.len(), output.len())?;
+    quant.validate()?;
+    for (c, out) in output.iter_mut().enumerate() {
+        let s: i64 = (0..positions).map(|p| i64::from(input[p * channels + c]) - i64::from(quant.zero_point)).sum();
+        *out = (f64::from(quant.scale) * s as f64 / positions as f64) as f32;
+    }
+    Ok(())
+}
+
+/// Global average pooling int8 -> int8, integer only:
+/// `out[c] = clamp(zp_out + requant.apply(sum(x - zp_in)), -128, 127)` with `requant` the
+/// multiplier `in_scale / (out_scale * positions)` (TFLite's quantised mean). `positions` is at
+/// most 2^23 so the sum (|x - zp| <= 255) stays exact in i32.
+pub fn global_avg_pool_i8(
+    positions: usize,
+    channels: usize,
+    input_zero_point: i32,
+    output_zero_point: i32,
+    requant: Requant,
+    input: &[i8],
+    output: &mut [i8],
+) -> Result<(), ShapeError> {
+    check_global(positions, channels, input.len(), output.len())?;
+    if positions > (1 << 23)
+        || !(-128..=127).contains(&input_zero_point)
+        || !(-128..=127).contains(&output_zero_point)
+        || !requant.is_valid()
+    {
+        return Err(ShapeError::BadQuantization);
+    }
+    for (c, out) in output.iter_mut().enumerate() {
+        let s: i32 = (0..positions).map(|p| i32::from(input[p * channels + c]) - input_zero_point).sum();
+        *out = crate::nn::requant::requantize_to_i8(s, requant, output_zero_point, -128, 127);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn max_and_avg_pool_small() {
+        // 1 channel 3x3, 2x2 window stride 1 pad 0
+        let g = PoolGeometry::simple(3, 3, 1, 2, 1, 0);
+        let x = [1.0f32, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0];
+        let mut y = [0.0f32; 4];
+        max_pool_f32(&g, &x, &mut y).unwrap();
+        assert_eq!(y, [5.0, 6.0, 8.0, 9.0]);
+        avg_pool_f32(&g, true, &x, &mut y).unwrap();
+        assert_eq!(y, [3.0, 4.0, 6.0, 7.0]);
+        // padding 1, 3x3 window stride 2: corners see 4 inputs
+        let g = PoolGeometry::simple(3, 3, 1, 3, 2, 1);
+        avg_pool_f32(&g, true, &x, &mut y).unwrap();
+        assert_eq!(y[0], 12.0 / 9.0);
+        avg_pool_f32(&g, false, &x, &mut y).unwrap();
+        assert_eq!(y[0], 3.0);
+        max_pool_f32(&g, &x, &mut y).unwrap();
+        assert_eq!(y, [5.0, 6.0, 8.0, 9.0]);
+    }
+
+    #[test]
+    fn int8_avg_pool_golden() {
+        let g = PoolGeometry::simple(3, 3, 1, 3, 2, 1);
+        let x = [-128i8, -100, 0, 5, 7, 127, -1, 2, 3];
+        let mut y = [0i8; 4];
+        avg_pool_i8(&g, true, -3, &x, &mut y).unwrap();
+        assert_eq!(y, [-26, 2, 0, 14]);
+        avg_pool_i8(&g, false, -3, &x, &mut y).unwrap();
+        assert_eq!(y, [-54, 9, 3, 35]);
+        max_pool_i8(&g, &x, &mut y).unwrap();
+        assert_eq!(y, [7, 127, 7, 127]);
+    }
+
+    #[test]
+    fn global_pools() {
+        let x = [1i8, 10, 3, -10, 5, 20];
+        let mut y = [0f32; 2];
+        global_avg_pool_i8_to_f32(3, 2, QuantParams { scale: 0.5, zero_point: 1 }, &x, &mut y).unwrap();
+        assert_eq!(y[0], 1.0);
+        assert!((y[1] - 17.0 / 6.0).abs() < 1e-6);
+        let mut q = [0i8; 2];
+        global_avg_pool_i8(3, 2, 1, 0, Requant::from_real(1.0 / 3.0).unwrap(), &x, &mut q).unwrap();
+        assert_eq!(q, [2, 6]);
+        let mut f = [0f32; 2];
+        global_avg_pool_f32(3, 2, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], &mut f).unwrap();
+        assert_eq!(f, [3.0, 4.0]);
+        assert!(global_avg_pool_f32(3, 2, &[1.0], &mut f).is_err());
+    }
+}

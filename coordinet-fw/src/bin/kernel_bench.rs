@@ -1,0 +1,122 @@
+//! Executed-instruction benchmark and on-target check of the int8 convolution kernels.
+//!
+//! The case is chosen at build time by `KERNEL_BENCH_CASE` (see `../kernel-bench.sh`):
+//!
+//! - `none` (default): the baseline, the same data set-up and no kernel call;
+//! - `conv3x3_ref`, `conv3x3_opt`: 3x3 conv 32 -> 32 on 16x28, stride 1, pad 1;
+//! - `conv1x1_ref`, `conv1x1_opt`: 1x1 conv 64 -> 64 on 8x14;
+//! - `dw3x3_ref`, `dw3x3_opt`: depthwise 3x3 on 64 channels 16x28, stride 1, pad 1;
+//! - `coord3x3_opt`: the 3x3 case as a CoordConv (plus a position-dependent bias map
+//!   `[16][28][32]` i32, i.e. the coordinate channels folded in, see `coordinet_core::nn::coordconv`);
+//! - `check`: runs the reference and the optimised kernel on all three shapes and exits 1 unless
+//!   they agree bit for bit (this exercises the DSP assembly on the real core model).
+//!
+//! A kernel's instruction count is `count(case) - count(none)` from QEMU's insn plugin; every
+//! buffer is initialised and passed through `black_box` in every mode, so the set-up is identical.
+#![no_std]
+#![no_main]
+#![deny(unsafe_code)]
+
+use core::hint::black_box;
+
+use coordinet_core::nn::{self, Conv2dGeometry, ConvI8Params, Requant, reference};
+use coordinet_fw::semihosting::{ExitCode, exit};
+
+coordinet_fw::install_test_handlers!();
+
+const CASE: &str = match option_env!("KERNEL_BENCH_CASE") {
+    Some(c) => c,
+    None => "none",
+};
+
+const MAX_ACT: usize = 16 * 28 * 64;
+const MAX_W: usize = 64 * 64 * 9;
+const MAX_C: usize = 64;
+const MAX_SCRATCH: usize = 16 * 1024;
+
+/// Deterministic int8 data (LCG, high byte).
+struct Lcg(u32);
+impl Lcg {
+    fn next(&mut self) -> i8 {
+        self.0 = self.0.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        (self.0 >> 24) as i8
+    }
+}
+
+/// The three benchmark shapes: 3x3 dense, 1x1, depthwise 3x3.
+fn shapes() -> [Conv2dGeometry; 3] {
+    [
+        Conv2dGeometry::simple(16, 28, 32, 32, 3, 1, 1),
+        Conv2dGeometry::simple(8, 14, 64, 64, 1, 1, 0),
+        Conv2dGeometry::simple(16, 28, 64, 64, 3, 1, 1).with_groups(64),
+    ]
+}
+
+#[cortex_m_rt::entry]
+fn main() -> ! {
+    let mut rng = Lcg(12345);
+    let mut input = [0i8; MAX_ACT];
+    let mut weights = [0i8; MAX_W];
+    let mut bias = [0i32; MAX_C];
+    let mut out_ref = [0i8; MAX_ACT];
+    let mut out_opt = [0i8; MAX_ACT];
+    let mut scratch = [0u32; MAX_SCRATCH];
+    let mut bias_map = [0i32; 16 * 28 * 32];
+    input.iter_mut().for_each(|v| *v = rng.next());
+    weights.iter_mut().for_each(|v| *v = rng.next().max(-127));
+    bias.iter_mut().for_each(|v| *v = i32::from(rng.next()) * 64);
+    bias_map.iter_mut().for_each(|v| *v = i32::from(rng.next()) * 16);
+    let bias_map = black_box(&bias_map);
+    // ~0.0055 (multiplier 0.7071 * 2^-7 ... as a fixed pair, no float on the target).
+    let requant = [Requant { multiplier: 1_518_500_250, shift: -9 }; MAX_C];
+    let (input, weights, bias) = (black_box(&input), black_box(&weights), black_box(&bias));
+    let requant = black_box(&requant);
+    black_box(&mut scratch);
+    black_box(&mut out_ref);
+    black_box(&mut out_opt);
+    let params = ConvI8Params {
+        input_zero_point: black_box(-3),
+        output_zero_point: black_box(5),
+        requant: &requant[..],
+        act_min: -128,
+        act_max: 127,
+        lut: None,
+        position_bias: None,
+    };
+    let run = |g: &Conv2dGeometry, opt: bool, out: &mut [i8], scratch: &mut [u32]| -> bool {
+        let p = ConvI8Params { requant: &params.requant[..g.out_c], ..params };
+        let (i, w, b) = (&input[..g.input_len()], &weights[..g.weight_len()], &bias[..g.out_c]);
+        let o = &mut out[..g.output_len()];
+        let r = if opt { nn::conv2d_i8(g, &p, i, w, b, o, scratch) } else { reference::conv2d_i8(g, &p, i, w, b, o) };
+        r.is_ok()
+    };
+    let [c3, c1, dw] = shapes();
+    let ok = match CASE {
+        "conv3x3_ref" => run(&c3, false, &mut out_ref, &mut scratch),
+        "conv3x3_opt" => run(&c3, true, &mut out_opt, &mut scratch),
+        "conv1x1_ref" => run(&c1, false, &mut out_ref, &mut scratch),
+        "conv1x1_opt" => run(&c1, true, &mut out_opt, &mut scratch),
+        "dw3x3_ref" => run(&dw, false, &mut out_ref, &mut scratch),
+        "dw3x3_opt" => run(&dw, true, &mut out_opt, &mut scratch),
+        "coord3x3_opt" => {
+            let p = ConvI8Params { requant: &params.requant[..c3.out_c], position_bias: Some(&bias_map[..]), ..params };
+            let (i, w, b) = (&input[..c3.input_len()], &weights[..c3.weight_len()], &bias[..c3.out_c]);
+            nn::conv2d_i8(&c3, &p, i, w, b, &mut out_opt[..c3.output_len()], &mut scratch).is_ok()
+        }
+        "check" => {
+            let mut all = true;
+            for (name, g) in ["conv3x3", "conv1x1", "dw3x3"].iter().zip(shapes().iter()) {
+                let same = run(g, false, &mut out_ref, &mut scratch)
+                    && run(g, true, &mut out_opt, &mut scratch)
+                    && out_ref[..g.output_len()] == out_opt[..g.output_len()];
+                defmt::println!("kernel_bench check {=str}: {=str}", name, if same { "bit-exact" } else { "MISMATCH" });
+                all &= same;
+            }
+            all
+        }
+        _ => true,
+    };
+    black_box(&out_ref);
+    black_box(&out_opt);
+    exit(if ok { ExitCode::Success } else { ExitCode::CasesFailed })
+}
