@@ -23,7 +23,8 @@ check() { # check MACHINE [cargo args...]
         echo "kernel-bench.sh: on-target check FAILED on $machine" >&2
         exit 1
     fi
-    echo "check on $machine: $(grep -c bit-exact "$tmp/check.txt")/3 kernels bit-exact (optimised == reference)"
+    echo "check on $machine: $(grep -c ': bit-exact' "$tmp/check.txt")/3 kernels bit-exact (optimised == reference)," \
+        "$(sed -n 's/.*extra shapes: \([0-9]*\/[0-9]*\) bit-exact.*/\1/p' "$tmp/check.txt") extra 1x1 cases"
 }
 
 count() { # count CASE -> executed instructions of the whole run on the Cortex-M7

@@ -8,8 +8,9 @@
 //! - `dw3x3_ref`, `dw3x3_opt`: depthwise 3x3 on 64 channels 16x28, stride 1, pad 1;
 //! - `coord3x3_opt`: the 3x3 case as a CoordConv (plus a position-dependent bias map
 //!   `[16][28][32]` i32, i.e. the coordinate channels folded in, see `coordinet_core::nn::coordconv`);
-//! - `check`: runs the reference and the optimised kernel on all three shapes and exits 1 unless
-//!   they agree bit for bit (this exercises the DSP assembly on the real core model).
+//! - `check`: runs the reference and the optimised kernel on all three shapes, plus 5 more 1x1
+//!   shapes x 4 activation/requantisation variants, and exits 1 unless they agree bit for bit
+//!   (this exercises the DSP assembly on the real core model).
 //!
 //! A kernel's instruction count is `count(case) - count(none)` from QEMU's insn plugin; every
 //! buffer is initialised and passed through `black_box` in every mode, so the set-up is identical.
@@ -112,6 +113,43 @@ fn main() -> ! {
                 defmt::println!("kernel_bench check {=str}: {=str}", name, if same { "bit-exact" } else { "MISMATCH" });
                 all &= same;
             }
+            // The pointwise assembly on more shapes: odd pixel counts (partial blocks), channel
+            // counts off the blocking, group counts not a multiple of 4 (portable reduction) or
+            // odd (im2col tail), stride 2, a ReLU-style clamp and a LUT (post-pass), and
+            // requantisation the fast path declines (shift >= 0: general path).
+            let lut: [i8; 256] = core::array::from_fn(|i| (i as u8).wrapping_mul(37) as i8);
+            let extra = [
+                Conv2dGeometry::simple(3, 5, 64, 19, 1, 1, 0),
+                Conv2dGeometry::simple(5, 7, 48, 33, 1, 1, 0),
+                Conv2dGeometry::simple(4, 4, 12, 7, 1, 1, 0),
+                Conv2dGeometry::simple(7, 9, 8, 5, 1, 2, 0),
+                Conv2dGeometry::simple(2, 3, 16, 64, 1, 1, 0),
+            ];
+            let shifted = [Requant { multiplier: 1_518_500_250, shift: 1 }; MAX_C];
+            let mut n_extra = 0u32;
+            for (i, g) in extra.iter().enumerate() {
+                for variant in 0..4 {
+                    let rq = if variant == 3 { &shifted[..g.out_c] } else { &params.requant[..g.out_c] };
+                    let p = ConvI8Params {
+                        requant: rq,
+                        act_min: if variant == 1 { 5 } else { -128 },
+                        act_max: if variant == 1 { 90 } else { 127 },
+                        lut: (variant == 2).then_some(&lut),
+                        ..params
+                    };
+                    let (inp, w, b) = (&input[..g.input_len()], &weights[..g.weight_len()], &bias[..g.out_c]);
+                    let n = g.output_len();
+                    let same = reference::conv2d_i8(g, &p, inp, w, b, &mut out_ref[..n]).is_ok()
+                        && nn::conv2d_i8(g, &p, inp, w, b, &mut out_opt[..n], &mut scratch).is_ok()
+                        && out_ref[..n] == out_opt[..n];
+                    if !same {
+                        defmt::println!("kernel_bench check conv1x1 extra {=usize} variant {=usize}: MISMATCH", i, variant);
+                    }
+                    n_extra += u32::from(same);
+                    all &= same;
+                }
+            }
+            defmt::println!("kernel_bench check conv1x1 extra shapes: {=u32}/20 bit-exact", n_extra);
             all
         }
         _ => true,

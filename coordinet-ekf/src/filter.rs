@@ -1,0 +1,444 @@
+//! [`CoordinetEkf`]: the 15-state omnidirectional EKF fed with CoordiNet poses.
+//!
+//! # Cycle
+//! [`CoordinetEkf::update_coordinet`] validates the measurement, predicts the state to the
+//! measurement time ([`CoordinetEkf::predict`]), and then either initialises the filter (first
+//! measurement, or first after a reset) or fuses the pose: innovation `z − x[x y z roll pitch yaw]`
+//! with wrapped angle components, Mahalanobis gate, Joseph-form correction. After every prediction
+//! and correction the angles are wrapped into (−π, π] and pitch is kept in [−π/2, π/2] (a pitch
+//! beyond ±π/2 is rewritten as the same rotation `(roll + π, ±π − pitch, yaw + π)`, with the pitch
+//! row and column of `P` negated), so the state never disagrees with [`quat_to_rpy`] about which of
+//! the two Euler triples it uses.
+//!
+//! # Robustness policy
+//! | Input | Policy |
+//! |---|---|
+//! | NaN/inf in time, position, quaternion, used variance | `Err(NonFinite(quantity))`, filter unchanged |
+//! | position beyond `max_abs_position`, zero quaternion | `Err(OutOfRange(quantity))`, filter unchanged |
+//! | non-unit quaternion | normalised; `quaternion_renormalised` when the norm is off by > 0.1% |
+//! | variance ≤ `variance_floor` (tiny, 0, negative) or > `variance_ceiling` | clamped, reported in `variance_adjustments` |
+//! | measurement time before the filter time | `Err(TimeWentBackwards)`, filter unchanged (no history to re-fuse it) |
+//! | `Δt = 0` | no prediction; the update is applied at the current time |
+//! | `Δt > max_step` | split into equal sub-steps of at most `max_step` |
+//! | more than `reinit_gap` since the last accepted measurement | reset; the next measurement initialises |
+//! | angle variance above `max_angle_variance` (in `R` or `P`) | scaled down by a diagonal congruence (keeps `P` SPD) |
+//! | gate fails | `Ok` with `outcome: Rejected` and `d²`; state predicted to the measurement time, not corrected |
+//! | numerical failure in a correction (non-PD `S`, result not SPD) | `Err(NotPositiveDefinite)`, filter unchanged |
+//! | numerical failure in a prediction | reset (`PredictReport::reset`); the next measurement initialises |
+//!
+//! Every result is checked before it is committed (finite state, finite symmetric covariance that
+//! passes a Cholesky factorisation), so the filter never outputs NaN and `P` is always symmetric
+//! positive definite; the soak test re-checks this after each of 10⁶ adversarial steps.
+//!
+//! [`quat_to_rpy`]: coordinet_core::geom::quat_to_rpy
+
+use coordinet_core::geom::{Pose, quat_from_rpy, wrap_angle};
+use nalgebra::{RealField, SMatrix, SVector, UnitQuaternion, Vector3};
+
+use crate::config::FilterConfig;
+use crate::error::{EkfError, Quantity};
+use crate::kalman::Ekf;
+use crate::measurement::{self, CoordinetMeasurement, Limits, ValidMeasurement, VarianceAdjustments};
+use crate::omni::{self, JACOBIAN_PATTERN, STATE_SIZE, state::*};
+
+/// The states held at zero in planar mode.
+const PLANAR_FIXED: [usize; 7] = [Z, ROLL, PITCH, VZ, VROLL, VPITCH, AZ];
+/// The measured states of a 6-DoF pose.
+const POSE_INDICES: [usize; 6] = [X, Y, Z, ROLL, PITCH, YAW];
+/// The measured states in planar mode.
+const PLANAR_INDICES: [usize; 3] = [X, Y, YAW];
+
+/// What a prediction did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct PredictReport {
+    /// Time advanced (s); 0 when the filter is not initialised or the time did not change.
+    pub dt: f64,
+    /// Number of prediction sub-steps taken (`ceil(dt / max_step)`).
+    pub substeps: u32,
+    /// The filter was reset because more than `reinit_gap` passed since the last accepted
+    /// measurement; it is now uninitialised.
+    pub reset: bool,
+}
+
+/// The gate decision for one measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum UpdateOutcome {
+    /// The measurement initialised the filter (first measurement or first after a reset).
+    Initialised,
+    /// The measurement passed the gate and was fused.
+    Accepted,
+    /// The measurement failed the gate; the state was predicted to its time but not corrected.
+    Rejected,
+}
+
+/// What [`CoordinetEkf::update_coordinet`] did with a measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct UpdateReport<T = f32> {
+    /// Initialised, accepted or rejected.
+    pub outcome: UpdateOutcome,
+    /// Squared Mahalanobis distance of the innovation (`None` when the measurement initialised).
+    pub mahalanobis_sq: Option<T>,
+    /// The gate threshold applied (`None`: gating disabled or initialising).
+    pub gate_threshold: Option<T>,
+    /// Dimension of the measurement (6, or 3 in planar mode).
+    pub dof: u8,
+    /// Variances changed by the floor/ceiling policy.
+    pub variance_adjustments: VarianceAdjustments,
+    /// The quaternion's norm was off by more than 0.1% (it was normalised and used).
+    pub quaternion_renormalised: bool,
+    /// The prediction to the measurement time.
+    pub predict: PredictReport,
+}
+
+impl<T> UpdateReport<T> {
+    /// Whether the measurement entered the estimate (initialised or accepted).
+    #[must_use]
+    pub fn accepted(&self) -> bool {
+        matches!(self.outcome, UpdateOutcome::Initialised | UpdateOutcome::Accepted)
+    }
+}
+
+/// The 15-state omnidirectional EKF of robot_localization, fusing CoordiNet poses with their
+/// learned variances. See the [crate docs](crate) for an example and the [module docs](self) for the
+/// cycle and the robustness policy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CoordinetEkf<T: RealField + Copy = f32> {
+    core: Ekf<T, STATE_SIZE>,
+    config: FilterConfig<T>,
+    initialised: bool,
+    /// Filter time (s), meaningful when initialised.
+    time: f64,
+    /// Time of the last accepted or initialising measurement (s).
+    last_accepted: f64,
+}
+
+impl<T: RealField + Copy> CoordinetEkf<T> {
+    /// An uninitialised filter; the first valid measurement initialises it.
+    ///
+    /// # Errors
+    /// [`EkfError::InvalidConfig`] if [`FilterConfig::validate`] fails.
+    pub fn new(config: FilterConfig<T>) -> Result<Self, EkfError> {
+        config.validate()?;
+        Ok(CoordinetEkf { core: initial_core(&config), config, initialised: false, time: 0.0, last_accepted: 0.0 })
+    }
+
+    /// An uninitialised filter with [`FilterConfig::default`].
+    #[must_use]
+    pub fn with_defaults() -> Self {
+        let config = FilterConfig::default();
+        CoordinetEkf { core: initial_core(&config), config, initialised: false, time: 0.0, last_accepted: 0.0 }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &FilterConfig<T> {
+        &self.config
+    }
+
+    /// Whether a measurement has initialised the filter (since the last reset).
+    #[must_use]
+    pub fn is_initialised(&self) -> bool {
+        self.initialised
+    }
+
+    /// The filter time (s), `None` before initialisation.
+    #[must_use]
+    pub fn time(&self) -> Option<f64> {
+        self.initialised.then_some(self.time)
+    }
+
+    /// The 15-state vector (order in [`crate::omni::state`]).
+    pub fn state(&self) -> &SVector<T, STATE_SIZE> {
+        self.core.state()
+    }
+
+    /// The 15×15 state covariance.
+    pub fn covariance(&self) -> &SMatrix<T, STATE_SIZE, STATE_SIZE> {
+        self.core.covariance()
+    }
+
+    /// The generic filter core (state, covariance, and the SPD check).
+    pub fn core(&self) -> &Ekf<T, STATE_SIZE> {
+        &self.core
+    }
+
+    /// Estimated position (m).
+    #[must_use]
+    pub fn position(&self) -> Vector3<T> {
+        let x = self.core.state();
+        Vector3::new(x[X], x[Y], x[Z])
+    }
+
+    /// Estimated `[roll, pitch, yaw]` (rad).
+    #[must_use]
+    pub fn rpy(&self) -> [T; 3] {
+        let x = self.core.state();
+        [x[ROLL], x[PITCH], x[YAW]]
+    }
+
+    /// Estimated orientation as a unit quaternion (`R = Rz(yaw)·Ry(pitch)·Rx(roll)`).
+    #[must_use]
+    pub fn orientation(&self) -> UnitQuaternion<T> {
+        let [r, p, y] = self.rpy();
+        quat_from_rpy(r, p, y)
+    }
+
+    /// Estimated pose (camera → world), `None` before initialisation.
+    #[must_use]
+    pub fn pose(&self) -> Option<Pose<T>> {
+        self.initialised.then(|| Pose::new(self.position(), self.orientation()))
+    }
+
+    /// The 6×6 covariance block of `[x, y, z, roll, pitch, yaw]`.
+    #[must_use]
+    pub fn pose_covariance(&self) -> SMatrix<T, 6, 6> {
+        self.core.covariance().fixed_view::<6, 6>(0, 0).into_owned()
+    }
+
+    /// Forgets the estimate; the next measurement initialises the filter.
+    pub fn reset(&mut self) {
+        self.core = initial_core(&self.config);
+        self.initialised = false;
+    }
+
+    /// Predicts the state to time `t` (s).
+    ///
+    /// Before initialisation this does nothing. `t` equal to the filter time is a no-op; an interval
+    /// longer than `max_step` is split into sub-steps; more than `reinit_gap` since the last
+    /// accepted measurement resets the filter (`reset: true`).
+    ///
+    /// A numerical failure during the prediction (the covariance would lose positive definiteness
+    /// in rounding) also resets the filter (`reset: true`).
+    ///
+    /// # Errors
+    /// [`EkfError::NonFinite`] for a NaN/inf `t`, [`EkfError::TimeWentBackwards`] for `t` before the
+    /// filter time; the filter is then unchanged.
+    pub fn predict(&mut self, t: f64) -> Result<PredictReport, EkfError> {
+        if !t.is_finite() {
+            return Err(EkfError::NonFinite(Quantity::Time));
+        }
+        if !self.initialised {
+            return Ok(PredictReport::default());
+        }
+        if t < self.time {
+            return Err(EkfError::TimeWentBackwards { last: self.time, requested: t });
+        }
+        if t - self.last_accepted > self.config.reinit_gap {
+            self.reset();
+            return Ok(PredictReport { dt: t - self.time, substeps: 0, reset: true });
+        }
+        let dt = t - self.time;
+        if dt == 0.0 {
+            return Ok(PredictReport::default());
+        }
+        // ceil(dt / max_step) without std; dt <= reinit_gap bounds the count.
+        let ratio = dt / self.config.max_step;
+        let mut substeps = ratio as u32;
+        if (substeps as f64) < ratio {
+            substeps += 1;
+        }
+        let substeps = substeps.max(1);
+        let step: T = nalgebra::convert(dt / substeps as f64);
+        for _ in 0..substeps {
+            if self.step(step).is_err() {
+                // Numerical failure (P lost positive definiteness in rounding): the estimate cannot
+                // be trusted any more; start again from the next measurement.
+                self.reset();
+                return Ok(PredictReport { dt, substeps, reset: true });
+            }
+        }
+        self.time = t;
+        Ok(PredictReport { dt, substeps, reset: false })
+    }
+
+    /// Validates a CoordiNet measurement, predicts to its time, and fuses it (or initialises the
+    /// filter with it). See the module docs for the policy on bad input.
+    ///
+    /// # Errors
+    /// [`EkfError::NonFinite`] / [`EkfError::OutOfRange`] for an unusable measurement,
+    /// [`EkfError::TimeWentBackwards`] for a measurement older than the filter time,
+    /// [`EkfError::NotPositiveDefinite`] on numerical failure. The filter is then unchanged. A gate
+    /// rejection is not an error.
+    pub fn update_coordinet(&mut self, m: &CoordinetMeasurement<T>) -> Result<UpdateReport<T>, EkfError> {
+        let limits = Limits {
+            variance_floor: self.config.variance_floor,
+            variance_ceiling: self.config.variance_ceiling,
+            max_abs_position: self.config.max_abs_position,
+        };
+        let valid = measurement::validate(m, &self.config.covariance, &limits)?;
+        if self.initialised && m.time < self.time {
+            return Err(EkfError::TimeWentBackwards { last: self.time, requested: m.time });
+        }
+        let saved = self.clone();
+        let predict = self.predict(m.time)?;
+        let mut report = UpdateReport {
+            outcome: UpdateOutcome::Initialised,
+            mahalanobis_sq: None,
+            gate_threshold: None,
+            dof: if self.config.planar { 3 } else { 6 },
+            variance_adjustments: valid.adjustments,
+            quaternion_renormalised: valid.renormalised,
+            predict,
+        };
+        if !self.initialised {
+            if let Err(e) = self.initialise(&valid, m.time) {
+                *self = saved;
+                return Err(e);
+            }
+            return Ok(report);
+        }
+        match self.correct(&valid) {
+            Ok((correction, threshold)) => {
+                report.mahalanobis_sq = Some(correction.mahalanobis_sq);
+                report.gate_threshold = threshold;
+                report.outcome = if correction.accepted {
+                    self.last_accepted = m.time;
+                    UpdateOutcome::Accepted
+                } else {
+                    UpdateOutcome::Rejected
+                };
+                Ok(report)
+            }
+            Err(e) => {
+                *self = saved;
+                Err(e)
+            }
+        }
+    }
+
+    /// One prediction step of `dt` seconds.
+    fn step(&mut self, dt: T) -> Result<(), EkfError> {
+        let (f, j) = omni::transition(self.core.state(), dt, self.config.pitch_cos_floor);
+        let q = SVector::<T, STATE_SIZE>::from_fn(|i, _| self.config.process_noise[i] * dt);
+        let config = &self.config;
+        self.core.predict_sparse_with(&f, &j, &JACOBIAN_PATTERN, &q, |x, p| normalise(config, x, p))
+    }
+
+    /// Sets the measured states from the measurement and their covariance block from `R`
+    /// (robot_localization's `FilterBase::processMeasurement` initialisation).
+    fn initialise(&mut self, m: &ValidMeasurement<T>, t: f64) -> Result<(), EkfError> {
+        let mut x = SVector::<T, STATE_SIZE>::zeros();
+        let mut p = SMatrix::<T, STATE_SIZE, STATE_SIZE>::from_diagonal(&SVector::from(self.config.initial_covariance));
+        let r = self.measurement_covariance(m);
+        let z = measured_vector(m);
+        for (a, &i) in POSE_INDICES.iter().enumerate() {
+            x[i] = z[a];
+            for (b, &k) in POSE_INDICES.iter().enumerate() {
+                p[(i, k)] = r[(a, b)];
+            }
+        }
+        normalise(&self.config, &mut x, &mut p);
+        self.core = Ekf::new(x, p)?;
+        self.initialised = true;
+        self.time = t;
+        self.last_accepted = t;
+        Ok(())
+    }
+
+    /// Gated Joseph-form correction with the pose (or planar x, y, yaw) measurement.
+    fn correct(&mut self, m: &ValidMeasurement<T>) -> Result<(crate::Correction<T>, Option<T>), EkfError> {
+        let r = self.measurement_covariance(m);
+        let z = measured_vector(m);
+        let x = self.core.state();
+        let mut nu = SVector::<T, 6>::from_fn(|a, _| z[a] - x[POSE_INDICES[a]]);
+        for a in 3..6 {
+            nu[a] = wrap_angle(nu[a]);
+        }
+        let config = &self.config;
+        let post = |x: &mut SVector<T, STATE_SIZE>, p: &mut SMatrix<T, STATE_SIZE, STATE_SIZE>| normalise(config, x, p);
+        if config.planar {
+            let threshold = config.gate.threshold(3);
+            let nu3 = SVector::<T, 3>::new(nu[0], nu[1], nu[5]);
+            let sel = [0, 1, 5];
+            let r3 = SMatrix::<T, 3, 3>::from_fn(|a, b| r[(sel[a], sel[b])]);
+            Ok((self.core.update_selected_with(&nu3, &PLANAR_INDICES, &r3, threshold, post)?, threshold))
+        } else {
+            let threshold = config.gate.threshold(6);
+            Ok((self.core.update_selected_with(&nu, &POSE_INDICES, &r, threshold, post)?, threshold))
+        }
+    }
+
+    /// The 6×6 measurement covariance with angle variances capped at `max_angle_variance`.
+    fn measurement_covariance(&self, m: &ValidMeasurement<T>) -> SMatrix<T, 6, 6> {
+        let mut r = measurement::pose_covariance(m, self.config.rotation_covariance, self.config.pitch_cos_floor);
+        cap_variances(&mut r, &[3, 4, 5], self.config.max_angle_variance);
+        r
+    }
+}
+
+/// Relative diagonal loading applied after every prediction and correction, in units of the
+/// scalar's machine epsilon: `P[i, i] *= 1 + DIAGONAL_LOADING·ε`. Adding a positive diagonal keeps `P`
+/// positive definite and bounds how close to singular rounding can drive it (correlations of
+/// `1 − O(ε)` appear near gimbal lock); in `f32` it inflates variances by 3·10⁻⁵ per step, far
+/// below the process noise.
+const DIAGONAL_LOADING: f64 = 256.0;
+
+/// Wraps the angles, keeps pitch in [−π/2, π/2], caps the angle variances, loads the diagonal, and
+/// applies the planar constraint, on a candidate state and covariance.
+fn normalise<T: RealField + Copy>(
+    config: &FilterConfig<T>,
+    x: &mut SVector<T, STATE_SIZE>,
+    p: &mut SMatrix<T, STATE_SIZE, STATE_SIZE>,
+) {
+    let half_pi = T::frac_pi_2();
+    let pi = T::pi();
+    x[ROLL] = wrap_angle(x[ROLL]);
+    x[PITCH] = wrap_angle(x[PITCH]);
+    x[YAW] = wrap_angle(x[YAW]);
+    if x[PITCH] > half_pi || x[PITCH] < -half_pi {
+        // (r, p, y) and (r + π, ±π − p, y + π) are the same rotation; d(new p)/d(p) = −1.
+        x[PITCH] = if x[PITCH] > T::zero() { pi - x[PITCH] } else { -pi - x[PITCH] };
+        x[ROLL] = wrap_angle(x[ROLL] + pi);
+        x[YAW] = wrap_angle(x[YAW] + pi);
+        for k in 0..STATE_SIZE {
+            if k != PITCH {
+                p[(PITCH, k)] = -p[(PITCH, k)];
+                p[(k, PITCH)] = -p[(k, PITCH)];
+            }
+        }
+    }
+    let loading = T::one() + T::default_epsilon() * nalgebra::convert(DIAGONAL_LOADING);
+    for i in 0..STATE_SIZE {
+        p[(i, i)] *= loading;
+    }
+    cap_variances(p, &[ROLL, PITCH, YAW], config.max_angle_variance);
+    if config.planar {
+        for &i in PLANAR_FIXED.iter() {
+            x[i] = T::zero();
+            for k in 0..STATE_SIZE {
+                p[(i, k)] = T::zero();
+                p[(k, i)] = T::zero();
+            }
+            p[(i, i)] = config.initial_covariance[i];
+        }
+    }
+}
+
+/// Scales row and column `i` of the symmetric matrix `m` by `sqrt(cap / m[i, i])` wherever
+/// `m[i, i] > cap`: a congruence `D·m·Dᵀ` with positive diagonal `D`, so definiteness is kept.
+fn cap_variances<T: RealField + Copy, const N: usize>(m: &mut SMatrix<T, N, N>, indices: &[usize], cap: T) {
+    for &i in indices {
+        let v = m[(i, i)];
+        if v > cap {
+            let d = (cap / v).sqrt();
+            for k in 0..N {
+                m[(i, k)] *= d;
+                m[(k, i)] *= d;
+            }
+            m[(i, i)] = cap;
+        }
+    }
+}
+
+/// `[x, y, z, roll, pitch, yaw]` of a validated measurement.
+fn measured_vector<T: RealField + Copy>(m: &ValidMeasurement<T>) -> [T; 6] {
+    [m.position[0], m.position[1], m.position[2], m.rpy[0], m.rpy[1], m.rpy[2]]
+}
+
+/// State zero, covariance `diag(initial_covariance)`.
+fn initial_core<T: RealField + Copy>(config: &FilterConfig<T>) -> Ekf<T, STATE_SIZE> {
+    Ekf { x: SVector::zeros(), p: SMatrix::from_diagonal(&SVector::from(config.initial_covariance)) }
+}

@@ -1,0 +1,397 @@
+//! The EKF on simulated trajectories and adversarial input, in f32 as on the vehicle: convergence on
+//! straight and turning drives, gating of gross outliers, the robustness policy (bad input is an
+//! error that changes nothing, variances are clamped, long gaps re-initialise, gimbal lock stays
+//! finite), the optimised kernels against their dense references, and a 20k-step soak that checks
+//! the covariance is symmetric positive definite after every step.
+
+use crate::rng::XorShift;
+use crate::{Case, Failure, ensure, ensure_close};
+use coordinet_core::geom::{quat_from_rpy, rotation_distance, so3_exp};
+use coordinet_ekf::{CoordinetEkf, CoordinetMeasurement, EkfError, FilterConfig, Gate, Quantity, UpdateOutcome, omni};
+use nalgebra::{SMatrix, SVector, Vector3};
+
+/// The cases of this suite.
+pub static CASES: &[Case] = &[
+    Case { name: "ekf::converges_straight_f32", run: converges_straight },
+    Case { name: "ekf::converges_turning_f32", run: converges_turning },
+    Case { name: "ekf::gate_rejects_outliers_f32", run: gate_rejects_outliers },
+    Case { name: "ekf::bad_input_changes_nothing", run: bad_input_changes_nothing },
+    Case { name: "ekf::variances_clamped_and_reported", run: variances_clamped },
+    Case { name: "ekf::long_gap_reinitialises", run: long_gap_reinitialises },
+    Case { name: "ekf::gimbal_lock_stays_finite", run: gimbal_lock_stays_finite },
+    Case { name: "ekf::sparse_predict_matches_dense", run: sparse_predict_matches_dense },
+    Case { name: "ekf::selected_update_matches_dense", run: selected_update_matches_dense },
+    Case { name: "ekf::soak_20k_steps_spd", run: soak },
+];
+
+/// Frame rate of the simulated camera (Hz), as RobotCar's.
+const RATE: f64 = 16.0;
+
+/// A simulated drive: truth and CoordiNet-like measurements with per-frame variances.
+struct Drive {
+    rng: XorShift,
+    t: f64,
+    p: [f64; 3],
+    yaw: f64,
+    speed: f64,
+    yaw_rate: f64,
+    outliers: f64,
+}
+
+struct Sample {
+    truth: [f64; 3],
+    yaw: f64,
+    measurement: CoordinetMeasurement<f32>,
+    outlier: bool,
+}
+
+impl Drive {
+    fn new(seed: u64, speed: f64, yaw_rate: f64, outliers: f64) -> Self {
+        Drive { rng: XorShift::new(seed), t: 0.0, p: [20.0, -10.0, 1.0], yaw: 0.4, speed, yaw_rate, outliers }
+    }
+
+    fn next(&mut self) -> Sample {
+        let rng = &mut self.rng;
+        let sigma_t = libm::exp(rng.uniform(libm::log(0.3), libm::log(3.0)));
+        let sigma_r = libm::exp(rng.uniform(libm::log(0.005), libm::log(0.04)));
+        let mut m = [0.0f64; 3];
+        for (mi, pi) in m.iter_mut().zip(self.p) {
+            *mi = pi + sigma_t * rng.normal();
+        }
+        let outlier = rng.unit_f64() < self.outliers;
+        if outlier {
+            let a = rng.uniform(0.0, core::f64::consts::TAU);
+            let r = rng.uniform(30.0, 80.0);
+            m[0] += r * libm::cos(a);
+            m[1] += r * libm::sin(a);
+        }
+        let q_true = quat_from_rpy(0.0, 0.0, self.yaw);
+        let d = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sigma_r;
+        let q = (q_true * so3_exp(&d)).coords;
+        let v = (sigma_t * sigma_t) as f32;
+        let measurement = CoordinetMeasurement::new(
+            self.t,
+            [m[0] as f32, m[1] as f32, m[2] as f32],
+            [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32],
+            [v, v, v],
+            (sigma_r * sigma_r) as f32,
+        );
+        let sample = Sample { truth: self.p, yaw: self.yaw, measurement, outlier };
+        // Advance the truth by one frame in 10 sub-steps.
+        let h = 1.0 / RATE / 10.0;
+        for _ in 0..10 {
+            self.p[0] += self.speed * libm::cos(self.yaw) * h;
+            self.p[1] += self.speed * libm::sin(self.yaw) * h;
+            self.yaw += self.yaw_rate * libm::sin(0.05 * self.t) * h;
+            self.t += h;
+        }
+        sample
+    }
+}
+
+fn position_error(ekf: &CoordinetEkf<f32>, truth: &[f64; 3]) -> f64 {
+    let p = ekf.position();
+    let d = [p.x as f64 - truth[0], p.y as f64 - truth[1], p.z as f64 - truth[2]];
+    libm::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+}
+
+/// Runs `n` frames; returns (EKF mean error, raw mean error, EKF max error, raw max error,
+/// rejected, outliers rejected, outliers), scoring frames after the first 80.
+fn drive(mut d: Drive, n: usize) -> Result<[f64; 7], Failure> {
+    let mut ekf = CoordinetEkf::<f32>::with_defaults();
+    let mut s = [0.0f64; 7];
+    let mut scored = 0.0;
+    for i in 0..n {
+        let sample = d.next();
+        let report = match ekf.update_coordinet(&sample.measurement) {
+            Ok(r) => r,
+            Err(e) => return Err(Failure::new(file!(), line!(), format_args!("frame {}: {}", i, e))),
+        };
+        if report.outcome == UpdateOutcome::Rejected {
+            s[4] += 1.0;
+            if sample.outlier {
+                s[5] += 1.0;
+            }
+        }
+        if sample.outlier {
+            s[6] += 1.0;
+        }
+        if i >= 80 {
+            let e = position_error(&ekf, &sample.truth);
+            let m = sample.measurement.position;
+            let raw = [m[0] as f64 - sample.truth[0], m[1] as f64 - sample.truth[1], m[2] as f64 - sample.truth[2]];
+            let raw = libm::sqrt(raw[0] * raw[0] + raw[1] * raw[1] + raw[2] * raw[2]);
+            s[0] += e;
+            s[1] += raw;
+            s[2] = s[2].max(e);
+            s[3] = s[3].max(raw);
+            scored += 1.0;
+            let yaw_err = rotation_distance(&ekf.orientation(), &quat_from_rpy(0.0, 0.0, sample.yaw as f32));
+            ensure!(yaw_err < 0.2, "frame {}: orientation error {} rad", i, yaw_err);
+        }
+    }
+    ensure!(ekf.core().is_symmetric_positive_definite(), "P not SPD at the end");
+    s[0] /= scored;
+    s[1] /= scored;
+    Ok(s)
+}
+
+fn converges_straight() -> Result<(), Failure> {
+    let s = drive(Drive::new(11, 10.0, 0.0, 0.0), 800)?;
+    ensure!(s[0] < s[1] / 2.0, "mean error: ekf {} vs raw {}", s[0], s[1]);
+    ensure!(s[2] < s[3] / 2.0, "max error: ekf {} vs raw {}", s[2], s[3]);
+    ensure!(s[4] <= 4.0, "{} good measurements rejected", s[4]);
+    Ok(())
+}
+
+fn converges_turning() -> Result<(), Failure> {
+    let s = drive(Drive::new(12, 8.0, 0.3, 0.0), 800)?;
+    ensure!(s[0] < s[1] / 1.5, "mean error: ekf {} vs raw {}", s[0], s[1]);
+    ensure!(s[2] < s[3] / 2.0, "max error: ekf {} vs raw {}", s[2], s[3]);
+    Ok(())
+}
+
+fn gate_rejects_outliers() -> Result<(), Failure> {
+    let s = drive(Drive::new(13, 8.0, 0.3, 0.05), 1200)?;
+    ensure!(s[6] > 30.0, "only {} outliers simulated", s[6]);
+    ensure!(s[5] >= s[6] * 0.95, "{} of {} outliers rejected", s[5], s[6]);
+    ensure!(s[2] * 5.0 < s[3], "max error: ekf {} vs raw {}", s[2], s[3]);
+    ensure!(s[0] * 1.3 < s[1], "mean error: ekf {} vs raw {}", s[0], s[1]);
+    Ok(())
+}
+
+fn meas(t: f64, x: f32) -> CoordinetMeasurement<f32> {
+    CoordinetMeasurement::new(t, [x, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [1.0, 1.0, 1.0], 0.01)
+}
+
+fn unwrap_ok<T>(r: Result<T, EkfError>, line: u32) -> Result<T, Failure> {
+    r.map_err(|e| Failure::new(file!(), line, format_args!("unexpected error: {}", e)))
+}
+
+fn bad_input_changes_nothing() -> Result<(), Failure> {
+    let mut ekf = CoordinetEkf::<f32>::with_defaults();
+    unwrap_ok(ekf.update_coordinet(&meas(0.0, 0.0)), line!())?;
+    unwrap_ok(ekf.update_coordinet(&meas(0.1, 1.0)), line!())?;
+    let before = ekf.clone();
+    let base = meas(0.2, 2.0);
+    let cases = [
+        (CoordinetMeasurement { position: [f32::NAN, 0.0, 0.0], ..base }, EkfError::NonFinite(Quantity::Position(0))),
+        (
+            CoordinetMeasurement { position: [0.0, 0.0, f32::INFINITY], ..base },
+            EkfError::NonFinite(Quantity::Position(2)),
+        ),
+        (CoordinetMeasurement { position: [0.0, 3e7, 0.0], ..base }, EkfError::OutOfRange(Quantity::Position(1))),
+        (
+            CoordinetMeasurement { orientation_xyzw: [f32::NAN, 0.0, 0.0, 1.0], ..base },
+            EkfError::NonFinite(Quantity::Quaternion(0)),
+        ),
+        (CoordinetMeasurement { orientation_xyzw: [0.0; 4], ..base }, EkfError::OutOfRange(Quantity::QuaternionNorm)),
+        (
+            CoordinetMeasurement { var_translation: [1.0, 1.0, f32::NAN], ..base },
+            EkfError::NonFinite(Quantity::TranslationVariance(2)),
+        ),
+        (
+            CoordinetMeasurement { var_rotation: f32::NEG_INFINITY, ..base },
+            EkfError::NonFinite(Quantity::RotationVariance),
+        ),
+        (CoordinetMeasurement { time: f64::NAN, ..base }, EkfError::NonFinite(Quantity::Time)),
+        (CoordinetMeasurement { time: 0.05, ..base }, EkfError::TimeWentBackwards { last: 0.1, requested: 0.05 }),
+    ];
+    for (i, (m, want)) in cases.iter().enumerate() {
+        match ekf.update_coordinet(m) {
+            Err(e) => ensure!(e == *want, "case {}: {} instead of {}", i, e, want),
+            Ok(r) => ensure!(false, "case {}: accepted ({:?})", i, r.outcome),
+        }
+        ensure!(ekf == before, "case {}: the filter changed", i);
+    }
+    ensure!(ekf.predict(0.0).is_err(), "predict backwards accepted");
+    ensure!(ekf == before, "predict backwards changed the filter");
+    Ok(())
+}
+
+fn variances_clamped() -> Result<(), Failure> {
+    let mut ekf = CoordinetEkf::<f32>::with_defaults();
+    unwrap_ok(ekf.update_coordinet(&meas(0.0, 0.0)), line!())?;
+    let m = CoordinetMeasurement {
+        var_translation: [-1.0, 0.0, 1e-30],
+        var_rotation: 1e30,
+        orientation_xyzw: [0.0, 0.0, 0.0, 1e-20],
+        ..meas(0.1, 0.5)
+    };
+    let r = unwrap_ok(ekf.update_coordinet(&m), line!())?;
+    ensure!(r.variance_adjustments.floored == [true, true, true, false], "{:?}", r.variance_adjustments);
+    ensure!(r.variance_adjustments.capped == [false, false, false, true], "{:?}", r.variance_adjustments);
+    ensure!(r.quaternion_renormalised, "renormalisation not reported");
+    ensure!(ekf.core().is_symmetric_positive_definite(), "P not SPD");
+    ensure!(ekf.state().iter().all(|v| v.is_finite()), "non-finite state");
+    Ok(())
+}
+
+fn long_gap_reinitialises() -> Result<(), Failure> {
+    let mut ekf = CoordinetEkf::<f32>::with_defaults();
+    for i in 0..10 {
+        unwrap_ok(ekf.update_coordinet(&meas(i as f64 * 0.1, i as f32)), line!())?;
+    }
+    let r = unwrap_ok(ekf.update_coordinet(&meas(100.0, 500.0)), line!())?;
+    ensure!(r.predict.reset, "no reset after a 99 s gap");
+    ensure!(r.outcome == UpdateOutcome::Initialised, "{:?}", r.outcome);
+    ensure_close!(ekf.position().x, 500.0, 1e-3, "re-initialised position");
+    ensure!(ekf.covariance()[(0, 0)] < 1.01, "P[0,0] = {}", ekf.covariance()[(0, 0)]);
+    let p = unwrap_ok(ekf.predict(100.35), line!())?;
+    ensure!(p.substeps == 4 && !p.reset, "{:?}", p);
+    Ok(())
+}
+
+fn gimbal_lock_stays_finite() -> Result<(), Failure> {
+    let mut ekf = CoordinetEkf::<f32>::with_defaults();
+    for k in 0..1500 {
+        let pitch = 2.0 * libm::sinf(k as f32 * 0.01);
+        let q = quat_from_rpy(0.3f32, pitch, -0.5).coords;
+        let m = CoordinetMeasurement::new(k as f64 * 0.05, [0.0; 3], [q[0], q[1], q[2], q[3]], [0.1; 3], 0.001);
+        unwrap_ok(ekf.update_coordinet(&m), line!())?;
+        ensure!(ekf.state().iter().all(|v| v.is_finite()), "k = {}: non-finite state", k);
+        ensure!(ekf.rpy()[1].abs() <= core::f32::consts::FRAC_PI_2 + 1e-6, "k = {}: pitch {}", k, ekf.rpy()[1]);
+    }
+    ensure!(ekf.core().is_symmetric_positive_definite(), "P not SPD");
+    Ok(())
+}
+
+fn sparse_predict_matches_dense() -> Result<(), Failure> {
+    let mut rng = XorShift::new(21);
+    for round in 0..20 {
+        let mut x = SVector::<f32, 15>::from_fn(|_, _| rng.normal() as f32);
+        x[omni::state::PITCH] = rng.uniform(-1.3, 1.3) as f32;
+        let a = SMatrix::<f32, 15, 15>::from_fn(|_, _| rng.normal() as f32);
+        let p = a * a.transpose() + SMatrix::identity();
+        let (f, j) = omni::transition(&x, 0.0625, 0.01);
+        let q = SVector::<f32, 15>::from_element(0.01);
+        let mut dense = unwrap_ok(coordinet_ekf::Ekf::new(x, p), line!())?;
+        let mut sparse = dense.clone();
+        unwrap_ok(dense.predict(&f, &j, &SMatrix::from_diagonal(&q)), line!())?;
+        unwrap_ok(sparse.predict_sparse(&f, &j, &omni::JACOBIAN_PATTERN, &q), line!())?;
+        let scale = dense.covariance().abs().max();
+        let err = (dense.covariance() - sparse.covariance()).abs().max();
+        ensure!(err <= 1e-5 * scale, "round {}: |dense - sparse| = {} (scale {})", round, err, scale);
+    }
+    Ok(())
+}
+
+fn selected_update_matches_dense() -> Result<(), Failure> {
+    let mut rng = XorShift::new(22);
+    let idx = [0usize, 1, 2, 3, 4, 5];
+    for round in 0..20 {
+        let a = SMatrix::<f32, 15, 15>::from_fn(|_, _| rng.normal() as f32);
+        let p = a * a.transpose() + SMatrix::identity();
+        let x = SVector::<f32, 15>::from_fn(|_, _| rng.normal() as f32);
+        let b = SMatrix::<f32, 6, 6>::from_fn(|_, _| rng.normal() as f32);
+        let r = b * b.transpose() + SMatrix::identity();
+        let nu = SVector::<f32, 6>::from_fn(|_, _| rng.normal() as f32);
+        let mut h = SMatrix::<f32, 6, 15>::zeros();
+        for (m, &i) in idx.iter().enumerate() {
+            h[(m, i)] = 1.0;
+        }
+        let mut dense = unwrap_ok(coordinet_ekf::Ekf::new(x, p), line!())?;
+        let mut sel = dense.clone();
+        let cd = unwrap_ok(dense.update(&nu, &h, &r, None), line!())?;
+        let cs = unwrap_ok(sel.update_selected(&nu, &idx, &r, None), line!())?;
+        ensure_close!(cd.mahalanobis_sq, cs.mahalanobis_sq, 1e-4 * (1.0 + cd.mahalanobis_sq), "round {}: d²", round);
+        let scale = dense.covariance().abs().max();
+        let err = (dense.covariance() - sel.covariance()).abs().max();
+        ensure!(err <= 1e-4 * scale, "round {}: |dense - selected| = {} (scale {})", round, err, scale);
+        ensure!(sel.is_symmetric_positive_definite(), "round {}: not SPD", round);
+    }
+    Ok(())
+}
+
+/// A nasty value now and then, else `v`.
+fn adversarial(rng: &mut XorShift, v: f64) -> f64 {
+    match rng.next_u64() % 40 {
+        0 => f64::NAN,
+        1 => f64::INFINITY,
+        2 => 1e30,
+        3 => 0.0,
+        4 => -v,
+        _ => v,
+    }
+}
+
+fn variance(rng: &mut XorShift) -> f32 {
+    let v = libm::exp(rng.uniform(-18.0, 9.0) * core::f64::consts::LN_10);
+    (match rng.next_u64() % 30 {
+        0 => -v,
+        1 => 0.0,
+        2 => f64::NAN,
+        3 => 1e38,
+        _ => v,
+    }) as f32
+}
+
+fn soak() -> Result<(), Failure> {
+    let configs = [FilterConfig::<f32>::default(), FilterConfig { gate: Gate::Disabled, ..FilterConfig::default() }];
+    for (c, config) in configs.into_iter().enumerate() {
+        let mut rng = XorShift::new(31 + c as u64);
+        let mut ekf = match CoordinetEkf::<f32>::new(config) {
+            Ok(e) => e,
+            Err(e) => return Err(Failure::new(file!(), line!(), format_args!("{}", e))),
+        };
+        let (mut t, mut truth, mut yaw, mut fused) = (0.0f64, [0.0f64; 3], 0.0f64, 0u32);
+        for step in 0..10_000 {
+            let dt = match rng.next_u64() % 20 {
+                0 => -rng.uniform(0.0, 1.0),
+                1 => 0.0,
+                2 => rng.uniform(0.0, 20.0),
+                _ => rng.uniform(0.0, 0.2),
+            };
+            let before = ekf.clone();
+            let result = if rng.next_u64().is_multiple_of(4) {
+                if dt > 0.0 {
+                    t += dt;
+                }
+                ekf.predict(t + dt.min(0.0)).map(|_| ())
+            } else {
+                if dt > 0.0 {
+                    t += dt;
+                    yaw += rng.normal() * 0.3 * dt;
+                    truth[0] += 10.0 * libm::cos(yaw) * dt;
+                    truth[1] += 10.0 * libm::sin(yaw) * dt;
+                }
+                let sigma = libm::exp(rng.uniform(-3.0, 1.5) * core::f64::consts::LN_10);
+                let mut pos = [0.0f32; 3];
+                for (p, tr) in pos.iter_mut().zip(truth) {
+                    let v = tr + sigma * rng.normal();
+                    *p = adversarial(&mut rng, v) as f32;
+                }
+                let (roll, pitch) = if rng.next_u64().is_multiple_of(10) {
+                    (rng.uniform(-3.2, 3.2), rng.uniform(-1.6, 1.6))
+                } else {
+                    (0.02 * rng.normal(), 0.02 * rng.normal())
+                };
+                let q = quat_from_rpy(roll, pitch, yaw + 0.05 * rng.normal()).coords;
+                let mut quat = [0.0f32; 4];
+                for (o, qi) in quat.iter_mut().zip(q.iter()) {
+                    *o = adversarial(&mut rng, *qi) as f32;
+                }
+                let time = if rng.next_u64().is_multiple_of(50) { t - 1.0 } else { t };
+                let m = CoordinetMeasurement::new(
+                    time,
+                    pos,
+                    quat,
+                    [variance(&mut rng), variance(&mut rng), variance(&mut rng)],
+                    variance(&mut rng),
+                );
+                ekf.update_coordinet(&m).map(|r| {
+                    if r.outcome == UpdateOutcome::Accepted {
+                        fused += 1;
+                    }
+                })
+            };
+            if result.is_err() {
+                ensure!(ekf == before, "config {} step {}: an error changed the filter", c, step);
+            }
+            ensure!(ekf.state().iter().all(|v| v.is_finite()), "config {} step {}: non-finite state", c, step);
+            ensure!(ekf.core().is_symmetric_positive_definite(), "config {} step {}: P not SPD", c, step);
+        }
+        ensure!(fused > 500, "config {}: only {} updates fused", c, fused);
+    }
+    Ok(())
+}
