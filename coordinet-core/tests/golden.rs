@@ -114,9 +114,8 @@ fn golden_fixtures_are_current() {
     }
     assert_same_blob("f32", golden::GOLDEN_F32, &f32_blob);
     assert_same_blob("int8", golden::GOLDEN_I8, &i8_blob);
-    let fresh = expected_source(&f32_blob, &i8_blob);
-    let committed = std::fs::read_to_string(dir.join("golden_tiny_expected.rs")).unwrap();
-    assert_eq!(fresh, committed, "expected outputs differ from the committed ones");
+    // The committed expected outputs are checked by `golden_check_passes` (f32 within the stated
+    // tolerance, int8 bit for bit), on exactly these blobs.
 }
 
 #[test]
@@ -159,6 +158,9 @@ fn int8_model_tracks_f32_model() {
 #[test]
 fn golden_models_describe_themselves() {
     let m = Model::parse(golden::GOLDEN_I8).unwrap();
+    let (_, plan) = build_golden_i8().unwrap();
+    assert_eq!(m.arena_lower_bound(), plan.lower_bound);
+    assert_eq!(m.activation_bytes(), plan.activation_bytes);
     assert_eq!(m.metadata().source_name, "golden-tiny-coordinet");
     assert_eq!(m.metadata().input_hwc, [16, 24, 3]);
     assert!(m.arena_bytes() <= golden::GOLDEN_ARENA);

@@ -286,12 +286,9 @@ impl<'a> Model<'a> {
         if n_ops == 0 {
             return Err(BlobError::BadSection { index: SectionKind::Ops as usize, fault: SectionFault::WrongLength });
         }
-        for sect in [s.tensors, s.ops] {
+        for (sect, kind) in [(s.tensors, SectionKind::Tensors), (s.ops, SectionKind::Ops)] {
             if !all_zero(sect, 4, TABLE_HEADER_LEN - 4) {
-                return Err(BlobError::BadSection {
-                    index: SectionKind::Tensors as usize,
-                    fault: SectionFault::WrongLength,
-                });
+                return Err(BlobError::BadSection { index: kind as usize, fault: SectionFault::WrongLength });
             }
         }
         let meta = decode_meta(s.meta, n_tensors)?;
@@ -385,6 +382,20 @@ impl<'a> Model<'a> {
     /// The arena [`crate::model::run`] needs: activations plus scratch, 16-byte aligned.
     pub fn arena_bytes(&self) -> usize {
         self.activation_bytes + self.scratch_bytes
+    }
+
+    /// The largest sum of sizes of arena tensors live at the same op: no memory plan for this op
+    /// list can use fewer activation bytes (compare with [`Self::activation_bytes`]).
+    pub fn arena_lower_bound(&self) -> usize {
+        (0..=self.n_ops)
+            .map(|op| {
+                (0..self.n_tensors)
+                    .filter(|&t| self.live_range(t).is_some_and(|(first, last)| first <= op && op <= last))
+                    .filter_map(|t| self.tensor(t).map(|info| info.byte_len()))
+                    .sum::<usize>()
+            })
+            .max()
+            .unwrap_or(0)
     }
 
     /// Live range `(first_op, last_op)` of arena tensor `id`, as recorded in the (checked) plan.

@@ -49,7 +49,7 @@ const COLS: usize = DOT_COLS;
 pub const WEIGHT_CHUNK_WORDS: usize = 8192;
 
 /// Output channels per weight chunk.
-fn chunk_channels(g: &Conv2dGeometry) -> usize {
+pub(crate) fn chunk_channels(g: &Conv2dGeometry) -> usize {
     let per_channel = 2 * g.reduction_len().div_ceil(4);
     (WEIGHT_CHUNK_WORDS / per_channel.max(1)).clamp(1, g.out_per_group().max(1))
 }
@@ -89,7 +89,7 @@ pub fn conv2d_i8(
     }
     if crate::nn::depthwise_i8::handles(g) {
         crate::nn::depthwise_i8::depthwise_i8(g, params, input, weights, bias, output, &mut scratch[..need]);
-    } else {
+    } else if !crate::nn::conv1x1_i8::conv1x1_i8(g, params, input, weights, bias, output, &mut scratch[..need]) {
         gemm_conv(g, params, input, weights, bias, output, &mut scratch[..need]);
     }
     Ok(())
@@ -123,7 +123,7 @@ fn put_half(cols: &mut [[u32; COLS]], k: usize, j: usize, v: i32) {
 
 /// Copies a run of input values (a multiple of 4) into pixel column `j` of consecutive groups.
 #[inline(always)]
-fn copy_run(px: &[i8], dst: &mut [[u32; COLS]], j: usize) {
+pub(crate) fn copy_run(px: &[i8], dst: &mut [[u32; COLS]], j: usize) {
     if j >= N {
         return;
     }

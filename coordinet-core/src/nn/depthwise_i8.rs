@@ -5,12 +5,15 @@
 //! borders need no special case); then 4 channels at a time are accumulated in registers over
 //! all taps: one word load each, `SXTB16` into even/odd channel pairs, `SSUB16` for the input
 //! zero point, `SMLABB`/`SMLATT` into the 4 accumulators, and requantised with multipliers
-//! prepared once per call (in scratch). Channel multipliers other than 1, kernels with more than
+//! prepared once per call (in scratch): when every channel allows it (`fast_requant_applies`),
+//! in the short [`FastRequant`] form of the pointwise kernel (`SMMLAR` + shift, ~5 instructions
+//! per output), else as [`PreparedRequant`]. Channel multipliers other than 1, kernels with more than
 //! 16 taps and the channels past the last multiple of 4 are accumulated one by one in scratch.
 //!
 //! Scratch: [`scratch_words`] = `4 * out_c` words (accumulators + prepared multipliers).
 
 use crate::nn::conv_params::ConvI8Params;
+use crate::nn::conv1x1_i8::FastRequant;
 use crate::nn::dsp::{MAX_TAPS, TapTable, dw_quad, pack_i16x2};
 use crate::nn::requant::PreparedRequant;
 use crate::nn::shape::{Conv2dGeometry, valid_taps};
@@ -37,19 +40,47 @@ pub(crate) fn depthwise_i8(
     output: &mut [i8],
     scratch: &mut [u32],
 ) {
-    // One copy of the loop nest per activation kind, so the per-value work is the
-    // requantisation, one clamp and one store.
+    // One copy of the loop nest per activation kind and requantisation form, so the per-value
+    // work is the requantisation, one clamp and one store.
     let (zp_out, lo, hi) = (params.output_zero_point, i32::from(params.act_min), i32::from(params.act_max));
+    let full = lo == -128 && hi == 127;
+    if fast_requant_applies(g, params, bias) {
+        // |acc| < 2^30 (checked), so `2 acc` is exact; `FastRequant` includes `zp_out`.
+        let rq = |a: i32, w: &[u32; 3]| FastRequant::from_words(w).apply(a.wrapping_mul(2));
+        match params.lut {
+            None if full => {
+                dw_impl(g, params, input, weights, bias, output, scratch, true, false, |a, w| rq(a, w).clamp(-128, 127) as i8)
+            }
+            None => {
+                dw_impl(g, params, input, weights, bias, output, scratch, true, false, |a, w| rq(a, w).max(lo).min(hi) as i8)
+            }
+            Some(t) => dw_impl(g, params, input, weights, bias, output, scratch, true, false, |a, w| {
+                crate::nn::activation::lut_lookup(t, rq(a, w).max(lo).min(hi) as i8)
+            }),
+        }
+        return;
+    }
     let rq = |a: i32, w: &[u32; 3]| PreparedRequant::from_words(w).apply(a).saturating_add(zp_out);
     match params.lut {
-        None if lo == -128 && hi == 127 => {
-            dw_impl(g, params, input, weights, bias, output, scratch, |a, w| rq(a, w).clamp(-128, 127) as i8)
+        None if full => {
+            dw_impl(g, params, input, weights, bias, output, scratch, false, false, |a, w| rq(a, w).clamp(-128, 127) as i8)
         }
-        None => dw_impl(g, params, input, weights, bias, output, scratch, |a, w| rq(a, w).max(lo).min(hi) as i8),
-        Some(t) => dw_impl(g, params, input, weights, bias, output, scratch, |a, w| {
+        None => dw_impl(g, params, input, weights, bias, output, scratch, false, false, |a, w| rq(a, w).max(lo).min(hi) as i8),
+        Some(t) => dw_impl(g, params, input, weights, bias, output, scratch, false, false, |a, w| {
             crate::nn::activation::lut_lookup(t, rq(a, w).max(lo).min(hi) as i8)
         }),
     }
+}
+
+/// `true` if every channel can use [`FastRequant`]: no position bias, a right shift in its
+/// range, and `|bias| + taps * 2^15 < 2^30` (`|x - zp| <= 255`, `|w| <= 128`), so the exact
+/// accumulator satisfies `|acc| < 2^30`.
+fn fast_requant_applies(g: &Conv2dGeometry, params: &ConvI8Params<'_>, bias: &[i32]) -> bool {
+    let taps = (g.k_h as i64).saturating_mul(g.k_w as i64);
+    let limit = (1i64 << 30) - taps.saturating_mul(1 << 15);
+    params.position_bias.is_none()
+        && params.requant.iter().all(|&r| FastRequant::new(r, params.output_zero_point).is_some())
+        && bias.iter().all(|&b| i64::from(b).abs() < limit)
 }
 
 #[inline(always)]
@@ -62,6 +93,8 @@ fn dw_impl(
     bias: &[i32],
     output: &mut [i8],
     scratch: &mut [u32],
+    fast: bool,
+    ssat_pixel: bool,
     finish: impl Fn(i32, &[u32; 3]) -> i8,
 ) {
     let c_all = g.out_c;
@@ -72,7 +105,10 @@ fn dw_impl(
     let (acc_all, prepared) = scratch.split_at_mut(c_all.min(scratch.len()));
     let prepared = prepared.as_chunks_mut::<3>().0;
     for (p, &r) in prepared.iter_mut().zip(params.requant) {
-        *p = PreparedRequant::new(r).to_words();
+        *p = match FastRequant::new(r, params.output_zero_point) {
+            Some(f) if fast => f.to_words(),
+            _ => PreparedRequant::new(r).to_words(),
+        };
     }
     let quads = if mult == 1 { c_all / 4 } else { 0 };
     for oy in 0..g.out_h {
@@ -96,25 +132,28 @@ fn dw_impl(
             }
             let c_done = if fast && table.taps().len() == nv {
                 // Register accumulators, 4 channels at a time over all taps, then requantise.
+                if ssat_pixel && nv > 0 {
+                    // Whole pixel in assembly (fast requantisation, int8 saturation = the clamp).
+                    dw_pixel_ssat8(input, weights, &table, quads, zp_pair, bias, prepared, out_px);
+                    continue_after_quads = true;
+                }
                 let chunks = out_px.as_chunks_mut::<4>().0.iter_mut().zip(prepared.as_chunks::<4>().0);
-                for (q, (out, rq)) in chunks.enumerate().take(quads) {
-                    let c = 4 * q;
-                    let mut acc = [0u32; 4];
-                    let b = bias.get(c..c + 4).unwrap_or(&[0; 4]);
-                    for (a, &b) in acc.iter_mut().zip(b) {
-                        *a = b as u32;
-                    }
-                    if let Some(pb) = pb.and_then(|pb| pb.get(c..c + 4)) {
-                        for (a, &b) in acc.iter_mut().zip(pb) {
-                            *a = (*a as i32).wrapping_add(b) as u32;
+                let bias4 = bias.as_chunks::<4>().0;
+                let pb4 = pb.map(|p| p.as_chunks::<4>().0);
+                for (q, ((out, rq), b)) in chunks.zip(bias4).enumerate().take(quads) {
+                    let mut acc = b.map(|v| v as u32);
+                    if let Some(p) = pb4.and_then(|p| p.get(q)) {
+                        for (a, &v) in acc.iter_mut().zip(p) {
+                            *a = (*a as i32).wrapping_add(v) as u32;
                         }
                     }
                     if nv > 0 {
-                        dw_quad(input, weights, &table, c, zp_pair, &mut acc);
+                        dw_quad(input, weights, &table, 4 * q, zp_pair, &mut acc);
                     }
-                    for ((y, &a), rq) in out.iter_mut().zip(&acc).zip(rq) {
-                        *y = finish(a as i32, rq);
-                    }
+                    out[0] = finish(acc[0] as i32, &rq[0]);
+                    out[1] = finish(acc[1] as i32, &rq[1]);
+                    out[2] = finish(acc[2] as i32, &rq[2]);
+                    out[3] = finish(acc[3] as i32, &rq[3]);
                 }
                 4 * quads
             } else {
@@ -147,6 +186,94 @@ fn dw_impl(
             let outs = out_px.iter_mut().zip(acc_all.iter()).zip(prepared.iter()).skip(c_done);
             for ((y, &a), rq) in outs {
                 *y = finish(a as i32, rq);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use std::vec;
+    use std::vec::Vec;
+
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::nn::conv1x1_i8::MAX_RIGHT_SHIFT;
+    use crate::nn::requant::Requant;
+    use crate::nn::{conv2d_i8, conv2d_i8_scratch_words, reference};
+
+    /// Depthwise with every channel in the [`FastRequant`] form (the general conformance tests
+    /// mix both forms): asserts that the fast form applies, then optimised == reference.
+    fn case(g: &Conv2dGeometry, seed: u64, act: u8) {
+        let mut s = seed | 1;
+        let mut next = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        };
+        let mut byte = || next() as u8 as i8;
+        let input: Vec<i8> = (0..g.input_len()).map(|_| byte()).collect();
+        let weights: Vec<i8> = (0..g.weight_len()).map(|_| byte()).collect();
+        let bias: Vec<i32> = (0..g.out_c).map(|_| i32::from(byte()) * 1021).collect();
+        let requant: Vec<Requant> = (0..g.out_c)
+            .map(|o| Requant {
+                multiplier: (1 << 30) + ((o as i64 * 70_001_537) % (1 << 30)) as i32,
+                shift: -1 - (o as i32 * 5) % MAX_RIGHT_SHIFT,
+            })
+            .collect();
+        let lut: [i8; 256] = core::array::from_fn(|i| (i as u8).wrapping_mul(91) as i8);
+        let (a, b) = (byte(), byte());
+        let params = ConvI8Params {
+            input_zero_point: i32::from(byte()),
+            output_zero_point: i32::from(byte()),
+            requant: &requant,
+            act_min: if act == 0 { -128 } else { a.min(b) },
+            act_max: if act == 0 { 127 } else { a.max(b) },
+            lut: (act == 2).then_some(&lut),
+            position_bias: None,
+        };
+        assert!(fast_requant_applies(g, &params, &bias));
+        let mut want = vec![0i8; g.output_len()];
+        reference::conv2d_i8(g, &params, &input, &weights, &bias, &mut want).unwrap();
+        let mut got = vec![0x55i8; g.output_len()];
+        let mut scratch = vec![0xDEAD_BEEFu32; conv2d_i8_scratch_words(g)];
+        conv2d_i8(g, &params, &input, &weights, &bias, &mut got, &mut scratch).unwrap();
+        assert_eq!(got, want, "geometry {g:?}");
+    }
+
+    #[test]
+    fn fast_requant_declined_when_bias_or_shift_out_of_range() {
+        let g = Conv2dGeometry::simple(3, 3, 4, 4, 3, 1, 1).with_groups(4);
+        let rq = [Requant { multiplier: 1 << 30, shift: -3 }; 4];
+        let p = ConvI8Params {
+            input_zero_point: 0,
+            output_zero_point: 0,
+            requant: &rq,
+            act_min: -128,
+            act_max: 127,
+            lut: None,
+            position_bias: None,
+        };
+        assert!(fast_requant_applies(&g, &p, &[0; 4]));
+        assert!(!fast_requant_applies(&g, &p, &[0, 1 << 30, 0, 0]));
+        let rq0 = [Requant { multiplier: 1 << 30, shift: 0 }; 4];
+        assert!(!fast_requant_applies(&g, &ConvI8Params { requant: &rq0, ..p }, &[0; 4]));
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+
+        #[test]
+        fn depthwise_fast_requant_bit_exact(
+            in_h in 1usize..8, in_w in 1usize..10, c in 1usize..20, mult in 1usize..3,
+            stride in 1usize..3, pad in 0usize..3, act in 0u8..3, seed in any::<u64>(),
+        ) {
+            let g = Conv2dGeometry::simple(in_h, in_w, c, c * mult, 3, stride, pad).with_groups(c);
+            if g.validate().is_ok() {
+                case(&g, seed, act);
             }
         }
     }

@@ -202,6 +202,82 @@ mod imp {
         }
     }
 
+    /// One reduction group of the `dot_groups` loops (weights at `r4`, pixels at `r5`,
+    /// accumulators `r0`-`r3`, operands `w0`, `w1` for the weight pair): 1 `LDRD`, 2 `LDM`, 8 `SMLAD`.
+    macro_rules! dot_group_asm {
+        () => {
+            concat!(
+                "ldrd {w0}, {w1}, [r4], #8\n",
+                "ldm r5!, {{r8, r9, r10, r11}}\n",
+                "smlad r0, {w0}, r8, r0\n",
+                "smlad r0, {w1}, r9, r0\n",
+                "smlad r1, {w0}, r10, r1\n",
+                "smlad r1, {w1}, r11, r1\n",
+                "ldm r5!, {{r8, r9, r10, r11}}\n",
+                "smlad r2, {w0}, r8, r2\n",
+                "smlad r2, {w1}, r9, r2\n",
+                "smlad r3, {w0}, r10, r3\n",
+                "smlad r3, {w1}, r11, r3",
+            )
+        };
+    }
+
+    /// `[init; 4]` plus the products [`dot_groups`] accumulates, returned in registers (no
+    /// accumulator array in memory). Assembly when the group count `n = min(w.len(),
+    /// cols.len())` is a positive multiple of 4 (the same loop as [`dot_groups`], 46
+    /// instructions per 64 MACs, plus 3 `MOV`), else [`dot_groups`].
+    #[inline(always)]
+    pub fn dot_groups_from(init: i32, w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]]) -> [i32; super::DOT_PIXELS] {
+        let n = w.len().min(cols.len());
+        if n == 0 || !n.is_multiple_of(4) {
+            let mut acc = [init; super::DOT_PIXELS];
+            dot_groups(w, cols, &mut acc);
+            return acc;
+        }
+        let (mut a0, a1, a2, a3): (i32, i32, i32, i32);
+        a0 = init;
+        let wp = w.as_ptr();
+        // SAFETY: `n <= w.len()`, so `wp + n` is within or one past the end of `w`.
+        let wend = unsafe { wp.add(n) };
+        let xp = cols.as_ptr();
+        // SAFETY: as in `dot_groups`: the loop body runs `n / 4 >= 1` times (`wend - wp` is a
+        // positive multiple of 32 bytes, tested after each 4 groups); an iteration reads 8 words
+        // at `wp` (4 elements of `w`, in bounds as `n <= w.len()`, 4-byte aligned for LDRD) and
+        // 32 words at `xp` (4 elements of `cols`, in bounds as `n <= cols.len()`, 4-byte aligned
+        // for LDM). LDM register lists are ascending. Only the listed registers and the flags are
+        // written; memory is only read, the stack untouched.
+        unsafe {
+            asm!(
+                ".arch armv7e-m",
+                "mov r1, r0",
+                "mov r2, r0",
+                "mov r3, r0",
+                "2:",
+                dot_group_asm!(),
+                dot_group_asm!(),
+                dot_group_asm!(),
+                dot_group_asm!(),
+                "cmp r4, r12",
+                "bne 2b",
+                inout("r0") a0,
+                out("r1") a1,
+                out("r2") a2,
+                out("r3") a3,
+                inout("r4") wp => _,
+                inout("r5") xp => _,
+                in("r12") wend,
+                out("r8") _,
+                out("r9") _,
+                out("r10") _,
+                out("r11") _,
+                w0 = out(reg) _,
+                w1 = out(reg) _,
+                options(nostack, readonly),
+            );
+        }
+        [a0, a1, a2, a3]
+    }
+
     /// Depthwise: channels `c .. c + 4` of `acc` accumulated over all taps of `t`:
     /// `acc[k] += (x[xo + c + k] - zp) * w[wo + c + k]`. Does nothing unless `x`, `w` have the
     /// lengths `t` was built for and `c + 4 <= span`. Per tap: `LDRD` (offsets), 2 `LDR`,
@@ -262,6 +338,309 @@ mod imp {
             );
         }
         *acc = [a0, a1, a2, a3];
+    }
+
+    /// One full 4-pixel block of the pointwise kernel (see [`super::pointwise_block_portable`]
+    /// for the semantics). The whole channel loop is assembly when `groups` is a positive
+    /// multiple of 4 and the slices are long enough (else the portable version): per channel
+    /// 7 set-up instructions, the [`dot_groups_from`] loop, 4 x 4 for the requantisation
+    /// (`ADD`, `SMMLAR`, `ASR`, `SSAT`) and 12 for the 4 stores and the loop state (kept in a
+    /// 24-byte frame on the stack, as every register is in use during the reduction).
+    #[inline(always)]
+    pub fn pointwise_block(
+        w: &[[u32; 2]],
+        groups: usize,
+        cols: &[[u32; super::DOT_COLS]],
+        chan: &[[u32; 4]],
+        out: &mut [i8],
+        out_c: usize,
+    ) {
+        let len = chan.len();
+        let ok = len > 0
+            && groups > 0
+            && groups.is_multiple_of(4)
+            && cols.len() >= groups
+            && len.checked_mul(groups).is_some_and(|n| n <= w.len())
+            && out_c >= len
+            && out_c.checked_mul(3).and_then(|n| n.checked_add(len)).is_some_and(|n| n <= out.len())
+            && u32::try_from(out_c).is_ok()
+            && u32::try_from(8 * groups).is_ok();
+        if !ok {
+            super::pointwise_block_portable(w, groups, cols, chan, out, out_c);
+            return;
+        }
+        let chan_p = chan.as_ptr();
+        // SAFETY: one past the end of `chan`.
+        let chan_end = unsafe { chan_p.add(len) };
+        let out_p = out.as_mut_ptr();
+        let cols_p = cols.as_ptr();
+        let w_p = w.as_ptr();
+        // SAFETY: checked above: `len >= 1` channels; channel `o` reads `chan[o]` (LDR/LDMDB of
+        // words 0..4, 16-byte elements, 4-byte aligned), the `groups` weight pairs of row `o`
+        // (`w[o * groups .. (o + 1) * groups]`, inside `w` as `len * groups <= w.len()`; the
+        // weight pointer runs contiguously through the rows) and `groups` elements of `cols`
+        // (`groups <= cols.len()`), by the loop of `dot_groups` (`groups` a positive multiple
+        // of 4, so the inner loop ends exactly at the row end). It writes the 4 bytes
+        // `out[j * out_c + o]`, `j < 4`: the largest index is `3 out_c + len - 1 < out.len()`.
+        // The frame of 6 words pushed at entry (8-byte aligned, 24 bytes) is popped at exit; LDM
+        // and PUSH register lists are ascending. Only the listed registers, the flags (and the
+        // sticky Q flag) are written.
+        unsafe {
+            asm!(
+                ".arch armv7e-m",
+                "push {{r0, r1, r2, r3, r8, r9}}",
+                "3:",
+                "ldr r8, [sp]",
+                "ldrd r5, r12, [sp, #16]",
+                "ldr r0, [r8]",
+                "add r12, r4, r12",
+                "mov r1, r0",
+                "mov r2, r0",
+                "mov r3, r0",
+                "2:",
+                dot_group_asm!(),
+                dot_group_asm!(),
+                dot_group_asm!(),
+                dot_group_asm!(),
+                "cmp r4, r12",
+                "bne 2b",
+                "ldr r8, [sp]",
+                "add r8, r8, #16",
+                "str r8, [sp]",
+                "ldmdb r8, {{r9, r10, r11}}",
+                "add {w0}, r10, r0, asr #31",
+                "smmlar r0, r0, r9, {w0}",
+                "asr r0, r0, r11",
+                "ssat r0, #8, r0",
+                "add {w0}, r10, r1, asr #31",
+                "smmlar r1, r1, r9, {w0}",
+                "asr r1, r1, r11",
+                "ssat r1, #8, r1",
+                "add {w0}, r10, r2, asr #31",
+                "smmlar r2, r2, r9, {w0}",
+                "asr r2, r2, r11",
+                "ssat r2, #8, r2",
+                "add {w0}, r10, r3, asr #31",
+                "smmlar r3, r3, r9, {w0}",
+                "asr r3, r3, r11",
+                "ssat r3, #8, r3",
+                "ldrd r12, {w0}, [sp, #8]",
+                "strb r0, [r12]",
+                "strb r1, [r12, {w0}]",
+                "add r5, r12, {w0}, lsl #1",
+                "strb r2, [r5]",
+                "strb r3, [r5, {w0}]",
+                "add r12, r12, #1",
+                "str r12, [sp, #8]",
+                "ldr {w0}, [sp, #4]",
+                "cmp r8, {w0}",
+                "bne 3b",
+                "add sp, sp, #24",
+                inout("r0") chan_p => _,
+                inout("r1") chan_end => _,
+                inout("r2") out_p => _,
+                inout("r3") out_c as u32 => _,
+                inout("r4") w_p => _,
+                out("r5") _,
+                inout("r8") cols_p => _,
+                inout("r9") (8 * groups) as u32 => _,
+                out("r10") _,
+                out("r11") _,
+                out("r12") _,
+                w0 = out(reg) _,
+                w1 = out(reg) _,
+                options(),
+            );
+        }
+    }
+
+    /// One depthwise output pixel, `4 * quads` channels, with the `FastRequant` table `rq`
+    /// (`[m, addend, e]` per channel) and int8 saturation; semantics of
+    /// [`super::dw_pixel_ssat8_portable`]. The whole quad loop is assembly when the preconditions
+    /// hold (else the portable version): per quad 4 set-up instructions, the [`dw_quad`] tap loop
+    /// (15 per tap), 6 per channel for `LDM`, doubling and requantisation, 12 for the stores and
+    /// the loop state (a 24-byte stack frame, as every register is in use in the tap loop).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub fn dw_pixel_ssat8(
+        x: &[i8],
+        w: &[i8],
+        t: &super::TapTable,
+        quads: usize,
+        zp_pair: u32,
+        bias: &[i32],
+        rq: &[[u32; 3]],
+        out: &mut [i8],
+    ) {
+        let taps = t.taps();
+        let n = quads.checked_mul(4);
+        let ok = quads > 0
+            && !taps.is_empty()
+            && x.len() == t.x_len
+            && w.len() == t.w_len
+            && n.is_some_and(|n| n <= t.span && n <= bias.len() && n <= rq.len() && n <= out.len());
+        if !ok {
+            super::dw_pixel_ssat8_portable(x, w, t, quads, zp_pair, bias, rq, out);
+            return;
+        }
+        let tp = taps.as_ptr();
+        // SAFETY: one past the end of `taps`.
+        let tend = unsafe { tp.add(taps.len()) };
+        let out_p = out.as_mut_ptr();
+        // SAFETY: `4 * quads <= out.len()`: one past the last byte written.
+        let out_end = unsafe { out_p.add(4 * quads) };
+        // SAFETY: checked above: `quads >= 1`, `taps` non-empty, the slices have the lengths `t`
+        // was built for and `4 * quads <= span`. Quad `q` runs the tap loop of `dw_quad` with
+        // `c = 4 q` (the `x`/`w` base pointers advance by 4 per quad, so each read at
+        // `base + offset` is inside its slice by the `TapTable::push` check `offset + span <=
+        // len`, LDR allowing unaligned addresses), reads `bias[4q..4q+4]` (LDM, 4-byte aligned)
+        // and `rq[4q..4q+4]` (3 LDM of 3 words), and writes `out[4q..4q+4]` (`4 quads <=
+        // out.len()`). The 6-word frame pushed at entry is popped at exit (24 bytes, keeping
+        // 8-byte alignment); register lists are ascending. Only the listed registers and the
+        // flags (GE, Q) are written.
+        unsafe {
+            asm!(
+                ".arch armv7e-m",
+                "push {{r0, r1, r2, r3, r11, r12}}",
+                "3:",
+                "ldr lr, [sp, #4]",
+                "ldr r4, [sp]",
+                "ldm lr!, {{r0, r1, r2, r3}}",
+                "str lr, [sp, #4]",
+                "2:",
+                "ldrd r11, r12, [r4], #8",
+                "ldr r11, [r8, r11]",
+                "ldr r12, [r9, r12]",
+                "sxtb16 lr, r11",
+                "sxtb16 r11, r11, ror #8",
+                "ssub16 lr, lr, r10",
+                "ssub16 r11, r11, r10",
+                "sxtb16 {u}, r12",
+                "sxtb16 r12, r12, ror #8",
+                "smlabb r0, lr, {u}, r0",
+                "smlatt r2, lr, {u}, r2",
+                "smlabb r1, r11, r12, r1",
+                "smlatt r3, r11, r12, r3",
+                "cmp r4, r5",
+                "bne 2b",
+                "ldr r4, [sp, #8]",
+                "ldm r4!, {{r11, r12, lr}}",
+                "lsl r0, r0, #1",
+                "add r12, r12, r0, asr #31",
+                "smmlar r0, r0, r11, r12",
+                "asr r0, r0, lr",
+                "ssat r0, #8, r0",
+                "ldm r4!, {{r11, r12, lr}}",
+                "lsl r1, r1, #1",
+                "add r12, r12, r1, asr #31",
+                "smmlar r1, r1, r11, r12",
+                "asr r1, r1, lr",
+                "ssat r1, #8, r1",
+                "ldm r4!, {{r11, r12, lr}}",
+                "lsl r2, r2, #1",
+                "add r12, r12, r2, asr #31",
+                "smmlar r2, r2, r11, r12",
+                "asr r2, r2, lr",
+                "ssat r2, #8, r2",
+                "ldm r4!, {{r11, r12, lr}}",
+                "lsl r3, r3, #1",
+                "add r12, r12, r3, asr #31",
+                "smmlar r3, r3, r11, r12",
+                "asr r3, r3, lr",
+                "ssat r3, #8, r3",
+                "str r4, [sp, #8]",
+                "ldr r4, [sp, #12]",
+                "strb r0, [r4]",
+                "strb r1, [r4, #1]",
+                "strb r2, [r4, #2]",
+                "strb r3, [r4, #3]",
+                "add r4, r4, #4",
+                "str r4, [sp, #12]",
+                "add r8, r8, #4",
+                "add r9, r9, #4",
+                "ldr lr, [sp, #16]",
+                "cmp r4, lr",
+                "bne 3b",
+                "add sp, sp, #24",
+                inout("r0") tp => _,
+                inout("r1") bias.as_ptr() => _,
+                inout("r2") rq.as_ptr() => _,
+                inout("r3") out_p => _,
+                out("r4") _,
+                in("r5") tend,
+                inout("r8") x.as_ptr() => _,
+                inout("r9") w.as_ptr() => _,
+                in("r10") zp_pair,
+                inout("r11") out_end => _,
+                out("r12") _,
+                out("lr") _,
+                u = out(reg) _,
+                options(),
+            );
+        }
+    }
+
+    /// Writes pixel column `j` of an im2col block: for each group `g < min(cols.len(),
+    /// src.len() / 4)`, `cols[g][2j] = SXTB16(word g)`, `cols[g][2j + 1] = SXTB16(word g, ROR 8)`.
+    /// Nothing if `j >= DOT_PIXELS`. Two groups per loop iteration in assembly (2 `LDR`,
+    /// 4 `SXTB16`, 2 `STRD`, `SUBS`, `BNE`: 1.25 instructions per value).
+    #[inline(always)]
+    pub fn widen_column(src: &[i8], cols: &mut [[u32; super::DOT_COLS]], j: usize) {
+        if j >= super::DOT_PIXELS {
+            return;
+        }
+        let n = cols.len().min(src.len() / 4);
+        let pairs = n / 2;
+        if pairs > 0 {
+            let sp = src.as_ptr();
+            // SAFETY: `j < DOT_PIXELS`, so `2 j + 1 < DOT_COLS` and the pointer is inside `cols[0]`.
+            let dp = unsafe { cols.as_mut_ptr().cast::<u32>().add(2 * j) };
+            // SAFETY: the loop runs `pairs >= 1` times. Iteration `i` reads the 8 bytes at
+            // `sp + 8 i` (groups `2i`, `2i + 1`, inside `src` as `2 pairs <= src.len() / 4`; LDR
+            // allows unaligned addresses) and writes the word pairs at `dp + 32 i` and
+            // `dp + 32 i + 32` bytes, i.e. `cols[2i][2j..2j+2]` and `cols[2i+1][2j..2j+2]`
+            // (inside `cols` as `2 pairs <= cols.len()`, 4-byte aligned as STRD requires).
+            // Only the listed registers and the flags are written; no stack use.
+            unsafe {
+                asm!(
+                    ".arch armv7e-m",
+                    "2:",
+                    "ldr {a}, [{sp}], #4",
+                    "ldr {b}, [{sp}], #4",
+                    "sxtb16 {c}, {a}",
+                    "sxtb16 {a}, {a}, ror #8",
+                    "strd {c}, {a}, [{dp}], #32",
+                    "sxtb16 {c}, {b}",
+                    "sxtb16 {b}, {b}, ror #8",
+                    "strd {c}, {b}, [{dp}], #32",
+                    "subs {n}, {n}, #1",
+                    "bne 2b",
+                    sp = inout(reg) sp => _,
+                    dp = inout(reg) dp => _,
+                    n = inout(reg) pairs => _,
+                    a = out(reg) _,
+                    b = out(reg) _,
+                    c = out(reg) _,
+                    options(nostack),
+                );
+            }
+        }
+        if n % 2 == 1 {
+            super::widen_column_portable(&src[4 * (n - 1)..], &mut cols[n - 1..n], j);
+        }
+    }
+
+    /// Halfword-wise wrapping `a + b`.
+    #[inline(always)]
+    pub fn sadd16(a: u32, b: u32) -> u32 {
+        let r: u32;
+        // SAFETY: SADD16 reads two registers, writes one register and the APSR.GE bits, which no
+        // code here reads (hence no `preserves_flags`).
+        unsafe {
+            asm!(".arch armv7e-m", "sadd16 {r}, {a}, {b}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
+                 options(pure, nomem, nostack));
+        }
+        r
     }
 
     /// `SMMLAR`: `acc + ((a * b + 2^31) >> 32)` (the 64-bit product rounded to its high word,
@@ -342,10 +721,59 @@ mod imp {
         }
     }
 
+    /// `[init; 4]` plus the products [`dot_groups`] accumulates (portable).
+    #[inline(always)]
+    pub fn dot_groups_from(init: i32, w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]]) -> [i32; super::DOT_PIXELS] {
+        let mut acc = [init; super::DOT_PIXELS];
+        dot_groups(w, cols, &mut acc);
+        acc
+    }
+
     /// Portable [`super::mac_group`] loop (same semantics as the assembly version).
     #[inline(always)]
     pub fn dot_groups(w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]], acc: &mut [i32; super::DOT_PIXELS]) {
         super::dot_groups_portable(w, cols, acc);
+    }
+
+    /// One full 4-pixel block of the pointwise kernel (portable).
+    #[inline(always)]
+    pub fn pointwise_block(
+        w: &[[u32; 2]],
+        groups: usize,
+        cols: &[[u32; super::DOT_COLS]],
+        chan: &[[u32; 4]],
+        out: &mut [i8],
+        out_c: usize,
+    ) {
+        super::pointwise_block_portable(w, groups, cols, chan, out, out_c);
+    }
+
+    /// One depthwise output pixel with fast requantisation (portable).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub fn dw_pixel_ssat8(
+        x: &[i8],
+        w: &[i8],
+        t: &super::TapTable,
+        quads: usize,
+        zp_pair: u32,
+        bias: &[i32],
+        rq: &[[u32; 3]],
+        out: &mut [i8],
+    ) {
+        super::dw_pixel_ssat8_portable(x, w, t, quads, zp_pair, bias, rq, out);
+    }
+
+    /// Writes pixel column `j` of an im2col block (portable; see the assembly version).
+    #[inline(always)]
+    pub fn widen_column(src: &[i8], cols: &mut [[u32; super::DOT_COLS]], j: usize) {
+        super::widen_column_portable(src, cols, j);
+    }
+
+    /// Halfword-wise wrapping `a + b`.
+    #[inline(always)]
+    pub fn sadd16(a: u32, b: u32) -> u32 {
+        super::pack_i16x2((lo16(a) + lo16(b)) as i16, (hi16(a) + hi16(b)) as i16)
     }
 
     /// `SMMLAR`: `acc + ((a * b + 2^31) >> 32)` (the 64-bit product rounded to its high word,
@@ -362,7 +790,10 @@ mod imp {
     }
 }
 
-pub use imp::{dot_groups, dw_quad, smlabb, smlad, smlatt, smmlar, ssub16, sxtb16, sxtb16_ror8};
+pub use imp::{
+    dot_groups, dot_groups_from, dw_pixel_ssat8, dw_quad, pointwise_block, sadd16, smlabb, smlad, smlatt, smmlar, ssub16, sxtb16,
+    sxtb16_ror8, widen_column,
+};
 
 /// Most taps of a [`TapTable`].
 pub const MAX_TAPS: usize = 16;
@@ -426,6 +857,78 @@ fn dw_quad_portable(x: &[i8], w: &[i8], t: &TapTable, c: usize, zp_pair: u32, ac
     }
 }
 
+/// The requantisation of the pointwise kernel with the int8 saturation:
+/// `SSAT8(SMMLAR(acc, m, addend + (acc >> 31)) >> e)` for a channel table entry
+/// `[_, m, addend, e]` (`e` taken mod 32, as the assembly's register shift for `e < 32`).
+#[inline(always)]
+pub fn pointwise_requant_ssat8(acc: i32, ch: &[u32; 4]) -> i8 {
+    let t = smmlar(acc, ch[1] as i32, (ch[2] as i32).wrapping_add(acc >> 31)) >> (ch[3] & 31);
+    t.clamp(-128, 127) as i8
+}
+
+/// Semantics of [`pointwise_block`]: for each channel `o < chan.len()` with weight row
+/// `w[o * groups .. (o + 1) * groups]` and table entry `chan[o] = [init, m, addend, e]`, and each
+/// pixel `j < 4`: `out[j * out_c + o] = pointwise_requant_ssat8(acc_j, &chan[o])` where
+/// `acc = dot_groups_from(init, row, cols)`. Entries whose output index is out of bounds are
+/// skipped.
+fn pointwise_block_portable(
+    w: &[[u32; 2]],
+    groups: usize,
+    cols: &[[u32; DOT_COLS]],
+    chan: &[[u32; 4]],
+    out: &mut [i8],
+    out_c: usize,
+) {
+    let cols = cols.get(..groups).unwrap_or(cols);
+    for (o, (row, ch)) in w.chunks_exact(groups.max(1)).zip(chan).enumerate() {
+        let acc = dot_groups_from(ch[0] as i32, row, cols);
+        for (j, &a) in acc.iter().enumerate() {
+            if let Some(y) = out.get_mut(j * out_c + o) {
+                *y = pointwise_requant_ssat8(a, ch);
+            }
+        }
+    }
+}
+
+/// Semantics of [`dw_pixel_ssat8`]: for each quad `q < quads` and channel `c = 4 q + k`:
+/// `acc = bias[c] + sum over taps (x[xo + c] - zp) * w[wo + c]` ([`dw_quad`]), then
+/// `out[c] = SSAT8(SMMLAR(2 acc, m, addend + (2 acc >> 31)) >> e)` with `rq[c] = [m, addend, e]`.
+/// Channels whose slices are too short are skipped.
+#[allow(clippy::too_many_arguments)]
+fn dw_pixel_ssat8_portable(
+    x: &[i8],
+    w: &[i8],
+    t: &TapTable,
+    quads: usize,
+    zp_pair: u32,
+    bias: &[i32],
+    rq: &[[u32; 3]],
+    out: &mut [i8],
+) {
+    let quad_slices = out.as_chunks_mut::<4>().0.iter_mut().zip(bias.as_chunks::<4>().0).zip(rq.as_chunks::<4>().0);
+    for (q, ((y, b), r)) in quad_slices.enumerate().take(quads) {
+        let mut acc = b.map(|v| v as u32);
+        dw_quad(x, w, t, 4 * q, zp_pair, &mut acc);
+        for k in 0..4 {
+            let a2 = (acc[k] as i32).wrapping_mul(2);
+            y[k] = pointwise_requant_ssat8(a2, &[0, r[k][0], r[k][1], r[k][2]]);
+        }
+    }
+}
+
+/// Portable `widen_column`: for each group `g`, pixel `j`'s words `SXTB16(x)`, `SXTB16(x, ROR 8)`.
+#[inline(always)]
+fn widen_column_portable(src: &[i8], cols: &mut [[u32; DOT_COLS]], j: usize) {
+    if j >= DOT_PIXELS {
+        return;
+    }
+    for (c, x) in cols.iter_mut().zip(src.as_chunks::<4>().0) {
+        let v = load_word(x);
+        c[2 * j] = sxtb16(v);
+        c[2 * j + 1] = sxtb16_ror8(v);
+    }
+}
+
 /// Expands a weight word (4 int8, `[w0, w1, w2, w3]`) into the pair `(w0, w2)`, `(w1, w3)` of
 /// 16-bit halves that [`mac_group`] and [`dot_groups`] take.
 #[inline(always)]
@@ -470,5 +973,11 @@ mod tests {
         assert_eq!(sxtb16(w), pack_i16x2(-1, -128));
         assert_eq!(sxtb16_ror8(w), pack_i16x2(2, 127));
         assert_eq!(ssub16(pack_i16x2(-128, 127), pack_i16x2(127, -128)), pack_i16x2(-255, 255));
+        assert_eq!(sadd16(pack_i16x2(-128, 127), pack_i16x2(-128, 127)), pack_i16x2(-256, 254));
+        assert_eq!(sadd16(pack_i16x2(i16::MAX, -1), pack_i16x2(1, 1)), pack_i16x2(i16::MIN, 0));
+        assert_eq!(smmlar(1 << 30, 1 << 30, 5), 5 + (1 << 28));
+        assert_eq!(smmlar(i32::MIN, i32::MIN, 0), 1 << 30);
+        assert_eq!(smmlar(3, 1 << 30, i32::MAX), i32::MAX.wrapping_add(1)); // 3 * 2^30 + 2^31 >> 32 = 1
+        assert_eq!(smmlar(-3, 1 << 30, 0), -1); // (-3 * 2^30 + 2^31) >> 32 = floor(-0.25) = -1
     }
 }

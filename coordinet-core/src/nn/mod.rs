@@ -58,6 +58,7 @@ pub mod reference;
 pub mod requant;
 pub mod shape;
 
+pub mod conv1x1_i8;
 pub mod conv_f32;
 pub mod conv_i8;
 mod depthwise_i8;

@@ -1,0 +1,414 @@
+//! Dedicated int8 pointwise (1x1) convolution with a short requantisation sequence.
+//!
+//! Bit-exact with [`crate::nn::reference::conv2d_i8`]; [`crate::nn::conv2d_i8`] calls
+//! [`conv1x1_i8`] first and falls back to the general GEMM path when it declines.
+//!
+//! ## When it applies ([`handles`] + the per-call checks in [`conv1x1_i8`])
+//!
+//! `k_h = k_w = 1`, one group, no padding, `in_c` a multiple of 4 (any stride), no
+//! `position_bias`, and for every output channel: a right shift `e = -shift` in
+//! `1..=`[`MAX_RIGHT_SHIFT`] and `|bias - zp_in * sum(w)| + 128 * sum|w| < 2^30`, so the exact
+//! accumulator `x` satisfies `|x| < 2^30`. Typical conv multipliers (`2^-23 <= m < 0.5`) with
+//! int8 data meet this; anything else goes to the general path.
+//!
+//! ## Algorithm
+//!
+//! 1. Per call and output channel: the effective bias `bias - zp_in * sum(w)` (doubled) and the
+//!    [`FastRequant`] constants; per chunk of channels (as the general path, at most
+//!    [`crate::nn::conv_i8::WEIGHT_CHUNK_WORDS`] words): weights expanded to 16-bit `SMLAD` pairs
+//!    *doubled* (`2 w` still fits 16 bits), so the accumulators hold `2 x` exactly.
+//! 2. Per block of 4 output pixels: the 4 input pixels are sign-extended into the im2col block
+//!    (about 1 instruction per value, amortised over all channels of the chunk); then per output
+//!    channel [`crate::nn::dsp::dot_groups`] (0.72 instructions per MAC) from the doubled bias,
+//!    and the 4 results are requantised and stored straight into the 4 output rows.
+//! 3. Requantisation ([`FastRequant::apply`]): `SMMLAR(2x, m, c + (2x >> 31)) >> e` with the
+//!    per-channel constant `c = 2^(e-1) + zp_out 2^e`, then the clamp (`SSAT` for the full
+//!    range) and the store: about 5 instructions per output instead of ~20. Proof sketch (and an
+//!    exhaustive edge sweep plus proptest in the tests below): `SMMLAR(2x, m, r) = r + floor((2xm
+//!    + 2^31) / 2^32) = r + q` with `q = floor((xm + 2^30) / 2^31)`, gemmlowp's
+//!    `SaturatingRoundingDoublingHighMul` (its saturation case needs `x = m = i32::MIN`);
+//!    `RoundingDivideByPOT(q, e) = floor((q + 2^(e-1) - [q < 0]) / 2^e)`, and `[q < 0]` may be
+//!    replaced by `[x < 0]` because they differ only when `q = 0`, where both give 0 for `e >= 1`;
+//!    adding `zp_out 2^e` before the shift adds exactly `zp_out` after it. `|q| <= 2^30` and
+//!    `|c| < 2^29 + 2^21` for `e <= 22`, so nothing wraps, and `|result| < 2^30` means the
+//!    reference's saturating `+ zp_out` never saturates.
+//!
+//! Scratch: `4 * out_c + 2 * (in_c / 4) * chunk + 8 * (in_c / 4)` words ([`scratch_words`]),
+//! never more than [`crate::nn::conv2d_i8_scratch_words`] (which stays the single source of truth).
+
+use crate::nn::conv_i8::{PIXELS_PER_BLOCK, chunk_channels};
+use crate::nn::conv_params::ConvI8Params;
+use crate::nn::dsp::{
+    DOT_COLS, dot_groups_from, expand_weight_word, load_word, pointwise_block, sadd16, smlad, smmlar, widen_column,
+};
+use crate::nn::requant::Requant;
+use crate::nn::shape::Conv2dGeometry;
+
+const N: usize = PIXELS_PER_BLOCK;
+const COLS: usize = DOT_COLS;
+
+/// Largest right shift (`-Requant::shift`) [`FastRequant`] takes.
+pub const MAX_RIGHT_SHIFT: i32 = 22;
+/// Exclusive bound on `|accumulator|` (so that `2 x` fits in an `i32`).
+const ACC_LIMIT: i64 = 1 << 30;
+
+/// A [`Requant`] plus output zero point in the form of the fast sequence (module docs, step 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FastRequant {
+    multiplier: i32,
+    /// `2^(e-1) + zp_out * 2^e`.
+    addend: i32,
+    /// `e`, in `1..=MAX_RIGHT_SHIFT`.
+    shift: u32,
+}
+
+impl FastRequant {
+    /// The fast form of `x -> r.apply(x) + zp_out`, or `None` when `r` is invalid, its shift is not
+    /// in `-MAX_RIGHT_SHIFT..=-1` or `zp_out` is outside `[-128, 127]`.
+    pub fn new(r: Requant, zp_out: i32) -> Option<Self> {
+        if !r.is_valid() || !(-MAX_RIGHT_SHIFT..=-1).contains(&r.shift) || !(-128..=127).contains(&zp_out) {
+            return None;
+        }
+        let e = (-r.shift) as u32;
+        Some(Self { multiplier: r.multiplier, addend: (1 << (e - 1)) + zp_out * (1 << e), shift: e })
+    }
+
+    /// `r.apply(x) + zp_out` (exact, no saturation possible) for `acc2 = 2 x`, `|x| < 2^30`.
+    /// Other inputs give some value without panicking.
+    #[inline(always)]
+    pub fn apply(self, acc2: i32) -> i32 {
+        smmlar(acc2, self.multiplier, self.addend.wrapping_add(acc2 >> 31)) >> (self.shift & 31)
+    }
+
+    /// Packs into 3 words (for the scratch table).
+    #[inline(always)]
+    pub(crate) fn to_words(self) -> [u32; 3] {
+        [self.multiplier as u32, self.addend as u32, self.shift]
+    }
+
+    /// Unpacks [`Self::to_words`].
+    #[inline(always)]
+    pub(crate) fn from_words(w: &[u32]) -> Self {
+        let g = |i: usize| w.get(i).copied().unwrap_or(0);
+        Self { multiplier: g(0) as i32, addend: g(1) as i32, shift: g(2) & 31 }
+    }
+}
+
+/// `true` if the geometry has the pointwise shape [`conv1x1_i8`] takes (the per-channel
+/// conditions are checked per call).
+pub(crate) fn handles(g: &Conv2dGeometry) -> bool {
+    g.k_h == 1
+        && g.k_w == 1
+        && g.groups == 1
+        && g.pad_top == 0
+        && g.pad_left == 0
+        && g.pad_bottom == 0
+        && g.pad_right == 0
+        && g.in_c > 0
+        && g.in_c.is_multiple_of(4)
+}
+
+/// Scratch words [`conv1x1_i8`] uses (`<=` [`crate::nn::conv2d_i8_scratch_words`]).
+pub(crate) fn scratch_words(g: &Conv2dGeometry) -> usize {
+    let groups4 = g.in_c / 4;
+    4 * g.out_c + 2 * groups4 * chunk_channels(g) + groups4 * COLS
+}
+
+/// The pointwise kernel; geometry and slice lengths checked by the caller. Returns `false`
+/// (output untouched) if this geometry or quantisation is not one it takes (module docs).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn conv1x1_i8(
+    g: &Conv2dGeometry,
+    params: &ConvI8Params<'_>,
+    input: &[i8],
+    weights: &[i8],
+    bias: &[i32],
+    output: &mut [i8],
+    scratch: &mut [u32],
+) -> bool {
+    if !handles(g) || g.in_c >= 1 << 14 || params.position_bias.is_some() || scratch.len() < scratch_words(g) {
+        return false;
+    }
+    // Accumulator bound without a pass over the weights: |w| <= 128, |x - zp| <= 255, so
+    // |acc| <= |bias| + 128 * 255 * k < |bias| + 2^15 k.
+    let limit = ACC_LIMIT - (1i64 << 15) * g.in_c as i64;
+    let (chan, rest) = scratch.split_at_mut(4 * g.out_c);
+    let chan = chan.as_chunks_mut::<4>().0;
+    for (c, (&b, &r)) in chan.iter_mut().zip(bias.iter().zip(params.requant)) {
+        let Some(fr) = FastRequant::new(r, params.output_zero_point) else { return false };
+        if i64::from(b).abs() >= limit {
+            return false;
+        }
+        let [m, a, e] = fr.to_words();
+        // Word 0 (the doubled effective bias) is filled per weight chunk.
+        *c = [b as u32, m, a, e];
+    }
+    let (lo, hi) = (i32::from(params.act_min), i32::from(params.act_max));
+    match params.lut {
+        None if lo == -128 && hi == 127 => {
+            run(g, input, weights, output, chan, params.input_zero_point, rest, true, |v| v.clamp(-128, 127) as i8)
+        }
+        None => run(g, input, weights, output, chan, params.input_zero_point, rest, false, |v| v.max(lo).min(hi) as i8),
+        Some(t) => run(g, input, weights, output, chan, params.input_zero_point, rest, false, |v| {
+            crate::nn::activation::lut_lookup(t, v.max(lo).min(hi) as i8)
+        }),
+    }
+    true
+}
+
+/// Expands one weight row into doubled `SMLAD` pairs (`k` a multiple of 4) and returns the sum
+/// of the doubled weights (exact: `|2 sum| <= 2^8 k < 2^31`).
+#[inline(always)]
+fn expand_row_doubled(row: &[i8], dst: &mut [[u32; 2]]) -> i32 {
+    const ONES: u32 = 0x0001_0001;
+    let mut sum = 0;
+    for (d, w) in dst.iter_mut().zip(row.as_chunks::<4>().0) {
+        let [a, b] = expand_weight_word(load_word(w));
+        let (a, b) = (sadd16(a, a), sadd16(b, b)); // 2 w fits 16 bits
+        sum = smlad(b, ONES, smlad(a, ONES, sum));
+        *d = [a, b];
+    }
+    sum
+}
+
+/// The loop nest, specialised per activation kind (`finish` clamps and maps to int8).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn run(
+    g: &Conv2dGeometry,
+    input: &[i8],
+    weights: &[i8],
+    output: &mut [i8],
+    chan: &mut [[u32; 4]],
+    zp_in: i32,
+    rest: &mut [u32],
+    full_range: bool,
+    finish: impl Fn(i32) -> i8,
+) {
+    let k = g.in_c;
+    let groups4 = k / 4;
+    let out_c = g.out_c;
+    let chunk = chunk_channels(g);
+    let (wexp, cols) = rest.split_at_mut((2 * groups4 * chunk).min(rest.len()));
+    let wexp = wexp.as_chunks_mut::<2>().0;
+    let cols = cols.as_chunks_mut::<COLS>().0;
+    let cols = match cols.get_mut(..groups4) {
+        Some(c) => c,
+        None => return,
+    };
+    let npix = g.out_h * g.out_w;
+    let mut c0 = 0;
+    while c0 < out_c {
+        let c1 = (c0 + chunk).min(out_c);
+        let len = c1 - c0;
+        let wrows = weights.get(c0 * k..c1 * k).unwrap_or(&[]);
+        let rows = wrows.chunks_exact(k).zip(wexp.chunks_exact_mut(groups4));
+        for ((row, dst), c) in rows.zip(chan.get_mut(c0..c1).unwrap_or(&mut [])) {
+            // The doubled effective bias 2 (bias - zp_in sum(w)), exact (|.| < 2^31 by the
+            // accumulator bound).
+            let sum2 = expand_row_doubled(row, dst);
+            c[0] = (c[0] as i32).wrapping_mul(2).wrapping_sub(zp_in.wrapping_mul(sum2)) as u32;
+        }
+        let wexp = wexp.get(..len * groups4).unwrap_or(&[]);
+        let chans = chan.get(c0..c1).unwrap_or(&[]);
+        let mut start = 0;
+        while start < npix {
+            let n = N.min(npix - start);
+            for j in 0..n {
+                let p = start + j;
+                let (oy, ox) = (p / g.out_w, p % g.out_w);
+                let src = (oy * g.stride_h * g.in_w + ox * g.stride_w) * g.in_c;
+                widen_column(input.get(src..src + k).unwrap_or(&[]), cols, j);
+            }
+            let first = start * out_c + c0;
+            let block = if n == N { output.get_mut(first..first + 3 * out_c + len) } else { None };
+            if let Some(block) = block {
+                pointwise_block(wexp, groups4, cols, chans, block, out_c);
+                if !full_range {
+                    // `finish` clamps into `[act_min, act_max]`, inside the int8 range the block
+                    // already saturated to, so clamping the saturated value is the same.
+                    for row in block.chunks_mut(out_c) {
+                        for y in row.iter_mut().take(len) {
+                            *y = finish(i32::from(*y));
+                        }
+                    }
+                }
+            } else {
+                // Partial block (the last `npix % 4` pixels): columns `n..4` hold stale data
+                // whose sums are discarded.
+                for (o, (wrow, ch)) in wexp.chunks_exact(groups4).zip(chans).enumerate() {
+                    let acc = dot_groups_from(ch[0] as i32, wrow, cols);
+                    let fr = FastRequant::from_words(&ch[1..]);
+                    for (j, &a) in acc.iter().enumerate().take(n) {
+                        if let Some(y) = output.get_mut((start + j) * out_c + c0 + o) {
+                            *y = finish(fr.apply(a));
+                        }
+                    }
+                }
+            }
+            start += n;
+        }
+        c0 = c1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use std::vec;
+    use std::vec::Vec;
+
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::nn::{conv2d_i8_scratch_words, reference};
+
+    /// The reference `requant + zp` (as `reference::conv2d_i8` computes it before the clamp).
+    fn slow(r: Requant, zp: i32, x: i32) -> i32 {
+        r.apply(x).saturating_add(zp)
+    }
+
+    #[test]
+    fn fast_requant_exhaustive_edges() {
+        // Every supported shift, multiplier classes (ties of the high multiply at 2^30), output
+        // zero points at the ends, dense accumulators around 0 (all rounding ties of both
+        // steps) and around the +-2^30 limit.
+        let ms = [0, 1, 3, 1 << 30, (1 << 30) + 1, 1_518_500_250, i32::MAX - 1, i32::MAX];
+        let near_limit = ((1 << 30) - 3000..(1 << 30)).flat_map(|x: i32| [x, -x, -x - 1]);
+        let xs: Vec<i32> = (-12_000..12_000).chain(near_limit).collect();
+        for e in 1..=MAX_RIGHT_SHIFT {
+            for m in ms {
+                for zp in [-128, -1, 0, 127] {
+                    let r = Requant { multiplier: m, shift: -e };
+                    let f = FastRequant::new(r, zp).unwrap();
+                    for &x in &xs {
+                        assert_eq!(f.apply(2 * x), slow(r, zp, x), "x {x} m {m} e {e} zp {zp}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn fast_requant_declines_unsupported() {
+        assert!(FastRequant::new(Requant { multiplier: 1 << 30, shift: 0 }, 0).is_none());
+        assert!(FastRequant::new(Requant { multiplier: 1 << 30, shift: 3 }, 0).is_none());
+        assert!(FastRequant::new(Requant { multiplier: 1 << 30, shift: -(MAX_RIGHT_SHIFT + 1) }, 0).is_none());
+        assert!(FastRequant::new(Requant { multiplier: -1, shift: -3 }, 0).is_none());
+        assert!(FastRequant::new(Requant { multiplier: 1 << 30, shift: -3 }, 128).is_none());
+    }
+
+    fn geometry(in_h: usize, in_w: usize, in_c: usize, out_c: usize, stride: usize) -> Conv2dGeometry {
+        Conv2dGeometry::simple(in_h, in_w, in_c, out_c, 1, stride, 0)
+    }
+
+    /// Runs the 1x1 kernel directly (asserting that it takes the case) and the reference.
+    fn case(g: &Conv2dGeometry, seed: u64, lut_kind: u8, wide_requant: bool) {
+        let mut s = seed | 1;
+        let mut next = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        };
+        let mut byte = || next() as u8 as i8;
+        let input: Vec<i8> = (0..g.input_len()).map(|_| byte()).collect();
+        let weights: Vec<i8> = (0..g.weight_len()).map(|_| byte()).collect();
+        let bias: Vec<i32> = (0..g.out_c).map(|_| i32::from(byte()) * 397).collect();
+        let requant: Vec<Requant> = (0..g.out_c)
+            .map(|o| {
+                let shift = if wide_requant { -1 - (o as i32 * 7) % MAX_RIGHT_SHIFT } else { -8 - (o as i32 % 4) };
+                Requant { multiplier: (1 << 30) + ((o as i64 * 40_503_001) % (1 << 30)) as i32, shift }
+            })
+            .collect();
+        let lut: [i8; 256] = core::array::from_fn(|i| (i as u8).wrapping_mul(37) as i8);
+        let (a, b) = (byte(), byte());
+        let (act_min, act_max) = if lut_kind == 0 { (-128, 127) } else { (a.min(b), a.max(b)) };
+        let params = ConvI8Params {
+            input_zero_point: i32::from(byte()),
+            output_zero_point: i32::from(byte()),
+            requant: &requant,
+            act_min,
+            act_max,
+            lut: (lut_kind == 2).then_some(&lut),
+            position_bias: None,
+        };
+        let mut want = vec![0i8; g.output_len()];
+        reference::conv2d_i8(g, &params, &input, &weights, &bias, &mut want).unwrap();
+        let mut got = vec![0x55i8; g.output_len()];
+        let mut scratch = vec![0xDEAD_BEEFu32; conv2d_i8_scratch_words(g)];
+        assert!(scratch_words(g) <= scratch.len());
+        assert!(conv1x1_i8(g, &params, &input, &weights, &bias, &mut got, &mut scratch), "{g:?}");
+        assert_eq!(got, want, "geometry {g:?}");
+        // And through the public entry point.
+        let mut got2 = vec![0x55i8; g.output_len()];
+        crate::nn::conv2d_i8(g, &params, &input, &weights, &bias, &mut got2, &mut scratch).unwrap();
+        assert_eq!(got2, want, "geometry {g:?}");
+    }
+
+    #[test]
+    fn benchmark_shape_and_chunking() {
+        case(&geometry(8, 14, 64, 64, 1), 1, 0, false);
+        case(&geometry(8, 14, 64, 64, 1), 2, 0, true);
+        // 1024 expanded words per channel: 8 channels per chunk, 3 chunks (last partial).
+        case(&geometry(1, 3, 2048, 19, 1), 3, 1, false);
+        case(&geometry(3, 5, 12, 7, 2), 4, 2, true);
+    }
+
+    #[test]
+    fn declines_what_it_does_not_take() {
+        let g = geometry(2, 3, 8, 5, 1);
+        let input = vec![1i8; g.input_len()];
+        let weights = vec![1i8; g.weight_len()];
+        let rq = vec![Requant { multiplier: 1 << 30, shift: 0 }; 5];
+        let p = ConvI8Params {
+            input_zero_point: 0,
+            output_zero_point: 0,
+            requant: &rq,
+            act_min: -128,
+            act_max: 127,
+            lut: None,
+            position_bias: None,
+        };
+        let mut out = vec![0i8; g.output_len()];
+        let mut scratch = vec![0u32; conv2d_i8_scratch_words(&g)];
+        assert!(!conv1x1_i8(&g, &p, &input, &weights, &[0; 5], &mut out, &mut scratch));
+        // An accumulator bound of 2^30 or more.
+        let rq = vec![Requant { multiplier: 1 << 30, shift: -4 }; 5];
+        let p = ConvI8Params { requant: &rq, ..p };
+        assert!(!conv1x1_i8(&g, &p, &input, &weights, &[1 << 30; 5], &mut out, &mut scratch));
+        assert!(conv1x1_i8(&g, &p, &input, &weights, &[0; 5], &mut out, &mut scratch));
+        assert!(!handles(&Conv2dGeometry::simple(2, 3, 6, 5, 1, 1, 0)));
+        assert!(!handles(&Conv2dGeometry::simple(2, 3, 8, 5, 1, 1, 1)));
+        assert!(!handles(&Conv2dGeometry::simple(2, 3, 8, 5, 3, 1, 1)));
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(20_000))]
+
+        #[test]
+        fn fast_requant_equals_reference(
+            m in prop_oneof![0i32..=i32::MAX, Just(i32::MAX), Just(1 << 30)],
+            e in 1i32..=MAX_RIGHT_SHIFT,
+            zp in -128i32..=127,
+            x in prop_oneof![-(1i32 << 30) + 1..(1 << 30), -4096i32..4096],
+        ) {
+            let r = Requant { multiplier: m, shift: -e };
+            prop_assert_eq!(FastRequant::new(r, zp).unwrap().apply(2 * x), slow(r, zp, x));
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// Odd pixel counts (partial blocks), any output channel count, strides 1-2, all
+        /// activation kinds.
+        #[test]
+        fn pointwise_bit_exact(
+            in_h in 1usize..7, in_w in 1usize..9, c4 in 1usize..6, out_c in 1usize..21,
+            stride in 1usize..3, lut_kind in 0u8..3, wide in any::<bool>(), seed in any::<u64>(),
+        ) {
+            case(&geometry(in_h, in_w, 4 * c4, out_c, stride), seed, lut_kind, wide);
+        }
+    }
+}
