@@ -24,7 +24,7 @@ check() { # check MACHINE [cargo args...]
         exit 1
     fi
     echo "check on $machine: $(grep -c ': bit-exact' "$tmp/check.txt")/3 kernels bit-exact (optimised == reference)," \
-        "$(sed -n 's/.*extra shapes: \([0-9]*\/[0-9]*\) bit-exact.*/\1/p' "$tmp/check.txt") extra 1x1 cases"
+        "$(sed -n 's/.*extra shapes: \([0-9]*\/[0-9]*\) bit-exact.*/\1/p' "$tmp/check.txt") extra 1x1/depthwise cases"
 }
 
 count() { # count CASE -> executed instructions of the whole run on the Cortex-M7

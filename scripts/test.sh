@@ -42,13 +42,17 @@ install_prerequisites() {
     if ! command -v defmt-print >/dev/null; then
         cargo install defmt-print --locked --quiet || return 1
     fi
+    if ! cargo fuzz --version >/dev/null 2>&1; then
+        cargo install cargo-fuzz --locked --quiet || return 1
+    fi
     qemu-system-arm --version | head -n1
 }
 
 fw() { (cd "$root/coordinet-fw" && "$@"); }
 
 run_step "install prerequisites (rustup targets, qemu-system-arm, defmt-print)" install_prerequisites
-run_step "format (cargo fmt --check, both workspaces)" bash -c 'cargo fmt --all --check && cd coordinet-fw && cargo fmt --all --check'
+run_step "format (cargo fmt --check: root, firmware and fuzz workspaces)" \
+    bash -c 'cargo fmt --all --check && (cd coordinet-fw && cargo fmt --all --check) && (cd fuzz && cargo fmt --all --check)'
 run_step "clippy -D warnings (host workspace, all targets)" cargo clippy --workspace --all-targets --locked -- -D warnings
 run_step "clippy -D warnings (firmware workspace, thumbv7em)" fw cargo clippy --all-targets --no-deps --locked -- -D warnings
 run_step "clippy -D warnings (firmware workspace, thumbv8m.main)" \
@@ -64,6 +68,19 @@ run_step "conformance suite on Cortex-M7 + Cortex-M4F (qemu mps2-an500, mps2-an3
     fw env MACHINES="mps2-an500 mps2-an386" ./check-output.sh
 run_step "conformance suite on Cortex-M55 (qemu mps3-an547)" \
     fw env TARGET=thumbv8m.main-none-eabihf MACHINES=mps3-an547 ./check-output.sh
+for machine in mps2-an500 mps2-an386; do
+    run_step "int8 kernels optimised == reference, bit for bit, on $machine" \
+        fw env KERNEL_BENCH_CASE=check QEMU_MACHINE=$machine cargo run --locked -q --release --bin kernel_bench
+done
+# A short fuzzing smoke run of the blob parser (the seeds plus 30 s of mutations), as smoltcp does
+# in CI; long runs are in fuzz/README.md. RUSTC_BOOTSTRAP lets stable accept the sanitizer flags.
+fuzz_smoke() {
+    (cd "$root/fuzz" && mkdir -p corpus/parse_blob &&
+        RUSTC_BOOTSTRAP=1 cargo fuzz run parse_blob corpus/parse_blob seeds/parse_blob -- \
+            -max_total_time=30 -rss_limit_mb=4096 2>&1 | grep -E "^(#[0-9]+ +DONE|Done|==|SUMMARY|.*panicked)" ;
+        exit "${PIPESTATUS[0]}")
+}
+run_step "fuzz smoke: blob parser, seeds + 30 s (cargo fuzz, libFuzzer + ASan)" fuzz_smoke
 
 echo
 echo "=== summary"

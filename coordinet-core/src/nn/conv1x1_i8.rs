@@ -1,39 +1,44 @@
 //! Dedicated int8 pointwise (1x1) convolution with a short requantisation sequence.
 //!
-//! Bit-exact with [`crate::nn::reference::conv2d_i8`]; [`crate::nn::conv2d_i8`] calls
-//! [`conv1x1_i8`] first and falls back to the general GEMM path when it declines.
+//! Bit-exact with [`crate::nn::reference::conv2d_i8`]; [`crate::nn::conv2d_i8`] calls this
+//! kernel first and falls back to the general GEMM path (module `conv_i8`) when it declines.
 //!
-//! ## When it applies ([`handles`] + the per-call checks in [`conv1x1_i8`])
+//! ## When it applies (`handles` + the per-call checks of `conv1x1_i8`)
 //!
-//! `k_h = k_w = 1`, one group, no padding, `in_c` a multiple of 4 (any stride), no
-//! `position_bias`, and for every output channel: a right shift `e = -shift` in
-//! `1..=`[`MAX_RIGHT_SHIFT`] and `|bias - zp_in * sum(w)| + 128 * sum|w| < 2^30`, so the exact
-//! accumulator `x` satisfies `|x| < 2^30`. Typical conv multipliers (`2^-23 <= m < 0.5`) with
-//! int8 data meet this; anything else goes to the general path.
+//! `k_h = k_w = 1`, one group, no padding, `in_c` a multiple of 4 below `2^14` (any stride), no
+//! `position_bias`, and for every output channel a right shift `e = -shift` in
+//! `1..=`[`MAX_RIGHT_SHIFT`] and `|bias| + 2^15 in_c < 2^30`. As `|w| <= 128` and
+//! `|x - zp_in| <= 255`, the exact accumulator then satisfies `|acc| < 2^30`. Typical conv
+//! multipliers (`2^-23 <= m < 0.5`) and biases meet this; anything else takes the general path.
 //!
 //! ## Algorithm
 //!
-//! 1. Per call and output channel: the effective bias `bias - zp_in * sum(w)` (doubled) and the
-//!    [`FastRequant`] constants; per chunk of channels (as the general path, at most
-//!    [`crate::nn::conv_i8::WEIGHT_CHUNK_WORDS`] words): weights expanded to 16-bit `SMLAD` pairs
-//!    *doubled* (`2 w` still fits 16 bits), so the accumulators hold `2 x` exactly.
+//! 1. Per call and output channel: the [`FastRequant`] constants (a 4-word table entry
+//!    `[2 eff_bias, m, addend, e]`). Per chunk of channels (as the general path, at most
+//!    [`crate::nn::conv_i8::WEIGHT_CHUNK_WORDS`] words): the weights expanded to 16-bit `SMLAD`
+//!    pairs *doubled* (`SADD16`; `2 w` still fits 16 bits), so the accumulators hold `2 acc`
+//!    exactly; the row sums come from the same pass (`SMLAD` with `(1, 1)`), giving the doubled
+//!    effective bias `2 (bias - zp_in sum(w))`.
 //! 2. Per block of 4 output pixels: the 4 input pixels are sign-extended into the im2col block
-//!    (about 1 instruction per value, amortised over all channels of the chunk); then per output
-//!    channel [`crate::nn::dsp::dot_groups`] (0.72 instructions per MAC) from the doubled bias,
-//!    and the 4 results are requantised and stored straight into the 4 output rows.
-//! 3. Requantisation ([`FastRequant::apply`]): `SMMLAR(2x, m, c + (2x >> 31)) >> e` with the
-//!    per-channel constant `c = 2^(e-1) + zp_out 2^e`, then the clamp (`SSAT` for the full
-//!    range) and the store: about 5 instructions per output instead of ~20. Proof sketch (and an
-//!    exhaustive edge sweep plus proptest in the tests below): `SMMLAR(2x, m, r) = r + floor((2xm
-//!    + 2^31) / 2^32) = r + q` with `q = floor((xm + 2^30) / 2^31)`, gemmlowp's
+//!    ([`crate::nn::dsp::widen_column`], 1.25 instructions per value, amortised over all
+//!    channels of the chunk); then the whole channel loop is one assembly block
+//!    ([`crate::nn::dsp::pointwise_block`]): per channel the reduction of
+//!    [`crate::nn::dsp::dot_groups`] (0.72 instructions per MAC), 4 x 4 instructions of
+//!    requantisation + `SSAT`, 4 stores and the loop state. Other clamps / a LUT are a post-pass
+//!    over the block (clamping the int8-saturated value is the same, as `[act_min, act_max]`
+//!    lies inside the int8 range). The last `npix % 4` pixels take a Rust loop.
+//! 3. Requantisation ([`FastRequant::apply`]): `SMMLAR(2 acc, m, c + (2 acc >> 31)) >> e` with
+//!    the per-channel constant `c = 2^(e-1) + zp_out 2^e`: 4 instructions instead of ~20. Proof
+//!    sketch (checked by an exhaustive edge sweep and a proptest below): `SMMLAR(2x, m, r) = r +
+//!    floor((2xm + 2^31) / 2^32) = r + q` with `q = floor((xm + 2^30) / 2^31)`, gemmlowp's
 //!    `SaturatingRoundingDoublingHighMul` (its saturation case needs `x = m = i32::MIN`);
-//!    `RoundingDivideByPOT(q, e) = floor((q + 2^(e-1) - [q < 0]) / 2^e)`, and `[q < 0]` may be
-//!    replaced by `[x < 0]` because they differ only when `q = 0`, where both give 0 for `e >= 1`;
-//!    adding `zp_out 2^e` before the shift adds exactly `zp_out` after it. `|q| <= 2^30` and
-//!    `|c| < 2^29 + 2^21` for `e <= 22`, so nothing wraps, and `|result| < 2^30` means the
-//!    reference's saturating `+ zp_out` never saturates.
+//!    `RoundingDivideByPOT(q, e) = floor((q + 2^(e-1) - s) / 2^e)` with `s = 1` if `q < 0`
+//!    (else 0), and `s` may be taken from the sign of `x` instead, because the two differ only
+//!    when `q = 0`, where both give 0 for `e >= 1`; adding `zp_out 2^e` before the shift adds
+//!    exactly `zp_out` after it. `|q| <= 2^30` and `|c| < 2^29 + 2^21` for `e <= 22`, so nothing
+//!    wraps, and `|result| < 2^30` means the reference's saturating `+ zp_out` never saturates.
 //!
-//! Scratch: `4 * out_c + 2 * (in_c / 4) * chunk + 8 * (in_c / 4)` words ([`scratch_words`]),
+//! Scratch: `4 * out_c + 2 * (in_c / 4) * chunk + 8 * (in_c / 4)` words (`scratch_words`),
 //! never more than [`crate::nn::conv2d_i8_scratch_words`] (which stays the single source of truth).
 
 use crate::nn::conv_i8::{PIXELS_PER_BLOCK, chunk_channels};

@@ -23,7 +23,10 @@
 //!    unrolled 4 times: 46 instructions per 64 MACs (0.72 per MAC); then requantisation of the
 //!    4 accumulators.
 //!
-//! Depthwise convolutions go to the `depthwise_i8` module instead.
+//! Depthwise convolutions go to the `depthwise_i8` module instead; unpadded single-group 1x1
+//! convolutions whose quantisation allows the short requantisation go to
+//! [`crate::nn::conv1x1_i8`] (whole channel loop in assembly, ~0.94 instructions per MAC on the
+//! Cortex-M7 benchmark shape), everything else (and those, when it declines) to the path below.
 //!
 //! ## Scratch
 //!
@@ -31,6 +34,7 @@
 //! `+ (2 * ceil(K/4) + 4) * chunk` (expanded
 //! weights and accumulators, `chunk <= out_c / groups` channels, at most [`WEIGHT_CHUNK_WORDS`] words unless one
 //! channel alone is larger) `+ 8 * ceil(K/4)` (im2col block) words; `4 * out_c` for depthwise.
+//! The 1x1 path needs less (`conv1x1_i8::scratch_words`), so this stays the single formula.
 
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{

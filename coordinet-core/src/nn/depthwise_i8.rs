@@ -7,14 +7,17 @@
 //! zero point, `SMLABB`/`SMLATT` into the 4 accumulators, and requantised with multipliers
 //! prepared once per call (in scratch): when every channel allows it (`fast_requant_applies`),
 //! in the short [`FastRequant`] form of the pointwise kernel (`SMMLAR` + shift, ~5 instructions
-//! per output), else as [`PreparedRequant`]. Channel multipliers other than 1, kernels with more than
-//! 16 taps and the channels past the last multiple of 4 are accumulated one by one in scratch.
+//! per output), else as [`PreparedRequant`]. With the fast form, the int8 range as the clamp, no
+//! LUT and no position bias, the whole pixel (all quads, requantisation and stores) is one
+//! assembly block ([`crate::nn::dsp::dw_pixel_ssat8`]). Channel multipliers other than 1,
+//! kernels with more than 16 taps and the channels past the last multiple of 4 are accumulated
+//! one by one in scratch.
 //!
 //! Scratch: [`scratch_words`] = `4 * out_c` words (accumulators + prepared multipliers).
 
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::conv1x1_i8::FastRequant;
-use crate::nn::dsp::{MAX_TAPS, TapTable, dw_quad, pack_i16x2};
+use crate::nn::dsp::{MAX_TAPS, TapTable, dw_pixel_ssat8, dw_quad, pack_i16x2};
 use crate::nn::requant::PreparedRequant;
 use crate::nn::shape::{Conv2dGeometry, valid_taps};
 
@@ -48,12 +51,12 @@ pub(crate) fn depthwise_i8(
         // |acc| < 2^30 (checked), so `2 acc` is exact; `FastRequant` includes `zp_out`.
         let rq = |a: i32, w: &[u32; 3]| FastRequant::from_words(w).apply(a.wrapping_mul(2));
         match params.lut {
-            None if full => {
-                dw_impl(g, params, input, weights, bias, output, scratch, true, false, |a, w| rq(a, w).clamp(-128, 127) as i8)
-            }
-            None => {
-                dw_impl(g, params, input, weights, bias, output, scratch, true, false, |a, w| rq(a, w).max(lo).min(hi) as i8)
-            }
+            None if full => dw_impl(g, params, input, weights, bias, output, scratch, true, true, |a, w| {
+                rq(a, w).clamp(-128, 127) as i8
+            }),
+            None => dw_impl(g, params, input, weights, bias, output, scratch, true, false, |a, w| {
+                rq(a, w).max(lo).min(hi) as i8
+            }),
             Some(t) => dw_impl(g, params, input, weights, bias, output, scratch, true, false, |a, w| {
                 crate::nn::activation::lut_lookup(t, rq(a, w).max(lo).min(hi) as i8)
             }),
@@ -62,10 +65,12 @@ pub(crate) fn depthwise_i8(
     }
     let rq = |a: i32, w: &[u32; 3]| PreparedRequant::from_words(w).apply(a).saturating_add(zp_out);
     match params.lut {
-        None if full => {
-            dw_impl(g, params, input, weights, bias, output, scratch, false, false, |a, w| rq(a, w).clamp(-128, 127) as i8)
-        }
-        None => dw_impl(g, params, input, weights, bias, output, scratch, false, false, |a, w| rq(a, w).max(lo).min(hi) as i8),
+        None if full => dw_impl(g, params, input, weights, bias, output, scratch, false, false, |a, w| {
+            rq(a, w).clamp(-128, 127) as i8
+        }),
+        None => dw_impl(g, params, input, weights, bias, output, scratch, false, false, |a, w| {
+            rq(a, w).max(lo).min(hi) as i8
+        }),
         Some(t) => dw_impl(g, params, input, weights, bias, output, scratch, false, false, |a, w| {
             crate::nn::activation::lut_lookup(t, rq(a, w).max(lo).min(hi) as i8)
         }),
@@ -132,30 +137,31 @@ fn dw_impl(
             }
             let c_done = if fast && table.taps().len() == nv {
                 // Register accumulators, 4 channels at a time over all taps, then requantise.
-                if ssat_pixel && nv > 0 {
+                if ssat_pixel && nv > 0 && pb.is_none() {
                     // Whole pixel in assembly (fast requantisation, int8 saturation = the clamp).
                     dw_pixel_ssat8(input, weights, &table, quads, zp_pair, bias, prepared, out_px);
-                    continue_after_quads = true;
-                }
-                let chunks = out_px.as_chunks_mut::<4>().0.iter_mut().zip(prepared.as_chunks::<4>().0);
-                let bias4 = bias.as_chunks::<4>().0;
-                let pb4 = pb.map(|p| p.as_chunks::<4>().0);
-                for (q, ((out, rq), b)) in chunks.zip(bias4).enumerate().take(quads) {
-                    let mut acc = b.map(|v| v as u32);
-                    if let Some(p) = pb4.and_then(|p| p.get(q)) {
-                        for (a, &v) in acc.iter_mut().zip(p) {
-                            *a = (*a as i32).wrapping_add(v) as u32;
+                    4 * quads
+                } else {
+                    let chunks = out_px.as_chunks_mut::<4>().0.iter_mut().zip(prepared.as_chunks::<4>().0);
+                    let bias4 = bias.as_chunks::<4>().0;
+                    let pb4 = pb.map(|p| p.as_chunks::<4>().0);
+                    for (q, ((out, rq), b)) in chunks.zip(bias4).enumerate().take(quads) {
+                        let mut acc = b.map(|v| v as u32);
+                        if let Some(p) = pb4.and_then(|p| p.get(q)) {
+                            for (a, &v) in acc.iter_mut().zip(p) {
+                                *a = (*a as i32).wrapping_add(v) as u32;
+                            }
                         }
+                        if nv > 0 {
+                            dw_quad(input, weights, &table, 4 * q, zp_pair, &mut acc);
+                        }
+                        out[0] = finish(acc[0] as i32, &rq[0]);
+                        out[1] = finish(acc[1] as i32, &rq[1]);
+                        out[2] = finish(acc[2] as i32, &rq[2]);
+                        out[3] = finish(acc[3] as i32, &rq[3]);
                     }
-                    if nv > 0 {
-                        dw_quad(input, weights, &table, 4 * q, zp_pair, &mut acc);
-                    }
-                    out[0] = finish(acc[0] as i32, &rq[0]);
-                    out[1] = finish(acc[1] as i32, &rq[1]);
-                    out[2] = finish(acc[2] as i32, &rq[2]);
-                    out[3] = finish(acc[3] as i32, &rq[3]);
+                    4 * quads
                 }
-                4 * quads
             } else {
                 0
             };

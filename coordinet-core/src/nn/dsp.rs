@@ -2,8 +2,10 @@
 //!
 //! With `pod` the only module of the kernels with `unsafe` (inline assembly). The optimised int8
 //! kernels are written once against these functions; on a DSP-capable Arm target they are single
-//! instructions (`SMLAD`, `SXTB16`, `SMLABB`, `SMLATT`, `SSUB16`) or short assembly loops
-//! ([`dot_groups`]: the dense/pointwise reduction, [`dw_quad`]: the depthwise taps), elsewhere
+//! instructions (`SMLAD`, `SXTB16`, `SMLABB`, `SMLATT`, `SSUB16`, `SADD16`, `SMMLAR`) or short
+//! assembly loops ([`dot_groups`]/[`dot_groups_from`]: the dense/pointwise reduction, [`pointwise_block`]: a whole
+//! 4-pixel block of the 1x1 kernel with requantisation, [`widen_column`]: its im2col copy,
+//! [`dw_quad`]: the depthwise taps, [`dw_pixel_ssat8`]: a whole depthwise pixel), elsewhere
 //! plain Rust with the same bit-exact semantics (wrapping accumulation), so the host conformance
 //! tests exercise the same algorithm and data layout the device runs; the assembly itself is
 //! checked against the reference on the Cortex-M7, M4F and M55 models by
@@ -791,8 +793,8 @@ mod imp {
 }
 
 pub use imp::{
-    dot_groups, dot_groups_from, dw_pixel_ssat8, dw_quad, pointwise_block, sadd16, smlabb, smlad, smlatt, smmlar, ssub16, sxtb16,
-    sxtb16_ror8, widen_column,
+    dot_groups, dot_groups_from, dw_pixel_ssat8, dw_quad, pointwise_block, sadd16, smlabb, smlad, smlatt, smmlar,
+    ssub16, sxtb16, sxtb16_ror8, widen_column,
 };
 
 /// Most taps of a [`TapTable`].

@@ -9,7 +9,7 @@
 //! - `coord3x3_opt`: the 3x3 case as a CoordConv (plus a position-dependent bias map
 //!   `[16][28][32]` i32, i.e. the coordinate channels folded in, see `coordinet_core::nn::coordconv`);
 //! - `check`: runs the reference and the optimised kernel on all three shapes, plus 5 more 1x1
-//!   shapes x 4 activation/requantisation variants, and exits 1 unless they agree bit for bit
+//!   and 3 depthwise shapes x 4 activation/requantisation variants, and exits 1 unless they agree bit for bit
 //!   (this exercises the DSP assembly on the real core model).
 //!
 //! A kernel's instruction count is `count(case) - count(none)` from QEMU's insn plugin; every
@@ -124,6 +124,11 @@ fn main() -> ! {
                 Conv2dGeometry::simple(4, 4, 12, 7, 1, 1, 0),
                 Conv2dGeometry::simple(7, 9, 8, 5, 1, 2, 0),
                 Conv2dGeometry::simple(2, 3, 16, 64, 1, 1, 0),
+                // Depthwise (the per-pixel assembly): channels off the quads, stride 2,
+                // corner-only taps, channel multiplier 2 (general path).
+                Conv2dGeometry::simple(5, 6, 22, 22, 3, 1, 1).with_groups(22),
+                Conv2dGeometry::simple(7, 5, 16, 16, 3, 2, 2).with_groups(16),
+                Conv2dGeometry::simple(4, 4, 8, 16, 3, 1, 1).with_groups(8),
             ];
             let shifted = [Requant { multiplier: 1_518_500_250, shift: 1 }; MAX_C];
             let mut n_extra = 0u32;
@@ -143,13 +148,13 @@ fn main() -> ! {
                         && nn::conv2d_i8(g, &p, inp, w, b, &mut out_opt[..n], &mut scratch).is_ok()
                         && out_ref[..n] == out_opt[..n];
                     if !same {
-                        defmt::println!("kernel_bench check conv1x1 extra {=usize} variant {=usize}: MISMATCH", i, variant);
+                        defmt::println!("kernel_bench check extra {=usize} variant {=usize}: MISMATCH", i, variant);
                     }
                     n_extra += u32::from(same);
                     all &= same;
                 }
             }
-            defmt::println!("kernel_bench check conv1x1 extra shapes: {=u32}/20 bit-exact", n_extra);
+            defmt::println!("kernel_bench check extra shapes: {=u32}/32 bit-exact", n_extra);
             all
         }
         _ => true,
