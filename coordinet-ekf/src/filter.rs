@@ -39,7 +39,7 @@ use crate::config::FilterConfig;
 use crate::error::{EkfError, Quantity};
 use crate::kalman::Ekf;
 use crate::measurement::{self, CoordinetMeasurement, Limits, ValidMeasurement, VarianceAdjustments};
-use crate::omni::{self, JACOBIAN_PATTERN, STATE_SIZE, state::*};
+use crate::omni::{self, STATE_SIZE, state::*};
 
 /// The states held at zero in planar mode.
 const PLANAR_FIXED: [usize; 7] = [Z, ROLL, PITCH, VZ, VROLL, VPITCH, AZ];
@@ -311,10 +311,12 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
 
     /// One prediction step of `dt` seconds.
     fn step(&mut self, dt: T) -> Result<(), EkfError> {
-        let (f, j) = omni::transition(self.core.state(), dt, self.config.pitch_cos_floor);
+        let (f, j) = omni::transition_compact(self.core.state(), dt, self.config.pitch_cos_floor);
         let q = SVector::<T, STATE_SIZE>::from_fn(|i, _| self.config.process_noise[i] * dt);
         let config = &self.config;
-        self.core.predict_sparse_with(&f, &j, &JACOBIAN_PATTERN, &q, |x, p| normalise(config, x, p))
+        // Same result as `predict_sparse_with(.., &omni::JACOBIAN_PATTERN, ..)` with the full Jacobian
+        // (unit tests), without the index tables.
+        self.core.predict_omni_with(&f, &j, &q, |x, p| normalise(config, x, p))
     }
 
     /// Sets the measured states from the measurement and their covariance block from `R`
@@ -357,7 +359,8 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
             Ok((self.core.update_selected_with(&nu3, &PLANAR_INDICES, &r3, threshold, post)?, threshold))
         } else {
             let threshold = config.gate.threshold(6);
-            Ok((self.core.update_selected_with(&nu, &POSE_INDICES, &r, threshold, post)?, threshold))
+            // `update_selected_with(.., &POSE_INDICES, ..)`, specialised (same result, unit tests).
+            Ok((self.core.update_pose_with(&nu, &r, threshold, post)?, threshold))
         }
     }
 

@@ -25,6 +25,8 @@ use nalgebra::{Cholesky, RealField, SMatrix, SVector};
 
 use crate::error::{EkfError, Quantity};
 use crate::kernels;
+use crate::omni::{OmniJacobian, STATE_SIZE};
+use crate::omni_kernels;
 
 /// The outcome of one correction: the gate decision and the squared Mahalanobis distance.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -264,6 +266,11 @@ impl<T: RealField + Copy, const N: usize> Ekf<T, N> {
     /// Writes `x`, `p` if they satisfy the invariant (finite state; finite, symmetric, Cholesky
     /// factorisable covariance), else reports failure and keeps the old ones.
     pub(crate) fn commit(&mut self, x: SVector<T, N>, p: SMatrix<T, N, N>) -> Result<(), EkfError> {
+        self.commit_ref(&x, &p)
+    }
+
+    /// [`Ekf::commit`] from references (one copy into `self` on success).
+    pub(crate) fn commit_ref(&mut self, x: &SVector<T, N>, p: &SMatrix<T, N, N>) -> Result<(), EkfError> {
         let diag_ok = (0..N).all(|i| p[(i, i)] > T::zero());
         if !all_finite(x.as_slice()) || !all_finite(p.as_slice()) || !diag_ok {
             return Err(EkfError::NotPositiveDefinite);
@@ -271,12 +278,67 @@ impl<T: RealField + Copy, const N: usize> Ekf<T, N> {
         // Mathematically guaranteed by the Joseph form and J·P·Jᵀ + Q, but rounding (f32, badly
         // conditioned P) can lose it; this O(N³/6) check (L·D·Lᵀ: every pivot positive) is what
         // makes the invariant unconditional.
-        if !kernels::is_positive_definite(&p) {
+        if !kernels::is_positive_definite(p) {
             return Err(EkfError::NotPositiveDefinite);
         }
-        self.x = x;
-        self.p = p;
+        self.x = *x;
+        self.p = *p;
         Ok(())
+    }
+}
+
+impl<T: RealField + Copy> Ekf<T, STATE_SIZE> {
+    /// [`Ekf::predict_sparse_with`] for the 15-state omnidirectional model with its compact
+    /// Jacobian (`omni::transition_compact`): the same result, bit for bit, from
+    /// `crate::omni_kernels::predict_covariance`.
+    pub(crate) fn predict_omni_with(
+        &mut self,
+        x_pred: &SVector<T, STATE_SIZE>,
+        jacobian: &OmniJacobian<T>,
+        q_diag: &SVector<T, STATE_SIZE>,
+        post: impl FnOnce(&mut SVector<T, STATE_SIZE>, &mut SMatrix<T, STATE_SIZE, STATE_SIZE>),
+    ) -> Result<(), EkfError> {
+        if !all_finite(x_pred.as_slice()) || !jacobian.all_finite() || !all_finite(q_diag.as_slice()) {
+            return Err(EkfError::NonFinite(Quantity::ProcessModel));
+        }
+        let mut p = SMatrix::<T, STATE_SIZE, STATE_SIZE>::zeros();
+        omni_kernels::predict_covariance(&self.p.data.0, jacobian, &q_diag.data.0[0], &mut p.data.0);
+        let mut x = *x_pred;
+        post(&mut x, &mut p);
+        self.commit_ref(&x, &p)
+    }
+
+    /// [`Ekf::update_selected_with`] for the pose measurement `indices = [0, 1, 2, 3, 4, 5]`: the
+    /// same result, bit for bit, from `crate::omni_kernels::pose_update`.
+    pub(crate) fn update_pose_with(
+        &mut self,
+        innovation: &SVector<T, 6>,
+        r: &SMatrix<T, 6, 6>,
+        gate: Option<T>,
+        post: impl FnOnce(&mut SVector<T, STATE_SIZE>, &mut SMatrix<T, STATE_SIZE, STATE_SIZE>),
+    ) -> Result<Correction<T>, EkfError> {
+        if !all_finite(innovation.as_slice()) || !all_finite(r.as_slice()) {
+            return Err(EkfError::NonFinite(Quantity::MeasurementModel));
+        }
+        let mut x = SVector::<T, STATE_SIZE>::zeros();
+        let mut p = SMatrix::<T, STATE_SIZE, STATE_SIZE>::zeros();
+        let update = omni_kernels::pose_update(
+            &self.x.data.0[0],
+            &self.p.data.0,
+            &innovation.data.0[0],
+            &r.data.0,
+            gate,
+            &mut x.data.0[0],
+            &mut p.data.0,
+        )
+        .ok_or(EkfError::NotPositiveDefinite)?;
+        let mahalanobis_sq = update.mahalanobis_sq;
+        if !update.accepted {
+            return Ok(Correction { mahalanobis_sq, accepted: false });
+        }
+        post(&mut x, &mut p);
+        self.commit_ref(&x, &p)?;
+        Ok(Correction { mahalanobis_sq, accepted: true })
     }
 }
 

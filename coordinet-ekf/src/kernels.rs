@@ -44,9 +44,49 @@ pub(crate) fn ldlt<T: RealField + Copy, const N: usize>(a: &SMatrix<T, N, N>) ->
     Some((l, inv_d))
 }
 
-/// Whether the symmetric matrix `a` (lower triangle read) is positive definite.
+/// Whether the symmetric matrix `a` (lower triangle read) is positive definite: the pivots of
+/// [`ldlt`]'s factorisation (the same algorithm; `L·D` is re-formed per pivot row instead of
+/// stored, and the inner products are unrolled by four in [`dot`]), without returning the factors
+/// (this check runs on every commit of a 15×15 covariance).
+/// `ldlt_and_pd_check_agree` holds it equal to `ldlt(a).is_some()`.
 pub(crate) fn is_positive_definite<T: RealField + Copy, const N: usize>(a: &SMatrix<T, N, N>) -> bool {
-    ldlt(a).is_some()
+    let a = &a.data.0;
+    // Row-major L (unit diagonal implicit); row j of L·D is formed once per pivot in `ldj`.
+    let mut l = [[T::zero(); N]; N];
+    let mut ldj = [T::zero(); N];
+    let mut d = [T::zero(); N];
+    for j in 0..N {
+        let lj = &l[j];
+        for k in 0..j {
+            ldj[k] = lj[k] * d[k];
+        }
+        let dj = a[j][j] - dot(&lj[..j], &ldj[..j]);
+        if !(dj > T::zero() && dj.is_finite()) {
+            return false;
+        }
+        d[j] = dj;
+        let inv = T::one() / dj;
+        for i in j + 1..N {
+            let v = a[j][i] - dot(&l[i][..j], &ldj[..j]);
+            l[i][j] = v * inv;
+        }
+    }
+    true
+}
+
+/// `Σ a[k]·b[k]` (equal lengths), four terms per iteration.
+#[inline(always)]
+fn dot<T: RealField + Copy>(a: &[T], b: &[T]) -> T {
+    let (ac, ar) = a.as_chunks::<4>();
+    let (bc, br) = b.as_chunks::<4>();
+    let mut s = T::zero();
+    for (x, y) in ac.iter().zip(bc) {
+        s += x[0] * y[0] + x[1] * y[1] + x[2] * y[2] + x[3] * y[3];
+    }
+    for (x, y) in ar.iter().zip(br) {
+        s += *x * *y;
+    }
+    s
 }
 
 /// Solves `L·D·Lᵀ·x = b` in place given the factors from [`ldlt`].
@@ -229,6 +269,28 @@ pub(crate) fn selected_update<T: RealField + Copy, const N: usize, const M: usiz
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ldlt_and_pd_check_agree() {
+        let mut rng = crate::test_rng::Rng::new(10);
+        for k in 0..300 {
+            let a = SMatrix::<f64, 15, 15>::from_fn(|_, _| rng.normal());
+            // SPD, indefinite (shifted by −λ), and nearly singular matrices.
+            let shift = [0.1, -1.0, -5.0, 1e-12][k % 4];
+            let s = a * a.transpose() + SMatrix::identity() * shift;
+            assert_eq!(is_positive_definite(&s), ldlt(&s).is_some(), "case {k}");
+            assert_eq!(is_positive_definite(&s), nalgebra::Cholesky::new(s).is_some(), "case {k}");
+            let sf = s.map(|v| v as f32);
+            assert_eq!(is_positive_definite(&sf), ldlt(&sf).is_some(), "f32 case {k}");
+        }
+        let mut m = SMatrix::<f32, 15, 15>::identity();
+        m[(9, 3)] = f32::INFINITY;
+        m[(3, 9)] = f32::INFINITY;
+        assert!(!is_positive_definite(&m));
+        m[(9, 3)] = f32::NAN;
+        m[(3, 9)] = f32::NAN;
+        assert!(!is_positive_definite(&m));
+    }
 
     #[test]
     fn ldlt_and_solve_match_nalgebra() {

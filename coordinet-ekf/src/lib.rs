@@ -69,10 +69,15 @@
 //!
 //! # Cost
 //! One predict + gated 6-DoF update of the 15-state filter is ~3,200 multiply-adds for the Joseph
-//! update, ~1,100 for the sparse prediction and ~560 for each positive-definiteness check
-//! (the private `kernels` module: array kernels held equal to the nalgebra reference paths by
-//! unit, property and on-target tests). See the benchmark `benches/predict_update.rs` and the
-//! firmware `coordinet-fw/src/bin/ekf_bench.rs` for measured numbers.
+//! update, ~950 for the sparse prediction and ~560 for each positive-definiteness check.
+//! [`CoordinetEkf`] runs them through the private `omni_kernels` module, which hard-codes the
+//! model's structure (compact Jacobian, `H = [I₆ | 0]`, length-6 inner products written out) and
+//! performs the same floating-point operations in the same order as the generic `kernels` (the
+//! unit and property tests require bit-for-bit equality), which are in turn held equal to the dense
+//! nalgebra reference paths ([`Ekf::predict`], [`Ekf::update`]) to rounding. Measured on the
+//! Cortex-M7 under QEMU (firmware profile `opt-level = "s"`, f32): ~55,000 executed instructions
+//! per predict + update (was ~95,000 before `omni_kernels`). See the benchmark
+//! `benches/predict_update.rs` and the firmware `coordinet-fw/src/bin/ekf_bench.rs`.
 //!
 //! # Conventions
 //! State order `x y z roll pitch yaw vx vy vz vroll vpitch vyaw ax ay az` ([`omni::state`]);
@@ -92,6 +97,7 @@ pub mod kalman;
 mod kernels;
 pub mod measurement;
 pub mod omni;
+mod omni_kernels;
 
 #[cfg(test)]
 mod test_rng;

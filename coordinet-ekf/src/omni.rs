@@ -114,6 +114,61 @@ pub(crate) fn guarded_cos<T: RealField + Copy>(cos: T, floor: T) -> T {
     }
 }
 
+/// The non-trivial entries of the transfer function's Jacobian (every other entry is that of the
+/// identity): what [`crate::omni_kernels`] multiplies with, without building the 15×15 matrix.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct OmniJacobian<T> {
+    /// `∂(x, y, z)/∂(roll, pitch, yaw)` (row 2, column 2 is zero).
+    pub dpos_dangle: [[T; 3]; 3],
+    /// `R·Δt`: `∂(x, y, z)/∂(vx, vy, vz)`.
+    pub r_dt: [[T; 3]; 3],
+    /// `R·½Δt²`: `∂(x, y, z)/∂(ax, ay, az)`.
+    pub r_half_dt2: [[T; 3]; 3],
+    /// Roll row: `∂/∂roll, ∂/∂pitch, ∂/∂vpitch, ∂/∂vyaw` (`∂/∂vroll` is `Δt`).
+    pub roll: [T; 4],
+    /// Pitch row: `∂/∂roll, ∂/∂vpitch, ∂/∂vyaw` (`∂/∂pitch` is 1).
+    pub pitch: [T; 3],
+    /// Yaw row: `∂/∂roll, ∂/∂pitch, ∂/∂vpitch, ∂/∂vyaw` (`∂/∂yaw` is 1).
+    pub yaw: [T; 4],
+    /// `Δt`: `∂roll/∂vroll` and `∂v/∂a`.
+    pub dt: T,
+}
+
+impl<T: RealField + Copy> OmniJacobian<T> {
+    /// Every entry (for the finite check before a prediction).
+    pub(crate) fn all_finite(&self) -> bool {
+        let m = self.dpos_dangle.iter().chain(self.r_dt.iter()).chain(self.r_half_dt2.iter()).flatten();
+        m.chain(self.roll.iter()).chain(self.pitch.iter()).chain(self.yaw.iter()).all(|v| v.is_finite())
+            && self.dt.is_finite()
+    }
+
+    /// The full 15×15 Jacobian (zero outside [`JACOBIAN_PATTERN`]).
+    pub(crate) fn to_matrix(self) -> SMatrix<T, STATE_SIZE, STATE_SIZE> {
+        let mut j = SMatrix::<T, STATE_SIZE, STATE_SIZE>::identity();
+        for row in 0..3 {
+            for col in 0..3 {
+                j[(row, ROLL + col)] = self.dpos_dangle[row][col];
+                j[(row, VX + col)] = self.r_dt[row][col];
+                j[(row, AX + col)] = self.r_half_dt2[row][col];
+            }
+            j[(VX + row, AX + row)] = self.dt;
+        }
+        j[(ROLL, ROLL)] = self.roll[0];
+        j[(ROLL, PITCH)] = self.roll[1];
+        j[(ROLL, VROLL)] = self.dt;
+        j[(ROLL, VPITCH)] = self.roll[2];
+        j[(ROLL, VYAW)] = self.roll[3];
+        j[(PITCH, ROLL)] = self.pitch[0];
+        j[(PITCH, VPITCH)] = self.pitch[1];
+        j[(PITCH, VYAW)] = self.pitch[2];
+        j[(YAW, ROLL)] = self.yaw[0];
+        j[(YAW, PITCH)] = self.yaw[1];
+        j[(YAW, VPITCH)] = self.yaw[2];
+        j[(YAW, VYAW)] = self.yaw[3];
+        j
+    }
+}
+
 /// The predicted state `f(x, Δt)` and the Jacobian `∂f/∂x` of the transfer function.
 ///
 /// Angles in the result are not wrapped (the filter wraps them). `pitch_cos_floor` bounds `1/cos p`
@@ -124,6 +179,16 @@ pub fn transition<T: RealField + Copy>(
     dt: T,
     pitch_cos_floor: T,
 ) -> (SVector<T, STATE_SIZE>, SMatrix<T, STATE_SIZE, STATE_SIZE>) {
+    let (f, j) = transition_compact(x, dt, pitch_cos_floor);
+    (f, j.to_matrix())
+}
+
+/// [`transition`] with the Jacobian in compact form (the formulas live here only).
+pub(crate) fn transition_compact<T: RealField + Copy>(
+    x: &SVector<T, STATE_SIZE>,
+    dt: T,
+    pitch_cos_floor: T,
+) -> (SVector<T, STATE_SIZE>, OmniJacobian<T>) {
     let (sr, cr) = x[ROLL].sin_cos();
     let (sp, cp_raw) = x[PITCH].sin_cos();
     let (sy, cy) = x[YAW].sin_cos();
@@ -143,24 +208,25 @@ pub fn transition<T: RealField + Copy>(
     let a = [x[AX], x[AY], x[AZ]];
     let (vpitch, vyaw) = (x[VPITCH], x[VYAW]);
 
-    let mut j = SMatrix::<T, STATE_SIZE, STATE_SIZE>::identity();
+    let zero3 = [[T::zero(); 3]; 3];
+    let mut j = OmniJacobian {
+        dpos_dangle: zero3,
+        r_dt: zero3,
+        r_half_dt2: zero3,
+        roll: [T::zero(); 4],
+        pitch: [T::zero(); 3],
+        yaw: [T::zero(); 4],
+        dt,
+    };
     let mut f = *x;
     for row in 0..3 {
         for col in 0..3 {
-            j[(row, VX + col)] = r[row][col] * dt;
-            j[(row, AX + col)] = r[row][col] * half_dt2;
+            j.r_dt[row][col] = r[row][col] * dt;
+            j.r_half_dt2[row][col] = r[row][col] * half_dt2;
             f[row] += r[row][col] * (v[col] * dt + a[col] * half_dt2);
         }
-        j[(VX + row, AX + row)] = dt;
         f[VX + row] += a[row] * dt;
     }
-    j[(ROLL, VROLL)] = dt;
-    j[(ROLL, VPITCH)] = sr * tp * dt;
-    j[(ROLL, VYAW)] = cr * tp * dt;
-    j[(PITCH, VPITCH)] = cr * dt;
-    j[(PITCH, VYAW)] = -sr * dt;
-    j[(YAW, VPITCH)] = sr * cpi * dt;
-    j[(YAW, VYAW)] = cr * cpi * dt;
     f[ROLL] += (x[VROLL] + sr * tp * vpitch + cr * tp * vyaw) * dt;
     f[PITCH] += (cr * vpitch - sr * vyaw) * dt;
     f[YAW] += (sr * cpi * vpitch + cr * cpi * vyaw) * dt;
@@ -184,16 +250,23 @@ pub fn transition<T: RealField + Copy>(
     ];
     for row in 0..3 {
         let dot = |m: &[[T; 3]; 3]| m[row][0] * s[0] + m[row][1] * s[1] + m[row][2] * s[2];
-        j[(row, ROLL)] = dot(&dr_droll);
-        j[(row, PITCH)] = dot(&dr_dpitch);
-        j[(row, YAW)] = dot(&dr_dyaw);
+        j.dpos_dangle[row] = [dot(&dr_droll), dot(&dr_dpitch), dot(&dr_dyaw)];
     }
-    // Angle rows: robot_localization's dFR_dR, dFR_dP, dFP_dR, dFY_dR, dFY_dP.
-    j[(ROLL, ROLL)] = T::one() + (cr * tp * vpitch - sr * tp * vyaw) * dt;
-    j[(ROLL, PITCH)] = (cpi * cpi * sr * vpitch + cpi * cpi * cr * vyaw) * dt;
-    j[(PITCH, ROLL)] = (-sr * vpitch - cr * vyaw) * dt;
-    j[(YAW, ROLL)] = (cr * cpi * vpitch - sr * cpi * vyaw) * dt;
-    j[(YAW, PITCH)] = (sr * tp * cpi * vpitch + cr * tp * cpi * vyaw) * dt;
+    // Angle rows: robot_localization's dFR_dR, dFR_dP, dFP_dR, dFY_dR, dFY_dP, and the Euler-rate
+    // matrix.
+    j.roll = [
+        T::one() + (cr * tp * vpitch - sr * tp * vyaw) * dt,
+        (cpi * cpi * sr * vpitch + cpi * cpi * cr * vyaw) * dt,
+        sr * tp * dt,
+        cr * tp * dt,
+    ];
+    j.pitch = [(-sr * vpitch - cr * vyaw) * dt, cr * dt, -sr * dt];
+    j.yaw = [
+        (cr * cpi * vpitch - sr * cpi * vyaw) * dt,
+        (sr * tp * cpi * vpitch + cr * tp * cpi * vyaw) * dt,
+        sr * cpi * dt,
+        cr * cpi * dt,
+    ];
     (f, j)
 }
 

@@ -1,0 +1,343 @@
+//! The hot loops of [`CoordinetEkf`](crate::CoordinetEkf), specialised to the 15-state model.
+//!
+//! The generic kernels (`kernels.rs`) take the Jacobian's sparsity pattern and the measured indices
+//! at run time; on a Cortex-M built for size (`opt-level = "s"`, which does not unroll loops) the
+//! index indirection and the short variable-length loops cost ~8 instructions per multiply-add.
+//! These kernels hard-code the structure instead:
+//! - **Prediction** `J·P·Jᵀ + diag(q)` reads the Jacobian from [`OmniJacobian`] (its 40
+//!   non-trivial entries) and writes out every term of every row: no index tables, no 15×15 `J`,
+//!   no multiplications by the Jacobian's unit diagonal. `W = P·Jᵀ` is formed only for the nine
+//!   rows of `J` that are not rows of the identity, and only the lower triangle of `J·W` is
+//!   evaluated and mirrored.
+//! - **Pose update** (`H = [I₆ | 0]`): `C = P·Hᵀ` is the first six entries of each column of `P`
+//!   (no gather), `S = P[0:6, 0:6] + R`, and every inner product has length 6 and is written out.
+//!
+//! Each kernel performs *the same floating-point operations in the same order* as its generic
+//! counterpart in `kernels.rs` (`sparse_jpjt`, `selected_update`) — multiplications by an exact
+//! `1` dropped, which is exact — so the unit tests require bit-for-bit equal results, besides the
+//! tolerance comparison with the dense nalgebra references (`Ekf::predict`, `Ekf::update`).
+//! Results are written into caller-owned storage: no 15×15 temporaries are returned by value.
+
+use nalgebra::RealField;
+
+use crate::omni::{OmniJacobian, STATE_SIZE};
+
+const N: usize = STATE_SIZE;
+
+/// A 15×15 matrix in `SMatrix` storage order: `m[column][row]`.
+pub(crate) type Mat15<T> = [[T; N]; N];
+
+/// `Σ a[m]·b[m]` over 6 terms, summed left to right (the generic kernels' loop order).
+#[inline(always)]
+fn dot6<T: RealField + Copy>(a: &[T; 6], b: &[T; 6]) -> T {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
+}
+
+/// `c − Σ a[m]·b[m]`, subtracted left to right.
+#[inline(always)]
+fn sub_dot6<T: RealField + Copy>(c: T, a: &[T; 6], b: &[T; 6]) -> T {
+    c - a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3] - a[4] * b[4] - a[5] * b[5]
+}
+
+/// `out ← J·P·Jᵀ + diag(q)` for the symmetric `p` (lower triangle evaluated, mirrored), `J` given by
+/// `j`. Equal bit for bit to `kernels::sparse_jpjt` with `j.to_matrix()` and
+/// [`JACOBIAN_PATTERN`](crate::omni::JACOBIAN_PATTERN).
+pub(crate) fn predict_covariance<T: RealField + Copy>(
+    p: &Mat15<T>,
+    j: &OmniJacobian<T>,
+    q: &[T; N],
+    out: &mut Mat15<T>,
+) {
+    let (d, rv, ra) = (&j.dpos_dangle, &j.r_dt, &j.r_half_dt2);
+    let dt = j.dt;
+    // W = P·Jᵀ, columns 0..9 (columns 9..15 of W are those of P): W[:, i] = Σ_k J[i, k]·P[:, k]
+    // in the pattern's order.
+    let mut w = [[T::zero(); N]; 9];
+    for r in 0..N {
+        let pr = |k: usize| p[k][r];
+        let (p3, p4, p5, p6, p7, p8) = (pr(3), pr(4), pr(5), pr(6), pr(7), pr(8));
+        let (p12, p13, p14) = (pr(12), pr(13), pr(14));
+        for row in 0..2 {
+            w[row][r] = pr(row)
+                + d[row][0] * p3
+                + d[row][1] * p4
+                + d[row][2] * p5
+                + rv[row][0] * p6
+                + rv[row][1] * p7
+                + rv[row][2] * p8
+                + ra[row][0] * p12
+                + ra[row][1] * p13
+                + ra[row][2] * p14;
+        }
+        // Row z has no yaw term.
+        w[2][r] = pr(2)
+            + d[2][0] * p3
+            + d[2][1] * p4
+            + rv[2][0] * p6
+            + rv[2][1] * p7
+            + rv[2][2] * p8
+            + ra[2][0] * p12
+            + ra[2][1] * p13
+            + ra[2][2] * p14;
+        let (p9, p10, p11) = (pr(9), pr(10), pr(11));
+        w[3][r] = j.roll[0] * p3 + j.roll[1] * p4 + dt * p9 + j.roll[2] * p10 + j.roll[3] * p11;
+        w[4][r] = j.pitch[0] * p3 + p4 + j.pitch[1] * p10 + j.pitch[2] * p11;
+        w[5][r] = j.yaw[0] * p3 + j.yaw[1] * p4 + p5 + j.yaw[2] * p10 + j.yaw[3] * p11;
+        w[6][r] = p6 + dt * p12;
+        w[7][r] = p7 + dt * p13;
+        w[8][r] = p8 + dt * p14;
+    }
+    // J·W, entries (r, i) with r >= i; column i of W is w[i] (i < 9) or p[i].
+    let mut set = |r: usize, i: usize, v: T| {
+        out[i][r] = v;
+        out[r][i] = v;
+    };
+    for row in 0..3 {
+        for (i, c) in w.iter().enumerate().take(row + 1) {
+            let mut v = c[row] + d[row][0] * c[3] + d[row][1] * c[4];
+            if row < 2 {
+                v += d[row][2] * c[5];
+            }
+            let v = v
+                + rv[row][0] * c[6]
+                + rv[row][1] * c[7]
+                + rv[row][2] * c[8]
+                + ra[row][0] * c[12]
+                + ra[row][1] * c[13]
+                + ra[row][2] * c[14];
+            set(row, i, v);
+        }
+    }
+    for (i, c) in w.iter().enumerate().take(4) {
+        set(3, i, j.roll[0] * c[3] + j.roll[1] * c[4] + dt * c[9] + j.roll[2] * c[10] + j.roll[3] * c[11]);
+    }
+    for (i, c) in w.iter().enumerate().take(5) {
+        set(4, i, j.pitch[0] * c[3] + c[4] + j.pitch[1] * c[10] + j.pitch[2] * c[11]);
+    }
+    for (i, c) in w.iter().enumerate().take(6) {
+        set(5, i, j.yaw[0] * c[3] + j.yaw[1] * c[4] + c[5] + j.yaw[2] * c[10] + j.yaw[3] * c[11]);
+    }
+    for row in 6..9 {
+        for (i, c) in w.iter().enumerate().take(row + 1) {
+            set(row, i, c[row] + dt * c[row + 6]);
+        }
+    }
+    for row in 9..N {
+        for (i, c) in w.iter().enumerate() {
+            set(row, i, c[row]);
+        }
+        for (i, c) in p.iter().enumerate().take(row + 1).skip(9) {
+            set(row, i, c[row]);
+        }
+    }
+    for i in 0..N {
+        out[i][i] += q[i];
+    }
+}
+
+/// Solves `L·D·Lᵀ·x = b` in place for the 6×6 factors of `kernels::ldlt`, with
+/// `kernels::ldlt_solve`'s operations in its order.
+#[inline(always)]
+fn ldlt_solve6<T: RealField + Copy>(l: &[[T; 6]; 6], inv_d: &[T; 6], b: &mut [T; 6]) {
+    let [b0, b1, b2, b3, b4, b5] = *b;
+    let b1 = b1 - l[1][0] * b0;
+    let b2 = b2 - l[2][0] * b0 - l[2][1] * b1;
+    let b3 = b3 - l[3][0] * b0 - l[3][1] * b1 - l[3][2] * b2;
+    let b4 = b4 - l[4][0] * b0 - l[4][1] * b1 - l[4][2] * b2 - l[4][3] * b3;
+    let b5 = b5 - l[5][0] * b0 - l[5][1] * b1 - l[5][2] * b2 - l[5][3] * b3 - l[5][4] * b4;
+    let (b0, b1, b2, b3, b4, b5) =
+        (b0 * inv_d[0], b1 * inv_d[1], b2 * inv_d[2], b3 * inv_d[3], b4 * inv_d[4], b5 * inv_d[5]);
+    let b4 = b4 - l[5][4] * b5;
+    let b3 = b3 - l[4][3] * b4 - l[5][3] * b5;
+    let b2 = b2 - l[3][2] * b3 - l[4][2] * b4 - l[5][2] * b5;
+    let b1 = b1 - l[2][1] * b2 - l[3][1] * b3 - l[4][1] * b4 - l[5][1] * b5;
+    let b0 = b0 - l[1][0] * b1 - l[2][0] * b2 - l[3][0] * b3 - l[4][0] * b4 - l[5][0] * b5;
+    *b = [b0, b1, b2, b3, b4, b5];
+}
+
+/// What [`pose_update`] decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct PoseUpdate<T> {
+    /// `νᵀ·S⁻¹·ν`.
+    pub mahalanobis_sq: T,
+    /// Whether the gate passed (then `x_out` and `p_out` hold the corrected candidate).
+    pub accepted: bool,
+}
+
+/// The Joseph-form update for a measurement of the first six states (`H = [I₆ | 0]`, the pose):
+/// `kernels::selected_update` with `idx = [0, 1, 2, 3, 4, 5]`, the same operations in the same
+/// order. Writes the candidate into `x_out`, `p_out` only if the gate passes; `None` if
+/// `S = P[0:6, 0:6] + R` is not positive definite.
+pub(crate) fn pose_update<T: RealField + Copy>(
+    x: &[T; N],
+    p: &Mat15<T>,
+    nu: &[T; 6],
+    r: &[[T; 6]; 6],
+    gate: Option<T>,
+    x_out: &mut [T; N],
+    p_out: &mut Mat15<T>,
+) -> Option<PoseUpdate<T>> {
+    // C = P·Hᵀ, rows c[j][m] = P[j, m] (column m, row j).
+    let c: [[T; 6]; N] = core::array::from_fn(|j| core::array::from_fn(|m| p[m][j]));
+    let half: T = nalgebra::convert(0.5);
+    let s = nalgebra::SMatrix::<T, 6, 6>::from_fn(|a, b| {
+        let (a, b) = if a >= b { (a, b) } else { (b, a) };
+        c[a][b] + (r[b][a] + r[a][b]) * half
+    });
+    let (l, inv_d) = crate::kernels::ldlt(&s)?;
+    let mahalanobis_sq = crate::kernels::mahalanobis_sq(&l, &inv_d, nu);
+    if let Some(threshold) = gate
+        && !(mahalanobis_sq <= threshold)
+    {
+        return Some(PoseUpdate { mahalanobis_sq, accepted: false });
+    }
+    // K rows: k[j] = S⁻¹·C[j].
+    let mut k = c;
+    for row in k.iter_mut() {
+        ldlt_solve6(&l, &inv_d, row);
+    }
+    for jj in 0..N {
+        x_out[jj] = x[jj] + dot6(&k[jj], nu);
+    }
+    // B = K·R − A·Hᵀ with A·Hᵀ[i][m] = C[i][m] − K[i]·C[m].
+    let b: [[T; 6]; N] =
+        core::array::from_fn(|i| core::array::from_fn(|m| dot6(&k[i], &r[m]) - sub_dot6(c[i][m], &k[i], &c[m])));
+    // P⁺ = A + B·Kᵀ, lower triangle, mirrored (A rounded exactly as in B).
+    for jj in 0..N {
+        for i in jj..N {
+            let v = sub_dot6(p[jj][i], &k[i], &c[jj]) + dot6(&b[i], &k[jj]);
+            p_out[jj][i] = v;
+            p_out[i][jj] = v;
+        }
+    }
+    Some(PoseUpdate { mahalanobis_sq, accepted: true })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels;
+    use crate::omni::{JACOBIAN_PATTERN, transition, transition_compact};
+    use nalgebra::{SMatrix, SVector};
+
+    type M15 = SMatrix<f64, N, N>;
+
+    fn random_spd(rng: &mut crate::test_rng::Rng, scale: f64) -> M15 {
+        let a = M15::from_fn(|_, _| rng.normal() * scale);
+        a * a.transpose() + M15::identity() * 1e-3
+    }
+
+    fn random_state(rng: &mut crate::test_rng::Rng) -> SVector<f64, N> {
+        let mut x = SVector::<f64, N>::from_fn(|_, _| rng.normal() * 3.0);
+        x[3] = rng.uniform(-3.1, 3.1);
+        x[4] = rng.uniform(-1.55, 1.55);
+        x[5] = rng.uniform(-3.1, 3.1);
+        x
+    }
+
+    /// Bit-for-bit equality (`==`, so `+0 == −0`).
+    fn same<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>, b: &SMatrix<f64, R, C>) -> bool {
+        a.iter().zip(b.iter()).all(|(u, v)| u == v)
+    }
+
+    fn check_predict(p: &M15, x: &SVector<f64, N>, dt: f64) {
+        let (_, jc) = transition_compact(x, dt, 1e-2);
+        let jm = jc.to_matrix();
+        assert_eq!(transition(x, dt, 1e-2).1, jm);
+        let q = SVector::<f64, N>::from_fn(|i, _| 0.01 * (1 + i) as f64 * dt);
+        let mut fast = M15::zeros();
+        predict_covariance(&p.data.0, &jc, &q.data.0[0], &mut fast.data.0);
+        let generic = kernels::sparse_jpjt(p, &jm, &JACOBIAN_PATTERN, &q);
+        assert!(same(&fast, &generic), "fast prediction differs from the generic kernel");
+        let dense = jm * p * jm.transpose() + M15::from_diagonal(&q);
+        let scale = dense.abs().max();
+        assert!((fast - dense).abs().max() <= 1e-12 * scale);
+        assert_eq!(fast, fast.transpose());
+    }
+
+    fn check_update(p: &M15, x: &SVector<f64, N>, r: &SMatrix<f64, 6, 6>, nu: &SVector<f64, 6>, gate: Option<f64>) {
+        let idx = [0, 1, 2, 3, 4, 5];
+        let generic = kernels::selected_update(x, p, nu, &idx, r, gate);
+        let mut xf = SVector::<f64, N>::zeros();
+        let mut pf = M15::zeros();
+        let fast =
+            pose_update(&x.data.0[0], &p.data.0, &nu.data.0[0], &r.data.0, gate, &mut xf.data.0[0], &mut pf.data.0);
+        let (Some(g), Some(f)) = (generic, fast) else { panic!("S not positive definite") };
+        assert_eq!(g.mahalanobis_sq, f.mahalanobis_sq);
+        assert_eq!(g.corrected.is_some(), f.accepted);
+        if let Some((xg, pg)) = g.corrected {
+            assert!(same(&xg, &xf) && same(&pg, &pf), "fast update differs from the generic kernel");
+            // And the dense nalgebra Joseph form.
+            let mut h = SMatrix::<f64, 6, N>::zeros();
+            for (m, &i) in idx.iter().enumerate() {
+                h[(m, i)] = 1.0;
+            }
+            let mut dense = crate::Ekf::new(*x, *p).unwrap();
+            dense.update(nu, &h, r, None).unwrap();
+            let scale = p.abs().max();
+            assert!((dense.covariance() - pf).abs().max() <= 1e-9 * scale);
+            assert!((dense.state() - xf).abs().max() <= 1e-9 * (1.0 + x.abs().max() + nu.abs().max()));
+        }
+    }
+
+    #[test]
+    fn predict_matches_generic_and_dense() {
+        let mut rng = crate::test_rng::Rng::new(21);
+        for k in 0..200 {
+            let p = random_spd(&mut rng, [0.01, 1.0, 30.0][k % 3]);
+            let x = random_state(&mut rng);
+            check_predict(&p, &x, rng.uniform(0.001, 0.2));
+        }
+        // Near gimbal lock (guarded cos p).
+        let mut x = random_state(&mut rng);
+        x[4] = core::f64::consts::FRAC_PI_2 - 1e-4;
+        check_predict(&random_spd(&mut rng, 1.0), &x, 0.1);
+    }
+
+    #[test]
+    fn pose_update_matches_generic_and_dense() {
+        let mut rng = crate::test_rng::Rng::new(22);
+        for k in 0..200 {
+            let p = random_spd(&mut rng, [0.01, 1.0, 30.0][k % 3]);
+            let x = random_state(&mut rng);
+            let a = SMatrix::<f64, 6, 6>::from_fn(|_, _| rng.normal() * 0.3);
+            let r = a * a.transpose() + SMatrix::identity() * 1e-3;
+            let nu = SVector::<f64, 6>::from_fn(|_, _| rng.normal());
+            check_update(&p, &x, &r, &nu, None);
+            check_update(&p, &x, &r, &nu, Some(3.0));
+        }
+    }
+
+    #[test]
+    fn pose_update_reports_non_positive_definite_s() {
+        let p = [[0.0f32; N]; N];
+        let r = [[0.0f32; 6]; 6];
+        let (mut xo, mut po) = ([0.0f32; N], [[0.0f32; N]; N]);
+        assert!(pose_update(&[0.0; N], &p, &[1.0; 6], &r, None, &mut xo, &mut po).is_none());
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        /// Any state, step and SPD covariance: the fast prediction is the generic one, bit for bit.
+        #[test]
+        fn prop_predict_equals_generic(seed in 0u64..u64::MAX, dt in 1e-4f64..1.0, scale in 1e-3f64..100.0) {
+            let mut rng = crate::test_rng::Rng::new(seed);
+            let p = random_spd(&mut rng, scale);
+            let x = random_state(&mut rng);
+            check_predict(&p, &x, dt);
+        }
+
+        /// Any SPD covariance, measurement noise and innovation: the fast pose update is the generic
+        /// one, bit for bit, and the dense Joseph form to rounding.
+        #[test]
+        fn prop_pose_update_equals_generic(seed in 0u64..u64::MAX, scale in 1e-3f64..100.0, rs in 1e-3f64..10.0) {
+            let mut rng = crate::test_rng::Rng::new(seed);
+            let p = random_spd(&mut rng, scale);
+            let x = random_state(&mut rng);
+            let a = SMatrix::<f64, 6, 6>::from_fn(|_, _| rng.normal() * rs);
+            let r = a * a.transpose() + SMatrix::identity() * 1e-3;
+            let nu = SVector::<f64, 6>::from_fn(|_, _| rng.normal() * scale);
+            check_update(&p, &x, &r, &nu, Some(22.458));
+        }
+    }
+}
