@@ -1,11 +1,14 @@
 //! The command line: one clap-derived [`Cli`] with one subcommand per module of [`crate::cmd`].
 //!
-//! Adding a subcommand (the ONNX tools `export`, `inspect`, `run`, `verify`, `bench` are next) is:
+//! Adding a subcommand is:
 //! a module `cmd/NAME.rs` with a `NAMEArgs` struct (clap `Args`) and `pub fn run(&NAMEArgs) ->
 //! Result<(), CliError>`, one variant in [`Command`], one arm in [`crate::cmd::run`]. Shared file
 //! formats go in [`crate::io`], never in a command module.
 
-use crate::cmd::{eval::EvalArgs, filter::FilterArgs, simulate::SimulateArgs};
+use crate::cmd::{
+    bench::BenchArgs, eval::EvalArgs, export::ExportArgs, filter::FilterArgs, inspect::InspectArgs, run_model::RunArgs,
+    simulate::SimulateArgs, verify::VerifyArgs,
+};
 use clap::{Parser, Subcommand};
 
 const AFTER_HELP: &str = "\
@@ -13,12 +16,18 @@ Exit codes: 0 success; 1 runtime failure (an output could not be written, a comp
 2 usage or input error (bad arguments, missing or malformed input file; the message names file and line);
 3 a check performed by the command failed.
 
+Examples (model conversion):
+  coordinet export tiny.onnx -o tiny.cnb --precision int8 --calib calib/
+  coordinet verify tiny.onnx tiny.cnb --inputs frames/
+  coordinet run tiny.cnb --input frame.png
+
 Example (RobotCar, see docs/robotcar.md):
   coordinet simulate --gt ins.csv --times stereo.timestamps -o meas.csv --outliers 0.05 --seed 1
   coordinet filter meas.csv -o ekf.tum
   coordinet eval meas.csv ekf.tum --gt ins.csv --interpolate";
 
-/// CoordiNet-rs host tools: measurement simulation, EKF filtering and evaluation of pose trajectories.
+/// CoordiNet-rs host tools: ONNX-to-blob conversion and verification, measurement simulation, EKF
+/// filtering and evaluation of pose trajectories.
 #[derive(Debug, Parser)]
 #[command(name = "coordinet", version, about, after_help = AFTER_HELP)]
 pub struct Cli {
@@ -37,6 +46,16 @@ pub enum Command {
     Filter(FilterArgs),
     /// Evaluate trajectories against ground truth with the paper's metrics.
     Eval(EvalArgs),
+    /// Convert an ONNX CoordiNet into a verified model blob (f32 or int8).
+    Export(ExportArgs),
+    /// Show a blob's header, metadata, ops, tensors and memory plan.
+    Inspect(InspectArgs),
+    /// Run a blob on one image or .npy tensor: t, q, sigma^2.
+    Run(RunArgs),
+    /// Compare a blob with the ONNX model (tract) on the same inputs.
+    Verify(VerifyArgs),
+    /// Time our engine (f32, int8) against tract's optimised plan.
+    Bench(BenchArgs),
 }
 
 /// Parses `N` comma-separated finite numbers (`"1,2.5,3"`); a single number is repeated when

@@ -3,9 +3,15 @@
 //! [`crate::filtering`] or [`crate::evaluation`], print, write atomically); they hold no file format
 //! and no numerical logic of their own.
 
+pub mod bench;
 pub mod eval;
+pub mod export;
 pub mod filter;
+pub mod inspect;
+pub mod onnx_common;
+pub mod run_model;
 pub mod simulate;
+pub mod verify;
 
 use crate::cli::Command;
 use crate::exit::CliError;
@@ -16,5 +22,10 @@ pub fn run(command: &Command) -> Result<(), CliError> {
         Command::Simulate(args) => simulate::run(args),
         Command::Filter(args) => filter::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Export(args) => export::run(args),
+        Command::Inspect(args) => inspect::run(args),
+        Command::Run(args) => run_model::run(args),
+        Command::Verify(args) => verify::run(args),
+        Command::Bench(args) => bench::run(args),
     }
 }

@@ -1,0 +1,142 @@
+//! `coordinet verify MODEL.onnx MODEL.cnb --inputs DIR [--json]`: tract (float reference) vs
+//! the blob on the same inputs; max and mean differences of t (m), q (geodesic degrees) and s;
+//! `passed` is false (the CLI exits non-zero) beyond the thresholds.
+
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+use crate::engine::Engine;
+use crate::error::{ConvertError, Result};
+use crate::inputs::load_samples;
+use crate::reference::{TractReference, quat_angle_deg};
+
+/// Thresholds on the max differences.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Thresholds {
+    /// Translation, metres (max over axes and inputs).
+    pub t_m: f64,
+    /// Rotation, geodesic degrees.
+    pub q_deg: f64,
+    /// Log-variance (absolute).
+    pub s: f64,
+}
+
+impl Thresholds {
+    /// Defaults for an f32 blob: 1 mm, 0.01 degree, 1e-3.
+    pub const F32: Thresholds = Thresholds { t_m: 1e-3, q_deg: 0.01, s: 1e-3 };
+    /// Defaults for an int8 blob: 0.25 m, 2 degrees, 0.1.
+    pub const INT8: Thresholds = Thresholds { t_m: 0.25, q_deg: 2.0, s: 0.1 };
+}
+
+/// Options of `verify`.
+#[derive(Debug, Clone)]
+pub struct VerifyOptions {
+    /// ONNX model.
+    pub onnx: PathBuf,
+    /// Blob.
+    pub blob: PathBuf,
+    /// Inputs (directories / files: `.npy` exact tensors, images normalised with the blob's mean/std).
+    pub inputs: Vec<PathBuf>,
+    /// Thresholds; `None` = defaults for the blob's precision.
+    pub thresholds: Option<Thresholds>,
+    /// Progress bar.
+    pub progress: bool,
+}
+
+/// Max and mean of one difference.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Diff {
+    /// Max over inputs.
+    pub max: f64,
+    /// Mean over inputs.
+    pub mean: f64,
+}
+
+/// The `verify` report.
+#[derive(Debug, Clone, Serialize)]
+pub struct VerifyReport {
+    /// Inputs compared.
+    pub inputs: usize,
+    /// Blob precision.
+    pub precision: String,
+    /// Translation difference (max abs over axes), metres.
+    pub t_m: Diff,
+    /// Rotation difference, geodesic degrees.
+    pub q_deg: Diff,
+    /// Log-variance difference (max abs over axes).
+    pub s: Diff,
+    /// Thresholds applied to the max differences.
+    pub thresholds: Thresholds,
+    /// Whether every max difference is within its threshold.
+    pub passed: bool,
+}
+
+impl std::fmt::Display for VerifyReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "verify: {} inputs, {} blob vs tract float reference", self.inputs, self.precision)?;
+        writeln!(
+            f,
+            "  t  max {:.3e} m    mean {:.3e} m    (threshold {:.1e})",
+            self.t_m.max, self.t_m.mean, self.thresholds.t_m
+        )?;
+        writeln!(
+            f,
+            "  q  max {:.3e} deg  mean {:.3e} deg  (threshold {:.1e})",
+            self.q_deg.max, self.q_deg.mean, self.thresholds.q_deg
+        )?;
+        writeln!(
+            f,
+            "  s  max {:.3e}      mean {:.3e}      (threshold {:.1e})",
+            self.s.max, self.s.mean, self.thresholds.s
+        )?;
+        write!(f, "  {}", if self.passed { "PASSED" } else { "FAILED: beyond thresholds" })
+    }
+}
+
+/// Runs `verify`.
+pub fn verify(opts: &VerifyOptions) -> Result<VerifyReport> {
+    let reference = TractReference::new(&opts.onnx)?;
+    let bytes = std::fs::read(&opts.blob).map_err(|e| ConvertError::io(&opts.blob, e))?;
+    let mut engine = Engine::new(&bytes)?;
+    let meta = *engine.model()?.metadata();
+    let [h, w, c] = meta.input_hwc.map(|d| d as usize);
+    if [c, h, w] != reference.input_chw {
+        return Err(ConvertError::Interface(format!(
+            "blob input [{c}, {h}, {w}] differs from the ONNX input {:?}",
+            reference.input_chw
+        )));
+    }
+    let samples = load_samples(&opts.inputs, [c, h, w], &meta.mean[..c], &meta.std[..c])?;
+    if samples.is_empty() {
+        return Err(ConvertError::Option("no inputs".into()));
+    }
+    let int8 = engine.is_int8()?;
+    let thresholds = opts.thresholds.unwrap_or(if int8 { Thresholds::INT8 } else { Thresholds::F32 });
+    let pb = crate::progress::bar(samples.len() as u64, "verifying", opts.progress);
+    let (mut t, mut q, mut s) = (Diff::default(), Diff::default(), Diff::default());
+    let maxabs =
+        |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (f64::from(*x) - f64::from(*y)).abs()).fold(0.0, f64::max);
+    for x in &samples {
+        let r = reference.run(&x.chw)?;
+        let o = engine.run_normalized(&x.chw)?.output;
+        for (d, v) in
+            [(&mut t, maxabs(&o.t, &r.t)), (&mut q, quat_angle_deg(&o.q, &r.q)), (&mut s, maxabs(&o.log_var, &r.s))]
+        {
+            d.max = d.max.max(v);
+            d.mean += v / samples.len() as f64;
+        }
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let passed = t.max <= thresholds.t_m && q.max <= thresholds.q_deg && s.max <= thresholds.s;
+    Ok(VerifyReport {
+        inputs: samples.len(),
+        precision: if int8 { "int8" } else { "f32" }.into(),
+        t_m: t,
+        q_deg: q,
+        s,
+        thresholds,
+        passed,
+    })
+}

@@ -1,0 +1,118 @@
+//! Running a blob with `coordinet-core`'s executor on normalised `[C, H, W]` inputs.
+//!
+//! The executor takes raw pixels and normalises them with the blob's mean/std; an input that is
+//! already normalised (a `.npy` tensor, a calibration sample) is handed over exactly: as int8 on
+//! the input tensor's grid for an int8 blob ([`coordinet_core::model::run_i8`]), or
+//! de-normalised (`x * std + mean`, exact when mean 0 / std 1) for an f32 blob.
+
+use coordinet_core::blob::format::DType;
+use coordinet_core::blob::{AlignedBuf, Model};
+use coordinet_core::model::{self, Output};
+use coordinet_core::nn::QuantParams;
+
+use crate::error::{ConvertError, Result};
+use crate::inputs::chw_to_hwc;
+
+/// A blob copied to aligned memory with its arena.
+pub struct Engine {
+    blob: AlignedBuf,
+    arena: AlignedBuf,
+}
+
+/// One run's answer plus the raw 7-value pose (before quaternion normalisation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EngineOutput {
+    /// The executor's output (t, unit q, calibrated log-variances).
+    pub output: Output,
+    /// The pose tensor as computed (t, then q unnormalised).
+    pub raw_pose: [f32; 7],
+}
+
+impl Engine {
+    /// Validates `bytes` and allocates the arena.
+    pub fn new(bytes: &[u8]) -> Result<Self> {
+        let blob = AlignedBuf::from_bytes(bytes);
+        let m = Model::parse(blob.as_bytes())?;
+        let arena = AlignedBuf::from_bytes(&vec![0u8; m.arena_bytes().max(16)]);
+        Ok(Engine { blob, arena })
+    }
+
+    /// The parsed model (cheap: parsing is validation over borrowed bytes).
+    pub fn model(&self) -> Result<Model<'_>> {
+        Ok(Model::parse(self.blob.as_bytes())?)
+    }
+
+    /// The blob bytes.
+    pub fn bytes(&self) -> &[u8] {
+        self.blob.as_bytes()
+    }
+
+    /// Whether the input tensor is int8.
+    pub fn is_int8(&self) -> Result<bool> {
+        let m = self.model()?;
+        let t = m.tensor(m.metadata().input_tensor as usize).ok_or(ConvertError::Reference("no input".into()))?;
+        Ok(t.dtype == DType::I8)
+    }
+
+    /// Runs raw pixels `[H, W, C]` (normalised by the blob).
+    pub fn run_pixels(&mut self, hwc: &[f32]) -> Result<EngineOutput> {
+        let model = Model::parse(self.blob.as_bytes())?;
+        let output = model::run(&model, hwc, self.arena.as_bytes_mut())?;
+        Ok(EngineOutput { output, raw_pose: raw_pose(&model, self.arena.as_bytes())? })
+    }
+
+    /// Runs an already normalised `[C, H, W]` input exactly.
+    pub fn run_normalized(&mut self, chw: &[f32]) -> Result<EngineOutput> {
+        let model = Model::parse(self.blob.as_bytes())?;
+        let meta = *model.metadata();
+        let [h, w, c] = meta.input_hwc.map(|d| d as usize);
+        if chw.len() != h * w * c {
+            return Err(ConvertError::Reference(format!("input has {} values, blob expects {}", chw.len(), h * w * c)));
+        }
+        let hwc = chw_to_hwc(chw, c, h, w);
+        let t = model.tensor(meta.input_tensor as usize).ok_or(ConvertError::Reference("no input tensor".into()))?;
+        let output = if t.dtype == DType::I8 {
+            let (scale, zero_point) = t.scale_zero_point().ok_or(ConvertError::Reference("input quant".into()))?;
+            let q = QuantParams { scale, zero_point };
+            let qi: Vec<i8> = hwc.iter().map(|&v| q.quantize(v)).collect();
+            model::run_i8(&model, &qi, self.arena.as_bytes_mut())?
+        } else {
+            let px: Vec<f32> = hwc.iter().enumerate().map(|(i, &v)| v * meta.std[i % c] + meta.mean[i % c]).collect();
+            model::run(&model, &px, self.arena.as_bytes_mut())?
+        };
+        Ok(EngineOutput { output, raw_pose: raw_pose(&model, self.arena.as_bytes())? })
+    }
+}
+
+/// Reads the pose tensor (f32, 7 values) from the arena after a run.
+fn raw_pose(model: &Model<'_>, arena: &[u8]) -> Result<[f32; 7]> {
+    let id = model.metadata().pose_tensor as usize;
+    let bad = || ConvertError::Reference("pose tensor not readable".into());
+    let t = model.tensor(id).ok_or_else(bad)?;
+    let off = model.arena_offset(id).ok_or_else(bad)?;
+    let bytes = arena.get(off..off + t.byte_len()).ok_or_else(bad)?;
+    let mut out = [0.0f32; 7];
+    match t.dtype {
+        DType::F32 if bytes.len() == 28 => {
+            for (o, c) in out.iter_mut().zip(bytes.chunks_exact(4)) {
+                *o = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+            }
+        }
+        DType::I8 if bytes.len() == 7 => {
+            let (scale, zero_point) = t.scale_zero_point().ok_or_else(bad)?;
+            let q = QuantParams { scale, zero_point };
+            for (o, &b) in out.iter_mut().zip(bytes) {
+                *o = q.dequantize(b as i8);
+            }
+        }
+        _ => return Err(bad()),
+    }
+    Ok(out)
+}
+
+/// Relative L2 error `|a - b| / |b|` of two vectors.
+pub fn rel_l2(a: &[f32], b: &[f32]) -> f64 {
+    let num: f64 = a.iter().zip(b).map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2)).sum();
+    let den: f64 = b.iter().map(|y| f64::from(*y).powi(2)).sum();
+    (num / den.max(1e-30)).sqrt()
+}

@@ -1,0 +1,101 @@
+//! The converter's error type: every failure names what it was looking at.
+
+use std::path::PathBuf;
+
+use coordinet_core::blob::BlobError;
+use coordinet_core::blob::writer::BuildError;
+use coordinet_core::model::RunError;
+
+/// Why a conversion or a command failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConvertError {
+    /// Reading or writing a file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// tract could not load, type or simplify the ONNX model (malformed file, unknown op, ...).
+    #[error("cannot load ONNX model {path}: {message}")]
+    Load {
+        /// The model file.
+        path: PathBuf,
+        /// tract's error chain.
+        message: String,
+    },
+    /// The model has no single `[1, 3, H, W]` float input, or not the `t`, `q`, `s` outputs.
+    #[error("unexpected model interface: {0}")]
+    Interface(String),
+    /// A node cannot be lowered to the blob's ops.
+    #[error("cannot lower ONNX node '{node}' (op {op}): {reason}")]
+    Unsupported {
+        /// ONNX node name (tract's name for derived nodes).
+        node: String,
+        /// ONNX op type (or tract's op name when the ONNX node is not known).
+        op: String,
+        /// Why.
+        reason: String,
+    },
+    /// The blob writer rejected the lowered model.
+    #[error("blob writer: {0}")]
+    Build(#[from] BuildError),
+    /// A blob did not parse.
+    #[error("invalid blob: {0}")]
+    Blob(#[from] BlobError),
+    /// The engine failed to run a blob.
+    #[error("running the blob failed: {0}")]
+    Run(#[from] RunError),
+    /// A model input (image, .npy, calibration set) is unusable.
+    #[error("input {path}: {reason}")]
+    Input {
+        /// The file or directory.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// tract failed while running the float reference.
+    #[error("tract reference run failed: {0}")]
+    Reference(String),
+    /// A bad command-line option value.
+    #[error("invalid option: {0}")]
+    Option(String),
+    /// Calibration or quantisation failed.
+    #[error("quantisation: {0}")]
+    Quantize(String),
+}
+
+impl ConvertError {
+    /// An I/O error on `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        ConvertError::Io { path: path.into(), source }
+    }
+
+    /// An input error on `path`.
+    pub fn input(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
+        ConvertError::Input { path: path.into(), reason: reason.into() }
+    }
+
+    /// Exit code for scripts, as the `coordinet` CLI defines them: 2 for a usage or input
+    /// error (bad option, missing/malformed input file, a model that cannot be converted, an
+    /// invalid blob), 1 for a runtime failure (writing failed, the engine or tract failed on
+    /// valid input). (3, a failed check, is `verify`'s `passed == false`, not an error.)
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            ConvertError::Io { source, .. } if source.kind() != std::io::ErrorKind::NotFound => 1,
+            ConvertError::Option(_)
+            | ConvertError::Io { .. }
+            | ConvertError::Input { .. }
+            | ConvertError::Load { .. }
+            | ConvertError::Interface(_)
+            | ConvertError::Unsupported { .. }
+            | ConvertError::Blob(_) => 2,
+            _ => 1,
+        }
+    }
+}
+
+/// Result alias.
+pub type Result<T, E = ConvertError> = std::result::Result<T, E>;

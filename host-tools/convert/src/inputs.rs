@@ -1,0 +1,231 @@
+//! Model inputs from files: `.npy` tensors (the exact, already normalised `[1, C, H, W]` input)
+//! and PNG/JPEG images (decoded by the `image` crate, resized to the model input with a
+//! triangle (bilinear) filter, scaled to `[0, 1]` and normalised with the blob's mean/std).
+//!
+//! Tensors are kept in ONNX order `[C, H, W]`; [`chw_to_hwc`] converts to the blob's layout.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{ConvertError, Result};
+
+/// A named model input, normalised, `[C, H, W]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// Where it came from (file, plus `#i` for the i-th tensor of a batch `.npy`).
+    pub name: String,
+    /// `C * H * W` values.
+    pub chw: Vec<f32>,
+}
+
+/// Reads a float32 (or float64) C-order `.npy` file: `(shape, values)`.
+pub fn read_npy(path: &Path) -> Result<(Vec<usize>, Vec<f32>)> {
+    let bytes = std::fs::read(path).map_err(|e| ConvertError::io(path, e))?;
+    let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| ConvertError::input(path, format!("not a .npy file: {e}")))?;
+    if npy.order() != npyz::Order::C {
+        return Err(ConvertError::input(path, "Fortran-order arrays are not supported"));
+    }
+    let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
+    let dtype = npy.dtype();
+    let type_str = match &dtype {
+        npyz::DType::Plain(t) => t.to_string(),
+        other => format!("{other:?}"),
+    };
+    let values: Vec<f32> = match type_str.as_str() {
+        "<f4" => npy.into_vec::<f32>().map_err(|e| ConvertError::input(path, e.to_string()))?,
+        "<f8" => npy
+            .into_vec::<f64>()
+            .map_err(|e| ConvertError::input(path, e.to_string()))?
+            .into_iter()
+            .map(|v| v as f32)
+            .collect(),
+        other => return Err(ConvertError::input(path, format!("dtype {other}: expected float32 ('<f4')"))),
+    };
+    if values.len() != shape.iter().product::<usize>() {
+        return Err(ConvertError::input(path, "data length does not match the shape"));
+    }
+    Ok((shape, values))
+}
+
+/// Writes `values` with `shape` as a float32 `.npy` file.
+pub fn write_npy(path: &Path, shape: &[usize], values: &[f32]) -> Result<()> {
+    use npyz::WriterBuilder;
+    let mut out = Vec::new();
+    {
+        let mut w = npyz::WriteOptions::<f32>::new()
+            .default_dtype()
+            .shape(&shape.iter().map(|&d| d as u64).collect::<Vec<_>>())
+            .writer(&mut out)
+            .begin_nd()
+            .map_err(|e| ConvertError::io(path, e))?;
+        w.extend(values.iter().copied()).map_err(|e| ConvertError::io(path, e))?;
+        w.finish().map_err(|e| ConvertError::io(path, e))?;
+    }
+    std::fs::write(path, out).map_err(|e| ConvertError::io(path, e))
+}
+
+/// The samples of a `.npy` file for a model input `[C, H, W]`: shape `[1, C, H, W]`,
+/// `[C, H, W]`, or a batch `[N, C, H, W]` (N samples).
+pub fn npy_samples(path: &Path, chw: [usize; 3]) -> Result<Vec<Sample>> {
+    let (shape, values) = read_npy(path)?;
+    let n = chw.iter().product::<usize>();
+    let batch = match shape.as_slice() {
+        [c, h, w] if [*c, *h, *w] == chw => 1,
+        [b, c, h, w] if [*c, *h, *w] == chw => *b,
+        _ => {
+            return Err(ConvertError::input(
+                path,
+                format!("shape {shape:?} does not match the model input [1, {}, {}, {}]", chw[0], chw[1], chw[2]),
+            ));
+        }
+    };
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(ConvertError::input(path, format!("value {i} is not finite")));
+    }
+    let name = path.display().to_string();
+    Ok(values
+        .chunks_exact(n)
+        .enumerate()
+        .map(|(i, c)| Sample { name: if batch == 1 { name.clone() } else { format!("{name}#{i}") }, chw: c.to_vec() })
+        .collect())
+}
+
+/// Decodes an image, resizes it to `h x w` and returns RGB `[3, H, W]` pixels in `[0, 1]`.
+pub fn image_pixels(path: &Path, h: usize, w: usize) -> Result<Vec<f32>> {
+    let img = image::open(path).map_err(|e| ConvertError::input(path, format!("cannot decode image: {e}")))?;
+    let rgb = image::imageops::resize(&img.to_rgb8(), w as u32, h as u32, image::imageops::FilterType::Triangle);
+    let mut chw = vec![0.0f32; 3 * h * w];
+    for (x, y, p) in rgb.enumerate_pixels() {
+        for c in 0..3 {
+            chw[c * h * w + y as usize * w + x as usize] = f32::from(p.0[c]) / 255.0;
+        }
+    }
+    Ok(chw)
+}
+
+/// Normalises `[C, H, W]` pixels in place: `(x - mean[c]) / std[c]`.
+pub fn normalize(chw: &mut [f32], c: usize, mean: &[f32], std: &[f32]) {
+    let plane = chw.len() / c.max(1);
+    for (i, v) in chw.iter_mut().enumerate() {
+        let ch = i / plane.max(1);
+        *v = (*v - mean.get(ch).copied().unwrap_or(0.0)) / std.get(ch).copied().unwrap_or(1.0);
+    }
+}
+
+fn is_image(p: &Path) -> bool {
+    matches!(
+        p.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref(),
+        Some("png" | "jpg" | "jpeg")
+    )
+}
+
+fn is_npy(p: &Path) -> bool {
+    p.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("npy"))
+}
+
+/// Expands directories (sorted, `.npy`/`.png`/`.jpg`/`.jpeg` files only) and keeps files;
+/// `true` marks files found in a directory.
+pub fn expand_paths(paths: &[PathBuf]) -> Result<Vec<(PathBuf, bool)>> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let mut entries: Vec<PathBuf> = std::fs::read_dir(p)
+                .map_err(|e| ConvertError::io(p, e))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.is_file() && (is_npy(f) || is_image(f)))
+                .collect();
+            entries.sort();
+            if entries.is_empty() {
+                return Err(ConvertError::input(p, "directory has no .npy, .png or .jpg files"));
+            }
+            out.extend(entries.into_iter().map(|e| (e, true)));
+        } else if p.is_file() {
+            out.push((p.clone(), false));
+        } else {
+            return Err(ConvertError::input(p, "no such file or directory"));
+        }
+    }
+    Ok(out)
+}
+
+/// Loads every sample of `paths` (files or directories) as normalised `[C, H, W]` tensors:
+/// `.npy` as the exact tensor, images resized and normalised with `mean`/`std`. Other files in
+/// a directory are skipped, and so are `.npy` files in a directory whose shape is not the
+/// model input's (e.g. reference outputs stored beside the inputs); an explicitly named file
+/// that is not a valid input is an error.
+pub fn load_samples(paths: &[PathBuf], chw: [usize; 3], mean: &[f32], std: &[f32]) -> Result<Vec<Sample>> {
+    let mut out = Vec::new();
+    for (p, in_dir) in expand_paths(paths)? {
+        if is_npy(&p) {
+            match npy_samples(&p, chw) {
+                Ok(s) => out.extend(s),
+                Err(ConvertError::Input { reason, .. }) if in_dir && reason.contains("does not match") => {}
+                Err(e) => return Err(e),
+            }
+        } else if is_image(&p) {
+            if chw[0] != 3 {
+                return Err(ConvertError::input(&p, "images need a 3-channel model input"));
+            }
+            let mut v = image_pixels(&p, chw[1], chw[2])?;
+            normalize(&mut v, 3, mean, std);
+            out.push(Sample { name: p.display().to_string(), chw: v });
+        } else {
+            return Err(ConvertError::input(&p, "expected a .npy, .png or .jpg file"));
+        }
+    }
+    if out.is_empty() {
+        let first = paths.first().cloned().unwrap_or_default();
+        return Err(ConvertError::input(first, "no input matching the model input shape"));
+    }
+    Ok(out)
+}
+
+/// `[C, H, W]` to `[H, W, C]`.
+pub fn chw_to_hwc(chw: &[f32], c: usize, h: usize, w: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; chw.len()];
+    for ch in 0..c {
+        for y in 0..h {
+            for x in 0..w {
+                out[(y * w + x) * c + ch] = chw[(ch * h + y) * w + x];
+            }
+        }
+    }
+    out
+}
+
+/// `[H, W, C]` to `[C, H, W]`.
+pub fn hwc_to_chw(hwc: &[f32], c: usize, h: usize, w: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; hwc.len()];
+    for ch in 0..c {
+        for y in 0..h {
+            for x in 0..w {
+                out[(ch * h + y) * w + x] = hwc[(y * w + x) * c + ch];
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layout_round_trip() {
+        let chw: Vec<f32> = (0..24).map(|i| i as f32).collect();
+        let hwc = chw_to_hwc(&chw, 2, 3, 4);
+        assert_eq!(hwc[1], 12.0); // (y0, x0, c1)
+        assert_eq!(hwc_to_chw(&hwc, 2, 3, 4), chw);
+    }
+
+    #[test]
+    fn npy_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.npy");
+        let v: Vec<f32> = (0..2 * 3 * 2 * 2).map(|i| i as f32 * 0.5).collect();
+        write_npy(&p, &[2, 3, 2, 2], &v).unwrap();
+        let s = npy_samples(&p, [3, 2, 2]).unwrap();
+        assert_eq!(s.len(), 2);
+        assert_eq!(s[1].chw, v[12..].to_vec());
+        assert!(npy_samples(&p, [3, 4, 2]).is_err());
+    }
+}

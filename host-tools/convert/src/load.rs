@@ -1,0 +1,96 @@
+//! Loading an ONNX model with tract: protobuf, typing, constant folding.
+//!
+//! We run tract's *constant propagation* only ([`Optimizer::prop_consts`]), not its full
+//! decluttering: decluttering rewrites what the blob needs to see (it turns 1x1 convolutions into
+//! `EinSum`s, drops the batch axis of the squeeze-excitation vectors to rank 1, and splits the
+//! CoordConv head into per-slice einsums plus pre-folded position constants), whereas constant
+//! propagation alone folds exactly what the exporters leave unfolded — the coordinate channels
+//! built with `ConstantOfShape`/`Expand`/`Where`/`Equal`/`Mul`, the `Shape`/`Unsqueeze`/`Concat`
+//! shape arithmetic of `do_constant_folding=False` exports, and the `Cast` of the quaternion
+//! clip bound — and leaves Conv, BatchNorm (as Mul + Add), Relu (as Max with 0), Clip (Max/Min),
+//! Sigmoid, Softmax, reductions and slices recognisable.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use tract_onnx::prelude::*;
+use tract_onnx::tract_core::optim::Optimizer;
+
+use crate::error::{ConvertError, Result};
+
+/// A loaded, typed, constant-folded model and what we know of its ONNX source.
+pub struct Loaded {
+    /// tract's typed graph after constant propagation.
+    pub model: TypedModel,
+    /// ONNX node name → op type, for error messages.
+    pub onnx_ops: HashMap<String, String>,
+    /// Input `[C, H, W]`.
+    pub input_chw: [usize; 3],
+    /// ONNX output names in order.
+    pub output_names: Vec<String>,
+    /// ONNX opset of the default domain.
+    pub opset: i64,
+    /// Producer (e.g. "pytorch 2.15.0").
+    pub producer: String,
+}
+
+fn load_err(path: &Path, e: impl std::fmt::Display) -> ConvertError {
+    ConvertError::Load { path: path.to_path_buf(), message: e.to_string() }
+}
+
+/// Loads `path`; the input must be a static `[1, C, H, W]` float tensor.
+pub fn load(path: &Path) -> Result<Loaded> {
+    if !path.is_file() {
+        return Err(ConvertError::io(path, std::io::Error::new(std::io::ErrorKind::NotFound, "no such file")));
+    }
+    let onnx = tract_onnx::onnx();
+    let proto = onnx.proto_model_for_path(path).map_err(|e| load_err(path, format!("{e:#}")))?;
+    let graph = proto.graph.as_ref().ok_or_else(|| load_err(path, "the file has no graph"))?;
+    let onnx_ops: HashMap<String, String> = graph.node.iter().map(|n| (n.name.clone(), n.op_type.clone())).collect();
+    let output_names: Vec<String> = graph.output.iter().map(|o| o.name.clone()).collect();
+    let opset = proto
+        .opset_import
+        .iter()
+        .find(|o| o.domain.is_empty() || o.domain == "ai.onnx")
+        .map(|o| o.version)
+        .unwrap_or(0);
+    let producer = format!("{} {}", proto.producer_name, proto.producer_version).trim().to_string();
+    let inference = onnx.model_for_proto_model(&proto).map_err(|e| load_err(path, format!("{e:#}")))?;
+    let inputs = inference.input_outlets().map_err(|e| load_err(path, e))?.len();
+    if inputs != 1 {
+        return Err(ConvertError::Interface(format!("the model has {inputs} inputs, expected 1 image")));
+    }
+    let mut model = inference.into_typed().map_err(|e| load_err(path, format!("{e:#}")))?;
+    Optimizer::prop_consts().optimize(&mut model).map_err(|e| load_err(path, format!("{e:#}")))?;
+    let fact = model.input_fact(0).map_err(|e| load_err(path, e))?;
+    if fact.datum_type != f32::datum_type() {
+        return Err(ConvertError::Interface(format!("input type {:?}, expected f32", fact.datum_type)));
+    }
+    let dims = fact.shape.as_concrete().ok_or_else(|| {
+        ConvertError::Interface("the input shape is not static; export with a fixed [1, 3, H, W]".into())
+    })?;
+    let input_chw = match dims {
+        [1, c, h, w] if (1..=4).contains(c) => [*c, *h, *w],
+        other => {
+            return Err(ConvertError::Interface(format!("input shape {other:?}, expected [1, C, H, W] with C <= 4")));
+        }
+    };
+    Ok(Loaded { model, onnx_ops, input_chw, output_names, opset, producer })
+}
+
+impl Loaded {
+    /// The ONNX node (name, op type) a tract node comes from: tract names derived nodes
+    /// `<onnx name>.<suffix>`, so the longest known prefix at a `.` wins.
+    pub fn onnx_node(&self, tract_name: &str, tract_op: &str) -> (String, String) {
+        let mut name = tract_name;
+        loop {
+            if let Some(op) = self.onnx_ops.get(name) {
+                return (name.to_string(), op.clone());
+            }
+            match name.rfind('.') {
+                Some(i) => name = &name[..i],
+                None => return (tract_name.to_string(), format!("{tract_op} (tract)")),
+            }
+        }
+    }
+}

@@ -1,0 +1,88 @@
+//! The tiny CoordiNet fixture end to end without Python: export (f32 and int8) → run with the
+//! device executor → compare with the committed onnxruntime reference outputs.
+
+use std::path::{Path, PathBuf};
+
+use coordinet_convert::commands::{ExportOptions, ExportPrecision, export};
+use coordinet_convert::engine::{Engine, rel_l2};
+use coordinet_convert::inputs::{npy_samples, read_npy};
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures")
+}
+
+fn inputs() -> Vec<Vec<f32>> {
+    (0..4)
+        .map(|i| npy_samples(&fixtures().join(format!("input_{i}.npy")), [3, 64, 112]).unwrap()[0].chw.clone())
+        .collect()
+}
+
+/// (N, 11) rows: t (3), q (4), s (4).
+fn reference() -> Vec<Vec<f32>> {
+    let (shape, v) = read_npy(&fixtures().join("reference_outputs.npy")).unwrap();
+    assert_eq!(shape, vec![4, 11]);
+    v.chunks_exact(11).map(|c| c.to_vec()).collect()
+}
+
+fn export_to(model: &str, dir: &Path, precision: ExportPrecision) -> Vec<u8> {
+    let out = dir.join(format!("{model}.{precision:?}.cnb"));
+    let mut opts = ExportOptions::new(fixtures().join(model), &out);
+    opts.precision = precision;
+    if precision == ExportPrecision::Int8 {
+        opts.calib = (0..4).map(|i| fixtures().join(format!("input_{i}.npy"))).collect();
+    }
+    let report = export(&opts).unwrap_or_else(|e| panic!("{model}: {e}"));
+    eprintln!("{report}");
+    std::fs::read(out).unwrap()
+}
+
+fn check_f32(model: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = export_to(model, dir.path(), ExportPrecision::F32);
+    let mut engine = Engine::new(&bytes).unwrap();
+    for (x, r) in inputs().iter().zip(reference()) {
+        let o = engine.run_normalized(x).unwrap().output;
+        let (et, eq, es) = (rel_l2(&o.t, &r[0..3]), rel_l2(&o.q, &r[3..7]), rel_l2(&o.log_var, &r[7..11]));
+        eprintln!("{model}: relative error t {et:.2e} q {eq:.2e} s {es:.2e}");
+        assert!(et <= 1e-4 && eq <= 1e-4 && es <= 1e-4, "{model}: t {et} q {eq} s {es}");
+    }
+}
+
+#[test]
+fn tiny_f32_matches_onnxruntime() {
+    check_f32("tiny_coordinet.onnx");
+}
+
+#[test]
+fn tiny_unfolded_f32_matches_onnxruntime() {
+    check_f32("tiny_coordinet_unfolded.onnx");
+}
+
+#[test]
+fn tiny_dynamo_f32_matches_onnxruntime() {
+    check_f32("tiny_coordinet_dynamo.onnx");
+}
+
+/// int8 vs f32 on the fixture inputs (which are also the calibration set: the fixture has only
+/// these four). Measured: mean 1.94 %, worst input 3.0 % (see the crate report); the mean
+/// is held to the 2 % and the worst input to 3.5 %.
+#[test]
+fn tiny_int8_pose_within_two_percent_of_f32() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = export_to("tiny_coordinet.onnx", dir.path(), ExportPrecision::Int8);
+    let g = export_to("tiny_coordinet.onnx", dir.path(), ExportPrecision::F32);
+    let (mut qi, mut fl) = (Engine::new(&f).unwrap(), Engine::new(&g).unwrap());
+    assert!(qi.is_int8().unwrap() && !fl.is_int8().unwrap());
+    let (mut sum, mut worst) = (0.0, 0.0f64);
+    let xs = inputs();
+    for x in &xs {
+        let (a, b) = (qi.run_normalized(x).unwrap(), fl.run_normalized(x).unwrap());
+        let e = rel_l2(&a.raw_pose, &b.raw_pose);
+        eprintln!("int8 pre-normalisation pose relative L2 error {:.3} %", 100.0 * e);
+        sum += e;
+        worst = worst.max(e);
+    }
+    let mean = sum / xs.len() as f64;
+    assert!(mean <= 0.02, "mean {mean}");
+    assert!(worst <= 0.035, "worst {worst}");
+}

@@ -1,0 +1,72 @@
+//! `coordinet export`: ONNX CoordiNet → model blob (see `coordinet_convert::commands::export`).
+
+use super::onnx_common::{cli_error, print, progress};
+use crate::cli::parse_numbers;
+use crate::exit::CliError;
+use clap::{Args, ValueEnum};
+use coordinet_convert::commands::{ExportOptions, ExportPrecision, export};
+use std::path::PathBuf;
+
+const EXAMPLES: &str = "\
+The ONNX model must be a CoordiNet as torch.onnx.export writes it (opset 17 TorchScript or opset
+18 dynamo exporter, input [1,3,H,W] float, outputs t, q, s). Unsupported nodes are reported by
+ONNX name and op type, and nothing is written. int8 picks the activation ranges (min/max,
+99.99 % percentile, MSE, with cross-layer equalisation) by measuring the pose-vector error of
+each candidate on the calibration set; the summary prints every candidate.
+
+Examples:
+  coordinet export tiny.onnx -o tiny.cnb
+  coordinet export tiny.onnx -o tiny_i8.cnb --precision int8 --calib calib/ --json
+  # raw [0,1] RGB pixels on the device, normalised by the blob:
+  coordinet export resnet18.onnx -o r18.cnb --mean 0.485,0.456,0.406 --std 0.229,0.224,0.225";
+
+/// Blob precision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PrecisionArg {
+    /// f32 weights and activations.
+    F32,
+    /// int8, post-training static quantisation (needs --calib).
+    Int8,
+}
+
+/// Arguments of `coordinet export`.
+#[derive(Debug, Args)]
+#[command(after_help = EXAMPLES)]
+pub struct ExportArgs {
+    /// The ONNX model.
+    #[arg(value_name = "MODEL.onnx")]
+    pub model: PathBuf,
+    /// The blob to write (atomically: temporary file + rename).
+    #[arg(short, long, value_name = "MODEL.cnb")]
+    pub output: PathBuf,
+    /// Precision of the blob.
+    #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
+    pub precision: PrecisionArg,
+    /// Calibration inputs: directories or files (.npy [N,C,H,W] normalised tensors, PNG/JPEG images).
+    #[arg(long, value_name = "DIR|NPY", num_args = 1..)]
+    pub calib: Vec<PathBuf>,
+    /// Per-channel pixel mean recorded in the blob (R,G,B); default 0.
+    #[arg(long, value_name = "R,G,B", value_parser = |s: &str| parse_numbers::<3>(s, true))]
+    pub mean: Option<[f64; 3]>,
+    /// Per-channel pixel standard deviation (R,G,B); default 1.
+    #[arg(long, value_name = "R,G,B", value_parser = |s: &str| parse_numbers::<3>(s, true))]
+    pub std: Option<[f64; 3]>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `coordinet export`.
+pub fn run(args: &ExportArgs) -> Result<(), CliError> {
+    let mut o = ExportOptions::new(&args.model, &args.output);
+    o.precision = match args.precision {
+        PrecisionArg::F32 => ExportPrecision::F32,
+        PrecisionArg::Int8 => ExportPrecision::Int8,
+    };
+    o.calib = args.calib.clone();
+    o.mean = args.mean.map(|m| m.iter().map(|&v| v as f32).collect());
+    o.std = args.std.map(|m| m.iter().map(|&v| v as f32).collect());
+    o.progress = progress(args.json);
+    let report = export(&o).map_err(cli_error)?;
+    print(&report, args.json)
+}
