@@ -48,12 +48,12 @@ mod imp {
     #[inline(always)]
     pub fn smlad(a: u32, b: u32, acc: i32) -> i32 {
         let r: i32;
-        // SAFETY: SMLAD only reads its three register operands and writes one register (and the
-        // sticky Q flag, which no code here reads); no memory, stack or other state is touched,
-        // as declared by `pure, nomem, nostack`.
+        // SAFETY: SMLAD only reads its three register operands and writes one register and, on
+        // overflow, the sticky Q flag (hence no `preserves_flags`: the Rust reference counts APSR.Q
+        // as a flag); no memory, stack or other state is touched, as declared by `pure, nomem, nostack`.
         unsafe {
             asm!(".arch armv7e-m", "smlad {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
-                 c = in(reg) acc, options(pure, nomem, nostack, preserves_flags));
+                 c = in(reg) acc, options(pure, nomem, nostack));
         }
         r
     }
@@ -65,7 +65,7 @@ mod imp {
         // SAFETY: register-only multiply-accumulate, as for `smlad`.
         unsafe {
             asm!(".arch armv7e-m", "smlabb {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
-                 c = in(reg) acc, options(pure, nomem, nostack, preserves_flags));
+                 c = in(reg) acc, options(pure, nomem, nostack));
         }
         r
     }
@@ -77,7 +77,7 @@ mod imp {
         // SAFETY: register-only multiply-accumulate, as for `smlad`.
         unsafe {
             asm!(".arch armv7e-m", "smlatt {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
-                 c = in(reg) acc, options(pure, nomem, nostack, preserves_flags));
+                 c = in(reg) acc, options(pure, nomem, nostack));
         }
         r
     }
