@@ -245,6 +245,17 @@ fn to_bytes_i8(v: &[i8]) -> Vec<u8> {
 }
 
 /// Activation code and the f32 clip bounds (params slots) of an activation.
+/// Encodes a fused f32 activation into `o`: its code, and the clip bounds where it has them.
+fn set_f32_activation(o: &mut OpSpec, act: Activation) -> Result<(), BuildError> {
+    let (code, clip) = activation_code(act)?;
+    o.activation = code;
+    if let Some((lo, hi)) = clip {
+        o.params[param::CLIP_MIN] = f32_bits(lo);
+        o.params[param::CLIP_MAX] = f32_bits(hi);
+    }
+    Ok(())
+}
+
 fn activation_code(a: Activation) -> Result<(ActivationCode, Option<(f32, f32)>), BuildError> {
     Ok(match a {
         Activation::None => (ActivationCode::None, None),
@@ -558,12 +569,7 @@ impl ModelBuilder {
         let mut o = Self::op(OpCode::Add, &[a, b], TensorId(NO_TENSOR));
         match (self.value_type(a)?, self.value_type(b)?, out) {
             (ValueType::F32, ValueType::F32, ValueType::F32) => {
-                let (code, clip) = activation_code(act)?;
-                o.activation = code;
-                if let Some((lo, hi)) = clip {
-                    o.params[param::CLIP_MIN] = f32_bits(lo);
-                    o.params[param::CLIP_MAX] = f32_bits(hi);
-                }
+                set_f32_activation(&mut o, act)?;
             }
             (ValueType::I8(qa), ValueType::I8(qb), ValueType::I8(qo)) => {
                 let (code, lo, hi) = self.int8_act(act, qo)?;
@@ -599,12 +605,7 @@ impl ModelBuilder {
         let mut o = Self::op(OpCode::Mul, &[x, s], TensorId(NO_TENSOR));
         match (self.value_type(x)?, self.value_type(s)?, out) {
             (ValueType::F32, ValueType::F32, ValueType::F32) => {
-                let (code, clip) = activation_code(act)?;
-                o.activation = code;
-                if let Some((lo, hi)) = clip {
-                    o.params[param::CLIP_MIN] = f32_bits(lo);
-                    o.params[param::CLIP_MAX] = f32_bits(hi);
-                }
+                set_f32_activation(&mut o, act)?;
             }
             (ValueType::I8(qa), ValueType::I8(qb), ValueType::I8(qo)) => {
                 let (code, lo, hi) = self.int8_act(act, qo)?;
