@@ -269,6 +269,10 @@ fn benchmark_shapes_match_reference() {
         // Weight chunking: 3 channels per chunk (2 chunks), and 1 channel per chunk.
         Conv2dGeometry::simple(3, 3, 512, 6, 3, 1, 1),
         Conv2dGeometry::simple(2, 2, 2048, 3, 3, 1, 1),
+        // Chunked weights with an odd reduction length (per-value im2col), stride 2, and a
+        // grouped chunked case (x86-64 reads these rows raw: `dsp::RAW_ROWS_FAST`).
+        Conv2dGeometry::simple(5, 6, 63, 70, 3, 2, 1),
+        Conv2dGeometry::simple(4, 5, 128, 96, 3, 1, 1).with_groups(2),
     ] {
         int8_case(&g, 7);
         f32_case(&g, 8);

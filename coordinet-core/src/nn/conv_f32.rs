@@ -1,12 +1,48 @@
-//! Optimised f32 convolution: valid tap ranges computed once per output pixel (no per-value
-//! bounds tests), contiguous dot products over HWC input and OHWI weights with four partial
-//! sums, and a channel-vectorised depthwise loop over HWO weights. Within a stated tolerance of
-//! [`crate::nn::reference::conv2d_f32`] (which sums in f64). No scratch.
+//! Optimised f32 convolution over HWC input and packed weights (OHWI, or HWO for depthwise; see
+//! [`crate::nn::pack`]). Within a stated tolerance of [`crate::nn::reference::conv2d_f32`]
+//! (which sums in f64). No scratch.
+//!
+//! ## Summation order (the same for every path and target)
+//!
+//! Output `(p, o)` is `bias[o]`, `+ position_bias[p][o]`, then, tap by tap in `(ky, kx)` order
+//! over the taps inside the input, `+ dot(w[o][tap], x[p + tap])`, where `dot` over the
+//! `in_c / groups` values keeps four partial sums (lane `l` takes elements `4 m + l`, in `m`
+//! order), combines them as `(s0 + s1) + (s2 + s3)` and adds the `len % 4` tail in order; then
+//! the activation. No fused multiply-add (Rust never contracts). The result is therefore
+//! bit-identical whichever path computes it, on the host and on the Cortex-M targets.
+//!
+//! ## Paths
+//!
+//! - **Register-blocked** (dense and grouped convolutions): output channels in blocks of
+//!   [`CHANNELS`] (of one group) as the outer loop, so a block's `CHANNELS * k` weights stay in
+//!   cache while all pixels are visited (the weights stream from memory once per call, which
+//!   decides the speed of the deep, weight-heavy layers); within a block, [`PIXELS`] output
+//!   pixels of one row whose horizontal valid tap range is the same (everything away from the
+//!   left/right padding) per inner loop, else one pixel (`CHANNELS` accumulators). Each
+//!   4-wide weight chunk is loaded once for the `PIXELS` pixels and each input chunk once for the
+//!   `CHANNELS` channels: `PIXELS * CHANNELS` 4-lane accumulators live in registers (x86-64 SSE2:
+//!   8 of 16 `xmm`; LLVM's SLP vectoriser turns the 4-lane arrays into `mulps`/`addps`). On the
+//!   Cortex-M FPU (32 single registers, scalar) the block is `2 x 2` so the 16 accumulators do
+//!   not spill.
+//! - **Narrow** (`in_c / groups < 4`, the RGB stem): `dot` has no chunks, so 4 output channels
+//!   go into the lanes instead (weights gathered per tap, reused for the block's pixels).
+//! - **Single channel** (the channels past the last multiple of the block width in a group):
+//!   one output at a time, the same `dot`.
+//! - **Depthwise** (HWO weights): per pixel and tap, one pass over the contiguous channels.
 
 use crate::nn::conv_params::ConvF32Params;
 use crate::nn::shape::{Conv2dGeometry, ShapeError, check_len, valid_taps};
 
-/// Dot product with four independent partial sums (vectorises, bounded error growth).
+/// Output pixels per register block.
+#[cfg(target_arch = "arm")]
+pub const PIXELS: usize = 2;
+/// Output pixels per register block.
+#[cfg(not(target_arch = "arm"))]
+pub const PIXELS: usize = 4;
+/// Output channels per register block.
+pub const CHANNELS: usize = 2;
+
+/// Dot product with four independent partial sums (the order of the module docs).
 #[inline(always)]
 fn dot(a: &[f32], b: &[f32]) -> f32 {
     let (a4, at) = a.as_chunks::<4>();
@@ -17,11 +53,62 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
             s[l] += x[l] * y[l];
         }
     }
+    finish(s, at, bt)
+}
+
+/// `(s0 + s1) + (s2 + s3)` plus the tail products in order.
+#[inline(always)]
+fn finish(s: [f32; 4], at: &[f32], bt: &[f32]) -> f32 {
     let mut t = (s[0] + s[1]) + (s[2] + s[3]);
     for (x, y) in at.iter().zip(bt) {
         t += x * y;
     }
     t
+}
+
+/// The `dot` of each of `CHANNELS` weight rows with each of `P` input rows (all of length
+/// `len`): `out[j][c] = dot(w[c], x[j])`, bit-identical, with the chunk loop register-blocked.
+#[inline(always)]
+fn dot_block<const P: usize>(w: &[&[f32]; CHANNELS], x: &[&[f32]; P], len: usize) -> [[f32; CHANNELS]; P] {
+    let w4: [&[[f32; 4]]; CHANNELS] = core::array::from_fn(|c| w[c].get(..len).unwrap_or(&[]).as_chunks::<4>().0);
+    let x4: [&[[f32; 4]]; P] = core::array::from_fn(|j| x[j].get(..len).unwrap_or(&[]).as_chunks::<4>().0);
+    let mut s = [[[0.0f32; 4]; CHANNELS]; P];
+    if len >= 4 {
+        partial_sums(&w4, &x4, &mut s);
+    }
+    let tail = 4 * (len / 4);
+    core::array::from_fn(|j| {
+        core::array::from_fn(|c| {
+            finish(s[j][c], w[c].get(tail..len).unwrap_or(&[]), x[j].get(tail..len).unwrap_or(&[]))
+        })
+    })
+}
+
+/// The four-lane partial sums of [`dot_block`] over the common length of the rows. Out of line
+/// on purpose: inlined, LLVM's SLP vectoriser sees the final horizontal sums and vectorises
+/// across the wrong lanes (or keeps the accumulators in memory); on its own the loop becomes
+/// `P * CHANNELS` vertical `mulps`/`addps` pairs per chunk with all accumulators in registers.
+#[inline(never)]
+fn partial_sums<const P: usize>(
+    w: &[&[[f32; 4]]; CHANNELS],
+    x: &[&[[f32; 4]]; P],
+    out: &mut [[[f32; 4]; CHANNELS]; P],
+) {
+    let n = w.iter().chain(x).map(|r| r.len()).min().unwrap_or(0);
+    // Every row cut to `n`: the indexing below then needs no bounds checks.
+    let w: [&[[f32; 4]]; CHANNELS] = core::array::from_fn(|c| &w[c][..n]);
+    let x: [&[[f32; 4]]; P] = core::array::from_fn(|j| &x[j][..n]);
+    let mut s = *out;
+    for m in 0..n {
+        for j in 0..P {
+            for c in 0..CHANNELS {
+                for l in 0..4 {
+                    s[j][c][l] += w[c][m][l] * x[j][m][l];
+                }
+            }
+        }
+    }
+    *out = s;
 }
 
 /// Optimised f32 convolution. Lengths as [`crate::nn::reference::conv2d_f32`]: `input`
@@ -35,57 +122,331 @@ pub fn conv2d_f32(
     bias: &[f32],
     output: &mut [f32],
 ) -> Result<(), ShapeError> {
+    conv2d_f32_paths(g, params, input, weights, bias, output, true)
+}
+
+/// [`conv2d_f32`] without the register blocking: one output pixel at a time, taps outer (the
+/// previous kernel). Same bits as [`conv2d_f32`]; kept for benchmarks and tests.
+pub fn conv2d_f32_per_pixel(
+    g: &Conv2dGeometry,
+    params: &ConvF32Params<'_>,
+    input: &[f32],
+    weights: &[f32],
+    bias: &[f32],
+    output: &mut [f32],
+) -> Result<(), ShapeError> {
+    conv2d_f32_paths(g, params, input, weights, bias, output, false)
+}
+
+/// [`conv2d_f32`] with the register blocking switchable (off: one output at a time, taps
+/// outer), so the tests can check that both orders of work give the same bits.
+fn conv2d_f32_paths(
+    g: &Conv2dGeometry,
+    params: &ConvF32Params<'_>,
+    input: &[f32],
+    weights: &[f32],
+    bias: &[f32],
+    output: &mut [f32],
+    blocked: bool,
+) -> Result<(), ShapeError> {
     g.validate()?;
     check_len("input", g.input_len(), input.len())?;
     check_len("weights", g.weight_len(), weights.len())?;
     check_len("bias", g.bias_len(), bias.len())?;
     check_len("output", g.output_len(), output.len())?;
     params.validate(g)?;
-    let ipg = g.in_per_group();
-    let opg = g.out_per_group();
-    let k = g.reduction_len();
-    for oy in 0..g.out_h {
-        let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
-        for ox in 0..g.out_w {
-            let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
-            let p = oy * g.out_w + ox;
-            let out_px = &mut output[p * g.out_c..(p + 1) * g.out_c];
-            out_px.copy_from_slice(bias);
-            if let Some(pb) = params.position_bias {
-                for (y, b) in out_px.iter_mut().zip(&pb[p * g.out_c..(p + 1) * g.out_c]) {
-                    *y += b;
-                }
-            }
-            for ky in ky0..ky1 {
-                let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
-                for kx in kx0..kx1 {
-                    let ix = ox * g.stride_w + kx * g.dilation_w - g.pad_left;
-                    let px = &input[(iy * g.in_w + ix) * g.in_c..(iy * g.in_w + ix + 1) * g.in_c];
-                    let tap = ky * g.k_w + kx;
-                    if g.is_depthwise() {
-                        let wt = &weights[tap * g.out_c..(tap + 1) * g.out_c];
-                        if opg == 1 {
-                            for ((y, w), x) in out_px.iter_mut().zip(wt).zip(px) {
-                                *y += w * x;
-                            }
-                        } else {
-                            for (o, (y, w)) in out_px.iter_mut().zip(wt).enumerate() {
-                                *y += w * px[o / opg];
-                            }
-                        }
-                    } else {
-                        for (o, y) in out_px.iter_mut().enumerate() {
-                            let grp = o / opg;
-                            let w = &weights[o * k + tap * ipg..o * k + (tap + 1) * ipg];
-                            *y += dot(w, &px[grp * ipg..(grp + 1) * ipg]);
-                        }
-                    }
-                }
-            }
-            for y in out_px.iter_mut() {
-                *y = params.activation.apply(*y);
+    let c = g.out_c;
+    for (p, px) in output.chunks_exact_mut(c.max(1)).enumerate() {
+        px.copy_from_slice(bias);
+        if let Some(pb) = params.position_bias.and_then(|pb| pb.get(p * c..(p + 1) * c)) {
+            for (y, b) in px.iter_mut().zip(pb) {
+                *y += b;
             }
         }
     }
+    if g.is_depthwise() || !blocked {
+        for oy in 0..g.out_h {
+            for ox in 0..g.out_w {
+                let p = oy * g.out_w + ox;
+                if let Some(out) = output.get_mut(p * c..(p + 1) * c) {
+                    pixel(g, input, weights, oy, ox, out);
+                }
+            }
+        }
+    } else {
+        // Channel blocks outer: a block's weights (`CHANNELS * k` values) stay in cache while
+        // every pixel is visited, so the weights stream from memory once per call.
+        let opg = g.out_per_group();
+        // Fewer than 4 input channels per group (the RGB stem): `dot` is only its tail, so the
+        // channels go into the lanes instead (`narrow_block`).
+        let narrow = g.in_per_group() < 4;
+        let width = if narrow { NARROW_LANES } else { CHANNELS };
+        for grp in 0..g.groups {
+            let mut o0 = grp * opg;
+            while o0 < (grp + 1) * opg {
+                let full = o0 + width <= (grp + 1) * opg;
+                for oy in 0..g.out_h {
+                    let mut ox = 0;
+                    while ox < g.out_w {
+                        let n = if full && ox + PIXELS <= g.out_w && same_taps(g, ox, ox + PIXELS - 1) {
+                            PIXELS
+                        } else {
+                            1
+                        };
+                        match (full, narrow, n) {
+                            (true, true, PIXELS) => narrow_block::<PIXELS>(g, input, weights, oy, ox, grp, o0, output),
+                            (true, true, _) => narrow_block::<1>(g, input, weights, oy, ox, grp, o0, output),
+                            (true, false, PIXELS) => {
+                                channel_block::<PIXELS>(g, input, weights, oy, ox, grp, o0, output)
+                            }
+                            (true, false, _) => channel_block::<1>(g, input, weights, oy, ox, grp, o0, output),
+                            (false, ..) => single_channel(g, input, weights, oy, ox, grp, o0, output),
+                        }
+                        ox += n;
+                    }
+                }
+                o0 += if full { width } else { 1 };
+            }
+        }
+    }
+    for y in output.iter_mut() {
+        *y = params.activation.apply(*y);
+    }
     Ok(())
+}
+
+/// `true` if output columns `a` and `b` have the same horizontal valid tap range (then so do
+/// all columns between them: both ends of the range are monotonic in the column).
+fn same_taps(g: &Conv2dGeometry, a: usize, b: usize) -> bool {
+    valid_taps(a, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w)
+        == valid_taps(b, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w)
+}
+
+/// The input row of group `grp` at input pixel `(iy, ix)`.
+#[inline(always)]
+fn input_row<'a>(g: &Conv2dGeometry, input: &'a [f32], iy: usize, ix: usize, grp: usize) -> &'a [f32] {
+    let ipg = g.in_per_group();
+    let s = (iy * g.in_w + ix) * g.in_c + grp * ipg;
+    input.get(s..s + ipg).unwrap_or(&[])
+}
+
+/// Adds all taps of the `P` output pixels `(oy, ox..ox + P)` (same valid taps) for channels
+/// `o0..o0 + CHANNELS` (of group `grp`) to `output`.
+#[allow(clippy::too_many_arguments)]
+fn channel_block<const P: usize>(
+    g: &Conv2dGeometry,
+    input: &[f32],
+    weights: &[f32],
+    oy: usize,
+    ox: usize,
+    grp: usize,
+    o0: usize,
+    output: &mut [f32],
+) {
+    let (ipg, k, oc) = (g.in_per_group(), g.reduction_len(), g.out_c);
+    let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
+    let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
+    let p0 = oy * g.out_w + ox;
+    let mut acc: [[f32; CHANNELS]; P] =
+        core::array::from_fn(|j| core::array::from_fn(|c| output.get((p0 + j) * oc + o0 + c).copied().unwrap_or(0.0)));
+    for ky in ky0..ky1 {
+        let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
+        for kx in kx0..kx1 {
+            let tap = ky * g.k_w + kx;
+            let x: [&[f32]; P] = core::array::from_fn(|j| {
+                input_row(g, input, iy, (ox + j) * g.stride_w + kx * g.dilation_w - g.pad_left, grp)
+            });
+            let w: [&[f32]; CHANNELS] = core::array::from_fn(|c| {
+                let s = (o0 + c) * k + tap * ipg;
+                weights.get(s..s + ipg).unwrap_or(&[])
+            });
+            let d = dot_block(&w, &x, ipg);
+            for (a, dj) in acc.iter_mut().zip(d) {
+                for (v, dv) in a.iter_mut().zip(dj) {
+                    *v += dv;
+                }
+            }
+        }
+    }
+    for (j, a) in acc.iter().enumerate() {
+        for (c, v) in a.iter().enumerate() {
+            if let Some(y) = output.get_mut((p0 + j) * oc + o0 + c) {
+                *y = *v;
+            }
+        }
+    }
+}
+
+/// Output channels per [`narrow_block`] (the lanes).
+const NARROW_LANES: usize = 4;
+
+/// [`channel_block`] for `in_c / groups < 4`, where each tap's `dot` is `+0.0` plus the
+/// `in_c / groups` products in order: [`NARROW_LANES`] channels in the lanes, so each weight
+/// vector (gathered once per tap and input channel) serves `P` pixels. Same bits.
+#[allow(clippy::too_many_arguments)]
+fn narrow_block<const P: usize>(
+    g: &Conv2dGeometry,
+    input: &[f32],
+    weights: &[f32],
+    oy: usize,
+    ox: usize,
+    grp: usize,
+    o0: usize,
+    output: &mut [f32],
+) {
+    let (ipg, k, oc) = (g.in_per_group(), g.reduction_len(), g.out_c);
+    let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
+    let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
+    let p0 = oy * g.out_w + ox;
+    let mut acc: [[f32; NARROW_LANES]; P] =
+        core::array::from_fn(|j| core::array::from_fn(|l| output.get((p0 + j) * oc + o0 + l).copied().unwrap_or(0.0)));
+    for ky in ky0..ky1 {
+        let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
+        for kx in kx0..kx1 {
+            let tap = ky * g.k_w + kx;
+            let x: [&[f32]; P] = core::array::from_fn(|j| {
+                input_row(g, input, iy, (ox + j) * g.stride_w + kx * g.dilation_w - g.pad_left, grp)
+            });
+            let mut t = [[0.0f32; NARROW_LANES]; P];
+            for i in 0..ipg {
+                let wv: [f32; NARROW_LANES] =
+                    core::array::from_fn(|l| weights.get((o0 + l) * k + tap * ipg + i).copied().unwrap_or(0.0));
+                for (tj, xj) in t.iter_mut().zip(&x) {
+                    let xv = xj.get(i).copied().unwrap_or(0.0);
+                    for (tv, wl) in tj.iter_mut().zip(wv) {
+                        *tv += wl * xv;
+                    }
+                }
+            }
+            for (a, tj) in acc.iter_mut().zip(t) {
+                for (v, tv) in a.iter_mut().zip(tj) {
+                    *v += tv;
+                }
+            }
+        }
+    }
+    for (j, a) in acc.iter().enumerate() {
+        for (l, v) in a.iter().enumerate() {
+            if let Some(y) = output.get_mut((p0 + j) * oc + o0 + l) {
+                *y = *v;
+            }
+        }
+    }
+}
+
+/// Adds all taps of output pixel `(oy, ox)` for the one channel `o` (of group `grp`).
+#[allow(clippy::too_many_arguments)]
+fn single_channel(
+    g: &Conv2dGeometry,
+    input: &[f32],
+    weights: &[f32],
+    oy: usize,
+    ox: usize,
+    grp: usize,
+    o: usize,
+    output: &mut [f32],
+) {
+    let (ipg, k) = (g.in_per_group(), g.reduction_len());
+    let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
+    let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
+    let Some(y) = output.get_mut((oy * g.out_w + ox) * g.out_c + o) else { return };
+    for ky in ky0..ky1 {
+        let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
+        for kx in kx0..kx1 {
+            let x = input_row(g, input, iy, ox * g.stride_w + kx * g.dilation_w - g.pad_left, grp);
+            let tap = ky * g.k_w + kx;
+            *y += dot(weights.get(o * k + tap * ipg..o * k + (tap + 1) * ipg).unwrap_or(&[]), x);
+        }
+    }
+}
+
+/// Adds all taps of output pixel `(oy, ox)` for every channel (`out` = that pixel), taps outer:
+/// the depthwise path (one pass over the contiguous HWO channels per tap) and the unblocked
+/// reference order of the tests.
+fn pixel(g: &Conv2dGeometry, input: &[f32], weights: &[f32], oy: usize, ox: usize, out: &mut [f32]) {
+    let (ipg, opg, k) = (g.in_per_group(), g.out_per_group(), g.reduction_len());
+    let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
+    let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
+    for ky in ky0..ky1 {
+        let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
+        for kx in kx0..kx1 {
+            let ix = ox * g.stride_w + kx * g.dilation_w - g.pad_left;
+            let Some(px) = input.get((iy * g.in_w + ix) * g.in_c..(iy * g.in_w + ix + 1) * g.in_c) else { continue };
+            let tap = ky * g.k_w + kx;
+            if g.is_depthwise() {
+                let Some(wt) = weights.get(tap * g.out_c..(tap + 1) * g.out_c) else { continue };
+                if opg == 1 {
+                    for ((y, w), x) in out.iter_mut().zip(wt).zip(px) {
+                        *y += w * x;
+                    }
+                } else {
+                    for (o, (y, w)) in out.iter_mut().zip(wt).enumerate() {
+                        *y += w * px.get(o / opg).copied().unwrap_or(0.0);
+                    }
+                }
+            } else {
+                for (o, y) in out.iter_mut().enumerate() {
+                    let grp = o / opg;
+                    let w = weights.get(o * k + tap * ipg..o * k + (tap + 1) * ipg).unwrap_or(&[]);
+                    *y += dot(w, px.get(grp * ipg..(grp + 1) * ipg).unwrap_or(&[]));
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use std::vec::Vec;
+
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::nn::Activation;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// The register-blocked path and the per-pixel path give the same bits (module docs:
+        /// one summation order), including borders, strides, dilation, groups, leftovers and
+        /// the position bias.
+        #[test]
+        fn blocked_equals_per_pixel_bitwise(
+            in_h in 1usize..7, in_w in 1usize..14, ipg in 1usize..11, opg in 1usize..6, groups in 1usize..3,
+            k in 1usize..4, stride in 1usize..3, pad in 0usize..3, dil in 1usize..3, pb in any::<bool>(),
+            seed in any::<u64>(),
+        ) {
+            let mut g = Conv2dGeometry::simple(in_h, in_w, ipg * groups, opg * groups, k, stride, pad)
+                .with_groups(groups);
+            if dil > 1 {
+                // Dilated: the output size for the effective kernel `dil (k - 1) + 1`.
+                let ke = dil * (k - 1) + 1;
+                g.dilation_h = dil;
+                g.dilation_w = dil;
+                g.out_h = (in_h + 2 * pad).saturating_sub(ke) / stride + 1;
+                g.out_w = (in_w + 2 * pad).saturating_sub(ke) / stride + 1;
+                prop_assume!(in_h + 2 * pad >= ke && in_w + 2 * pad >= ke);
+            }
+            prop_assume!(g.validate().is_ok());
+            let mut s = seed | 1;
+            let mut next = move || {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+            };
+            let input: Vec<f32> = (0..g.input_len()).map(|_| next()).collect();
+            let weights: Vec<f32> = (0..g.weight_len()).map(|_| next()).collect();
+            let bias: Vec<f32> = (0..g.out_c).map(|_| next()).collect();
+            let map: Vec<f32> = (0..g.bias_map_len()).map(|_| next()).collect();
+            let params = ConvF32Params { activation: Activation::None, position_bias: pb.then_some(&map[..]) };
+            let mut a = std::vec![0f32; g.output_len()];
+            let mut b = std::vec![1f32; g.output_len()];
+            conv2d_f32_paths(&g, &params, &input, &weights, &bias, &mut a, true).unwrap();
+            conv2d_f32_paths(&g, &params, &input, &weights, &bias, &mut b, false).unwrap();
+            let (a, b): (Vec<u32>, Vec<u32>) = (a.iter().map(|v| v.to_bits()).collect(), b.iter().map(|v| v.to_bits()).collect());
+            prop_assert_eq!(a, b);
+        }
+    }
 }

@@ -21,7 +21,10 @@
 //! 3. Per output channel: [`crate::nn::dsp::dot_groups`] (assembly on the DSP targets): per 4
 //!    reduction steps and 4 pixels (16 MACs) 1 `LDRD` (weights), 2 `LDM` (inputs), 8 `SMLAD`,
 //!    unrolled 4 times: 46 instructions per 64 MACs (0.72 per MAC); then requantisation of the
-//!    4 accumulators.
+//!    4 accumulators. On x86-64 the reduction is SSE2 `PMADDWD` (`dsp::sse2`), and when the
+//!    expanded weights of a group need more than one chunk, the raw weight rows are read instead
+//!    ([`crate::nn::dsp::dot_groups_raw`], sign extension in registers), so that the im2col block
+//!    is built once per pixel block and group rather than once per chunk (same scratch formula).
 //!
 //! Depthwise convolutions go to the `depthwise_i8` module instead; unpadded single-group 1x1
 //! convolutions whose quantisation allows the short requantisation go to
@@ -38,7 +41,8 @@
 
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{
-    DOT_COLS, DOT_PIXELS, dot_groups, expand_weight_word, load_word, pack_i16x2, sxtb16, sxtb16_ror8,
+    DOT_COLS, DOT_PIXELS, RAW_ROWS_FAST, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, sxtb16,
+    sxtb16_ror8,
 };
 use crate::nn::requant::PreparedRequant;
 use crate::nn::shape::{Conv2dGeometry, ShapeError, check_len, valid_taps};
@@ -307,8 +311,19 @@ fn gemm_conv(
     for (p, &r) in prepared.iter_mut().zip(params.requant) {
         *p = PreparedRequant::new(r).to_words();
     }
-    let (wexp, rest) = rest.split_at_mut((2 * groups4 * chunk).min(rest.len()));
-    let (acc_buf, cols) = rest.split_at_mut((N * chunk).min(rest.len()));
+    let opg = g.out_per_group();
+    // Where the raw-row reduction is a vector kernel (x86-64) and the expanded weights of a
+    // group would need several chunks, read the raw rows instead: the im2col block is then built
+    // once per pixel block and group instead of once per chunk, and the expanded-weight scratch
+    // holds accumulators for more channels. The scratch formula is unchanged (it is part of the
+    // blob's memory plan, computed on the host and checked on the device).
+    let raw = RAW_ROWS_FAST && chunk < opg;
+    let cols_words = groups4 * COLS;
+    let (wexp_words, acc_words) =
+        if raw { (0, rest.len().saturating_sub(cols_words)) } else { (2 * groups4 * chunk, N * chunk) };
+    let (wexp, rest) = rest.split_at_mut(wexp_words.min(rest.len()));
+    let (acc_buf, cols) = rest.split_at_mut(acc_words.min(rest.len()));
+    let chunk = if raw { (acc_buf.len() / N).clamp(1, opg) } else { chunk };
     let acc_buf = acc_buf.as_chunks_mut::<N>().0;
     let wexp = wexp.as_chunks_mut::<2>().0;
     let cols = cols.as_chunks_mut::<COLS>().0;
@@ -318,15 +333,16 @@ fn gemm_conv(
         *e = b.wrapping_sub(zp.wrapping_mul(s)) as u32;
     }
     let npix = g.out_h * g.out_w;
-    let opg = g.out_per_group();
     for grp in 0..g.groups {
         let mut c0 = grp * opg;
         let group_end = c0 + opg;
         while c0 < group_end {
             let c1 = (c0 + chunk).min(group_end);
             let rows = weights.get(c0 * k..c1 * k).unwrap_or(&[]);
-            for (row, dst) in rows.chunks_exact(k).zip(wexp.chunks_exact_mut(groups4)) {
-                expand_row(row, dst);
+            if !raw {
+                for (row, dst) in rows.chunks_exact(k).zip(wexp.chunks_exact_mut(groups4)) {
+                    expand_row(row, dst);
+                }
             }
             let ebs = eff_bias.get(c0..c1).unwrap_or(&[]);
             let rqs = prepared.get(c0..c1).unwrap_or(&[]);
@@ -334,17 +350,31 @@ fn gemm_conv(
             while start < npix {
                 let n = N.min(npix - start);
                 im2col(g, zp, input, grp, start, n, cols);
-                for (i, ((wrow, &eb), acc_out)) in
-                    wexp.chunks_exact(groups4).zip(ebs).zip(acc_buf.iter_mut()).enumerate()
-                {
-                    let mut acc = [eb as i32; N];
-                    if let Some(pb) = params.position_bias {
-                        for (j, a) in acc.iter_mut().enumerate().take(n) {
-                            *a = a.wrapping_add(pb.get((start + j) * g.out_c + c0 + i).copied().unwrap_or(0));
+                if raw {
+                    let rows = rows.chunks_exact(k);
+                    for (i, ((row, &eb), acc_out)) in rows.zip(ebs).zip(acc_buf.iter_mut()).enumerate() {
+                        let mut acc = [eb as i32; N];
+                        if let Some(pb) = params.position_bias {
+                            for (j, a) in acc.iter_mut().enumerate().take(n) {
+                                *a = a.wrapping_add(pb.get((start + j) * g.out_c + c0 + i).copied().unwrap_or(0));
+                            }
                         }
+                        dot_groups_raw(row, cols, &mut acc);
+                        *acc_out = acc.map(|a| a as u32);
                     }
-                    dot_groups(wrow, cols, &mut acc);
-                    *acc_out = acc.map(|a| a as u32);
+                } else {
+                    for (i, ((wrow, &eb), acc_out)) in
+                        wexp.chunks_exact(groups4).zip(ebs).zip(acc_buf.iter_mut()).enumerate()
+                    {
+                        let mut acc = [eb as i32; N];
+                        if let Some(pb) = params.position_bias {
+                            for (j, a) in acc.iter_mut().enumerate().take(n) {
+                                *a = a.wrapping_add(pb.get((start + j) * g.out_c + c0 + i).copied().unwrap_or(0));
+                            }
+                        }
+                        dot_groups(wrow, cols, &mut acc);
+                        *acc_out = acc.map(|a| a as u32);
+                    }
                 }
                 let accs = acc_buf.get(..c1 - c0).unwrap_or(&[]);
                 write_block(params, rqs, accs, output, g.out_c, start, n, c0);

@@ -46,7 +46,8 @@
 //! [`mod@reference`] holds naive kernels for every op (always compiled). [`conv2d_i8`] (module
 //! `conv_i8`, depthwise in `depthwise_i8`) and [`conv2d_f32`] (module `conv_f32`) are the optimised
 //! convolutions, tested against the reference by proptest (int8 bit-exact, f32 within tolerance).
-//! The only `unsafe` is the DSP inline assembly in [`dsp`] and two `bytemuck::Pod` impls in `pod`.
+//! The only `unsafe` is the DSP inline assembly and the SSE2 intrinsic calls in [`dsp`] (modules
+//! `dsp::asm`, `dsp::sse2`) and two `bytemuck::Pod` impls in `pod`.
 
 pub mod activation;
 pub mod conv_params;

@@ -1,0 +1,633 @@
+//! The DSP primitives as Armv7E-M inline assembly (module docs of [`super`]). The only
+//! `unsafe` of the kernels besides the two `bytemuck::Pod` impls in `pod`.
+#![allow(unsafe_code)]
+
+use core::arch::asm;
+
+/// `acc + lo(a) lo(b) + hi(a) hi(b)` (wrapping).
+#[inline(always)]
+pub fn smlad(a: u32, b: u32, acc: i32) -> i32 {
+    let r: i32;
+    // SAFETY: SMLAD only reads its three register operands and writes one register and, on
+    // overflow, the sticky Q flag (hence no `preserves_flags`: the Rust reference counts APSR.Q
+    // as a flag); no memory, stack or other state is touched, as declared by `pure, nomem, nostack`.
+    unsafe {
+        asm!(".arch armv7e-m", "smlad {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
+             c = in(reg) acc, options(pure, nomem, nostack));
+    }
+    r
+}
+
+/// `acc + lo(a) lo(b)` (wrapping).
+#[inline(always)]
+pub fn smlabb(a: u32, b: u32, acc: i32) -> i32 {
+    let r: i32;
+    // SAFETY: register-only multiply-accumulate, as for `smlad`.
+    unsafe {
+        asm!(".arch armv7e-m", "smlabb {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
+             c = in(reg) acc, options(pure, nomem, nostack));
+    }
+    r
+}
+
+/// `acc + hi(a) hi(b)` (wrapping).
+#[inline(always)]
+pub fn smlatt(a: u32, b: u32, acc: i32) -> i32 {
+    let r: i32;
+    // SAFETY: register-only multiply-accumulate, as for `smlad`.
+    unsafe {
+        asm!(".arch armv7e-m", "smlatt {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
+             c = in(reg) acc, options(pure, nomem, nostack));
+    }
+    r
+}
+
+/// Sign-extends bytes 0 and 2 of `x` into the two halfwords.
+#[inline(always)]
+pub fn sxtb16(x: u32) -> u32 {
+    let r: u32;
+    // SAFETY: SXTB16 reads one register and writes one register; nothing else is affected.
+    unsafe {
+        asm!(".arch armv7e-m", "sxtb16 {r}, {x}", r = lateout(reg) r, x = in(reg) x,
+             options(pure, nomem, nostack, preserves_flags));
+    }
+    r
+}
+
+/// Sign-extends bytes 1 and 3 of `x` into the two halfwords.
+#[inline(always)]
+pub fn sxtb16_ror8(x: u32) -> u32 {
+    let r: u32;
+    // SAFETY: SXTB16 with rotation reads one register and writes one register.
+    unsafe {
+        asm!(".arch armv7e-m", "sxtb16 {r}, {x}, ror #8", r = lateout(reg) r, x = in(reg) x,
+             options(pure, nomem, nostack, preserves_flags));
+    }
+    r
+}
+
+/// `acc[j] += sum over groups g < min(w.len(), cols.len())` of the 4 products of the
+/// pre-expanded weight pair `w[g] = (w0 w2, w1 w3)` with pixel `j` of `cols[g]` (see
+/// [`super::mac_group`]). Groups are done 4 per loop iteration in assembly (LLVM spills the
+/// accumulators otherwise), the last `n % 4` by [`super::mac_group`]. Per group: 1 `LDRD`
+/// (weights), 2 `LDM` (4 words = 2 pixels each), 8 `SMLAD`; `CMP` + `BNE` per 4 groups:
+/// 46 instructions per 64 MACs.
+#[inline(always)]
+pub fn dot_groups(w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]], acc: &mut [i32; super::DOT_PIXELS]) {
+    let n = w.len().min(cols.len());
+    let n4 = n / 4 * 4;
+    if n4 > 0 {
+        let [mut a0, mut a1, mut a2, mut a3] = *acc;
+        let wp = w.as_ptr();
+        // SAFETY: `n4 <= w.len()`, so `wp + n4` is within or one past the end of `w`.
+        let wend = unsafe { wp.add(n4) };
+        let xp = cols.as_ptr();
+        // SAFETY: the loop body runs `n4 / 4 >= 1` times (it tests `wp != wend` after each 4
+        // groups, and `wend - wp` is a positive multiple of 32 bytes). An iteration reads 8
+        // words at `wp` (4 elements of `w`, within it as `n4 <= w.len()`, 4-byte aligned as
+        // LDRD requires) and 32 words at `xp` (4 elements of `cols`, within it as
+        // `n4 <= cols.len()`, 4-byte aligned as LDM requires), advancing `wp` by 32 and `xp`
+        // by 128 bytes. LDM register lists are ascending (r8-r11). Only the listed registers
+        // and the flags are written; memory is only read (`readonly`), the stack untouched.
+        unsafe {
+            asm!(
+                ".arch armv7e-m",
+                "2:",
+                "ldrd {w0}, {w1}, [r4], #8",
+                "ldm r5!, {{r8, r9, r10, r11}}",
+                "smlad r0, {w0}, r8, r0",
+                "smlad r0, {w1}, r9, r0",
+                "smlad r1, {w0}, r10, r1",
+                "smlad r1, {w1}, r11, r1",
+                "ldm r5!, {{r8, r9, r10, r11}}",
+                "smlad r2, {w0}, r8, r2",
+                "smlad r2, {w1}, r9, r2",
+                "smlad r3, {w0}, r10, r3",
+                "smlad r3, {w1}, r11, r3",
+                "ldrd {w0}, {w1}, [r4], #8",
+                "ldm r5!, {{r8, r9, r10, r11}}",
+                "smlad r0, {w0}, r8, r0",
+                "smlad r0, {w1}, r9, r0",
+                "smlad r1, {w0}, r10, r1",
+                "smlad r1, {w1}, r11, r1",
+                "ldm r5!, {{r8, r9, r10, r11}}",
+                "smlad r2, {w0}, r8, r2",
+                "smlad r2, {w1}, r9, r2",
+                "smlad r3, {w0}, r10, r3",
+                "smlad r3, {w1}, r11, r3",
+                "ldrd {w0}, {w1}, [r4], #8",
+                "ldm r5!, {{r8, r9, r10, r11}}",
+                "smlad r0, {w0}, r8, r0",
+                "smlad r0, {w1}, r9, r0",
+                "smlad r1, {w0}, r10, r1",
+                "smlad r1, {w1}, r11, r1",
+                "ldm r5!, {{r8, r9, r10, r11}}",
+                "smlad r2, {w0}, r8, r2",
+                "smlad r2, {w1}, r9, r2",
+                "smlad r3, {w0}, r10, r3",
+                "smlad r3, {w1}, r11, r3",
+                "ldrd {w0}, {w1}, [r4], #8",
+                "ldm r5!, {{r8, r9, r10, r11}}",
+                "smlad r0, {w0}, r8, r0",
+                "smlad r0, {w1}, r9, r0",
+                "smlad r1, {w0}, r10, r1",
+                "smlad r1, {w1}, r11, r1",
+                "ldm r5!, {{r8, r9, r10, r11}}",
+                "smlad r2, {w0}, r8, r2",
+                "smlad r2, {w1}, r9, r2",
+                "smlad r3, {w0}, r10, r3",
+                "smlad r3, {w1}, r11, r3",
+                "cmp r4, r12",
+                "bne 2b",
+                inout("r0") a0,
+                inout("r1") a1,
+                inout("r2") a2,
+                inout("r3") a3,
+                inout("r4") wp => _,
+                inout("r5") xp => _,
+                in("r12") wend,
+                out("r8") _,
+                out("r9") _,
+                out("r10") _,
+                out("r11") _,
+                w0 = out(reg) _,
+                w1 = out(reg) _,
+                options(nostack, readonly),
+            );
+        }
+        *acc = [a0, a1, a2, a3];
+    }
+    if n4 < n {
+        for (wp, c) in w[n4..n].iter().zip(&cols[n4..n]) {
+            super::mac_group(*wp, c, acc);
+        }
+    }
+}
+
+/// One reduction group of the `dot_groups` loops (weights at `r4`, pixels at `r5`,
+/// accumulators `r0`-`r3`, operands `w0`, `w1` for the weight pair): 1 `LDRD`, 2 `LDM`, 8 `SMLAD`.
+macro_rules! dot_group_asm {
+    () => {
+        concat!(
+            "ldrd {w0}, {w1}, [r4], #8\n",
+            "ldm r5!, {{r8, r9, r10, r11}}\n",
+            "smlad r0, {w0}, r8, r0\n",
+            "smlad r0, {w1}, r9, r0\n",
+            "smlad r1, {w0}, r10, r1\n",
+            "smlad r1, {w1}, r11, r1\n",
+            "ldm r5!, {{r8, r9, r10, r11}}\n",
+            "smlad r2, {w0}, r8, r2\n",
+            "smlad r2, {w1}, r9, r2\n",
+            "smlad r3, {w0}, r10, r3\n",
+            "smlad r3, {w1}, r11, r3",
+        )
+    };
+}
+
+/// `[init; 4]` plus the products [`dot_groups`] accumulates, returned in registers (no
+/// accumulator array in memory). Assembly when the group count `n = min(w.len(),
+/// cols.len())` is a positive multiple of 4 (the same loop as [`dot_groups`], 46
+/// instructions per 64 MACs, plus 3 `MOV`), else [`dot_groups`].
+#[inline(always)]
+pub fn dot_groups_from(init: i32, w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]]) -> [i32; super::DOT_PIXELS] {
+    let n = w.len().min(cols.len());
+    if n == 0 || !n.is_multiple_of(4) {
+        let mut acc = [init; super::DOT_PIXELS];
+        dot_groups(w, cols, &mut acc);
+        return acc;
+    }
+    let (mut a0, a1, a2, a3): (i32, i32, i32, i32);
+    a0 = init;
+    let wp = w.as_ptr();
+    // SAFETY: `n <= w.len()`, so `wp + n` is within or one past the end of `w`.
+    let wend = unsafe { wp.add(n) };
+    let xp = cols.as_ptr();
+    // SAFETY: as in `dot_groups`: the loop body runs `n / 4 >= 1` times (`wend - wp` is a
+    // positive multiple of 32 bytes, tested after each 4 groups); an iteration reads 8 words
+    // at `wp` (4 elements of `w`, in bounds as `n <= w.len()`, 4-byte aligned for LDRD) and
+    // 32 words at `xp` (4 elements of `cols`, in bounds as `n <= cols.len()`, 4-byte aligned
+    // for LDM). LDM register lists are ascending. Only the listed registers and the flags are
+    // written; memory is only read, the stack untouched.
+    unsafe {
+        asm!(
+            ".arch armv7e-m",
+            "mov r1, r0",
+            "mov r2, r0",
+            "mov r3, r0",
+            "2:",
+            dot_group_asm!(),
+            dot_group_asm!(),
+            dot_group_asm!(),
+            dot_group_asm!(),
+            "cmp r4, r12",
+            "bne 2b",
+            inout("r0") a0,
+            out("r1") a1,
+            out("r2") a2,
+            out("r3") a3,
+            inout("r4") wp => _,
+            inout("r5") xp => _,
+            in("r12") wend,
+            out("r8") _,
+            out("r9") _,
+            out("r10") _,
+            out("r11") _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+            options(nostack, readonly),
+        );
+    }
+    [a0, a1, a2, a3]
+}
+
+/// Depthwise: channels `c .. c + 4` of `acc` accumulated over all taps of `t`:
+/// `acc[k] += (x[xo + c + k] - zp) * w[wo + c + k]`. Does nothing unless `x`, `w` have the
+/// lengths `t` was built for and `c + 4 <= span`. Per tap: `LDRD` (offsets), 2 `LDR`,
+/// 4 `SXTB16`, 2 `SSUB16`, 4 `SMLAxy`, `CMP`, `BNE`: 15 instructions for 4 MACs.
+#[inline(always)]
+pub fn dw_quad(x: &[i8], w: &[i8], t: &super::TapTable, c: usize, zp_pair: u32, acc: &mut [u32; 4]) {
+    let taps = t.taps();
+    if taps.is_empty() || x.len() != t.x_len || w.len() != t.w_len || c.checked_add(4).is_none_or(|e| e > t.span) {
+        return;
+    }
+    let [mut a0, mut a1, mut a2, mut a3] = *acc;
+    // SAFETY: `c + 4 <= span <= x.len(), w.len()`, so both pointers stay within their slices.
+    let xb = unsafe { x.as_ptr().add(c) };
+    // SAFETY: as above.
+    let wb = unsafe { w.as_ptr().add(c) };
+    let tp = taps.as_ptr();
+    // SAFETY: one past the end of `taps`.
+    let tend = unsafe { tp.add(taps.len()) };
+    // SAFETY: the loop runs once per tap (`taps` is non-empty, `tend - tp` a multiple of 8).
+    // Each entry `[xo, wo]` was checked by `TapTable::push` to satisfy
+    // `xo + span <= x.len()` and `wo + span <= w.len()`; with `c + 4 <= span` the 4-byte reads
+    // at `xb + xo` and `wb + wo` are in bounds (LDR allows unaligned addresses). The table is
+    // read with LDRD (4-byte aligned `[u32; 2]`). Only the listed registers and the flags are
+    // written (SSUB16 sets GE, CMP the flags); memory is only read, the stack untouched.
+    unsafe {
+        asm!(
+            ".arch armv7e-m",
+            "2:",
+            "ldrd {xo}, {wo}, [{tp}], #8",
+            "ldr {xo}, [{xb}, {xo}]",
+            "ldr {wo}, [{wb}, {wo}]",
+            "sxtb16 {t}, {xo}",
+            "sxtb16 {xo}, {xo}, ror #8",
+            "ssub16 {t}, {t}, {zp}",
+            "ssub16 {xo}, {xo}, {zp}",
+            "sxtb16 {u}, {wo}",
+            "sxtb16 {wo}, {wo}, ror #8",
+            "smlabb {a0}, {t}, {u}, {a0}",
+            "smlatt {a2}, {t}, {u}, {a2}",
+            "smlabb {a1}, {xo}, {wo}, {a1}",
+            "smlatt {a3}, {xo}, {wo}, {a3}",
+            "cmp {tp}, {tend}",
+            "bne 2b",
+            a0 = inout(reg) a0,
+            a1 = inout(reg) a1,
+            a2 = inout(reg) a2,
+            a3 = inout(reg) a3,
+            tp = inout(reg) tp => _,
+            tend = in(reg) tend,
+            xb = in(reg) xb,
+            wb = in(reg) wb,
+            zp = in(reg) zp_pair,
+            xo = out(reg) _,
+            wo = out(reg) _,
+            t = out(reg) _,
+            u = out(reg) _,
+            options(nostack, readonly),
+        );
+    }
+    *acc = [a0, a1, a2, a3];
+}
+
+/// One full 4-pixel block of the pointwise kernel (see [`super::pointwise_block_portable`]
+/// for the semantics). The whole channel loop is assembly when `groups` is a positive
+/// multiple of 4 and the slices are long enough (else the portable version): per channel
+/// 7 set-up instructions, the [`dot_groups_from`] loop, 4 x 4 for the requantisation
+/// (`ADD`, `SMMLAR`, `ASR`, `SSAT`) and 12 for the 4 stores and the loop state (kept in a
+/// 24-byte frame on the stack, as every register is in use during the reduction).
+#[inline(always)]
+pub fn pointwise_block(
+    w: &[[u32; 2]],
+    groups: usize,
+    cols: &[[u32; super::DOT_COLS]],
+    chan: &[[u32; 4]],
+    out: &mut [i8],
+    out_c: usize,
+) {
+    let len = chan.len();
+    let ok = len > 0
+        && groups > 0
+        && groups.is_multiple_of(4)
+        && cols.len() >= groups
+        && len.checked_mul(groups).is_some_and(|n| n <= w.len())
+        && out_c >= len
+        && out_c.checked_mul(3).and_then(|n| n.checked_add(len)).is_some_and(|n| n <= out.len())
+        && u32::try_from(out_c).is_ok()
+        && u32::try_from(8 * groups).is_ok();
+    if !ok {
+        super::pointwise_block_portable(w, groups, cols, chan, out, out_c);
+        return;
+    }
+    let chan_p = chan.as_ptr();
+    // SAFETY: one past the end of `chan`.
+    let chan_end = unsafe { chan_p.add(len) };
+    let out_p = out.as_mut_ptr();
+    let cols_p = cols.as_ptr();
+    let w_p = w.as_ptr();
+    // SAFETY: checked above: `len >= 1` channels; channel `o` reads `chan[o]` (LDR/LDMDB of
+    // words 0..4, 16-byte elements, 4-byte aligned), the `groups` weight pairs of row `o`
+    // (`w[o * groups .. (o + 1) * groups]`, inside `w` as `len * groups <= w.len()`; the
+    // weight pointer runs contiguously through the rows) and `groups` elements of `cols`
+    // (`groups <= cols.len()`), by the loop of `dot_groups` (`groups` a positive multiple
+    // of 4, so the inner loop ends exactly at the row end). It writes the 4 bytes
+    // `out[j * out_c + o]`, `j < 4`: the largest index is `3 out_c + len - 1 < out.len()`.
+    // The frame of 6 words pushed at entry (8-byte aligned, 24 bytes) is popped at exit; LDM
+    // and PUSH register lists are ascending. Only the listed registers, the flags (and the
+    // sticky Q flag) are written.
+    unsafe {
+        asm!(
+            ".arch armv7e-m",
+            "push {{r0, r1, r2, r3, r8, r9}}",
+            "3:",
+            "ldr r8, [sp]",
+            "ldrd r5, r12, [sp, #16]",
+            "ldr r0, [r8]",
+            "add r12, r4, r12",
+            "mov r1, r0",
+            "mov r2, r0",
+            "mov r3, r0",
+            "2:",
+            dot_group_asm!(),
+            dot_group_asm!(),
+            dot_group_asm!(),
+            dot_group_asm!(),
+            "cmp r4, r12",
+            "bne 2b",
+            "ldr r8, [sp]",
+            "add r8, r8, #16",
+            "str r8, [sp]",
+            "ldmdb r8, {{r9, r10, r11}}",
+            "add {w0}, r10, r0, asr #31",
+            "smmlar r0, r0, r9, {w0}",
+            "asr r0, r0, r11",
+            "ssat r0, #8, r0",
+            "add {w0}, r10, r1, asr #31",
+            "smmlar r1, r1, r9, {w0}",
+            "asr r1, r1, r11",
+            "ssat r1, #8, r1",
+            "add {w0}, r10, r2, asr #31",
+            "smmlar r2, r2, r9, {w0}",
+            "asr r2, r2, r11",
+            "ssat r2, #8, r2",
+            "add {w0}, r10, r3, asr #31",
+            "smmlar r3, r3, r9, {w0}",
+            "asr r3, r3, r11",
+            "ssat r3, #8, r3",
+            "ldrd r12, {w0}, [sp, #8]",
+            "strb r0, [r12]",
+            "strb r1, [r12, {w0}]",
+            "add r5, r12, {w0}, lsl #1",
+            "strb r2, [r5]",
+            "strb r3, [r5, {w0}]",
+            "add r12, r12, #1",
+            "str r12, [sp, #8]",
+            "ldr {w0}, [sp, #4]",
+            "cmp r8, {w0}",
+            "bne 3b",
+            "add sp, sp, #24",
+            inout("r0") chan_p => _,
+            inout("r1") chan_end => _,
+            inout("r2") out_p => _,
+            inout("r3") out_c as u32 => _,
+            inout("r4") w_p => _,
+            out("r5") _,
+            inout("r8") cols_p => _,
+            inout("r9") (8 * groups) as u32 => _,
+            out("r10") _,
+            out("r11") _,
+            out("r12") _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+            options(),
+        );
+    }
+}
+
+/// One depthwise output pixel, `4 * quads` channels, with the `FastRequant` table `rq`
+/// (`[m, addend, e]` per channel) and int8 saturation; semantics of
+/// [`super::dw_pixel_ssat8_scalar`]. The whole quad loop is assembly when the preconditions
+/// hold (else the portable version): per quad 4 set-up instructions, the [`dw_quad`] tap loop
+/// (15 per tap), 6 per channel for `LDM`, doubling and requantisation, 12 for the stores and
+/// the loop state (a 24-byte stack frame, as every register is in use in the tap loop).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub fn dw_pixel_ssat8(
+    x: &[i8],
+    w: &[i8],
+    t: &super::TapTable,
+    quads: usize,
+    zp_pair: u32,
+    bias: &[i32],
+    rq: &[[u32; 3]],
+    out: &mut [i8],
+) {
+    let taps = t.taps();
+    let n = quads.checked_mul(4);
+    let ok = quads > 0
+        && !taps.is_empty()
+        && x.len() == t.x_len
+        && w.len() == t.w_len
+        && n.is_some_and(|n| n <= t.span && n <= bias.len() && n <= rq.len() && n <= out.len());
+    if !ok {
+        super::dw_pixel_ssat8_scalar(x, w, t, quads, zp_pair, bias, rq, out);
+        return;
+    }
+    let tp = taps.as_ptr();
+    // SAFETY: one past the end of `taps`.
+    let tend = unsafe { tp.add(taps.len()) };
+    let out_p = out.as_mut_ptr();
+    // SAFETY: `4 * quads <= out.len()`: one past the last byte written.
+    let out_end = unsafe { out_p.add(4 * quads) };
+    // SAFETY: checked above: `quads >= 1`, `taps` non-empty, the slices have the lengths `t`
+    // was built for and `4 * quads <= span`. Quad `q` runs the tap loop of `dw_quad` with
+    // `c = 4 q` (the `x`/`w` base pointers advance by 4 per quad, so each read at
+    // `base + offset` is inside its slice by the `TapTable::push` check `offset + span <=
+    // len`, LDR allowing unaligned addresses), reads `bias[4q..4q+4]` (LDM, 4-byte aligned)
+    // and `rq[4q..4q+4]` (3 LDM of 3 words), and writes `out[4q..4q+4]` (`4 quads <=
+    // out.len()`). The 6-word frame pushed at entry is popped at exit (24 bytes, keeping
+    // 8-byte alignment); register lists are ascending. Only the listed registers and the
+    // flags (GE, Q) are written.
+    unsafe {
+        asm!(
+            ".arch armv7e-m",
+            "push {{r0, r1, r2, r3, r11, r12}}",
+            "3:",
+            "ldr lr, [sp, #4]",
+            "ldr r4, [sp]",
+            "ldm lr!, {{r0, r1, r2, r3}}",
+            "str lr, [sp, #4]",
+            "2:",
+            "ldrd r11, r12, [r4], #8",
+            "ldr r11, [r8, r11]",
+            "ldr r12, [r9, r12]",
+            "sxtb16 lr, r11",
+            "sxtb16 r11, r11, ror #8",
+            "ssub16 lr, lr, r10",
+            "ssub16 r11, r11, r10",
+            "sxtb16 {u}, r12",
+            "sxtb16 r12, r12, ror #8",
+            "smlabb r0, lr, {u}, r0",
+            "smlatt r2, lr, {u}, r2",
+            "smlabb r1, r11, r12, r1",
+            "smlatt r3, r11, r12, r3",
+            "cmp r4, r5",
+            "bne 2b",
+            "ldr r4, [sp, #8]",
+            "ldm r4!, {{r11, r12, lr}}",
+            "lsl r0, r0, #1",
+            "add r12, r12, r0, asr #31",
+            "smmlar r0, r0, r11, r12",
+            "asr r0, r0, lr",
+            "ssat r0, #8, r0",
+            "ldm r4!, {{r11, r12, lr}}",
+            "lsl r1, r1, #1",
+            "add r12, r12, r1, asr #31",
+            "smmlar r1, r1, r11, r12",
+            "asr r1, r1, lr",
+            "ssat r1, #8, r1",
+            "ldm r4!, {{r11, r12, lr}}",
+            "lsl r2, r2, #1",
+            "add r12, r12, r2, asr #31",
+            "smmlar r2, r2, r11, r12",
+            "asr r2, r2, lr",
+            "ssat r2, #8, r2",
+            "ldm r4!, {{r11, r12, lr}}",
+            "lsl r3, r3, #1",
+            "add r12, r12, r3, asr #31",
+            "smmlar r3, r3, r11, r12",
+            "asr r3, r3, lr",
+            "ssat r3, #8, r3",
+            "str r4, [sp, #8]",
+            "ldr r4, [sp, #12]",
+            "strb r0, [r4]",
+            "strb r1, [r4, #1]",
+            "strb r2, [r4, #2]",
+            "strb r3, [r4, #3]",
+            "add r4, r4, #4",
+            "str r4, [sp, #12]",
+            "add r8, r8, #4",
+            "add r9, r9, #4",
+            "ldr lr, [sp, #16]",
+            "cmp r4, lr",
+            "bne 3b",
+            "add sp, sp, #24",
+            inout("r0") tp => _,
+            inout("r1") bias.as_ptr() => _,
+            inout("r2") rq.as_ptr() => _,
+            inout("r3") out_p => _,
+            out("r4") _,
+            in("r5") tend,
+            inout("r8") x.as_ptr() => _,
+            inout("r9") w.as_ptr() => _,
+            in("r10") zp_pair,
+            inout("r11") out_end => _,
+            out("r12") _,
+            out("lr") _,
+            u = out(reg) _,
+            options(),
+        );
+    }
+}
+
+/// Writes pixel column `j` of an im2col block: for each group `g < min(cols.len(),
+/// src.len() / 4)`, `cols[g][2j] = SXTB16(word g)`, `cols[g][2j + 1] = SXTB16(word g, ROR 8)`.
+/// Nothing if `j >= DOT_PIXELS`. Two groups per loop iteration in assembly (2 `LDR`,
+/// 4 `SXTB16`, 2 `STRD`, `SUBS`, `BNE`: 1.25 instructions per value).
+#[inline(always)]
+pub fn widen_column(src: &[i8], cols: &mut [[u32; super::DOT_COLS]], j: usize) {
+    if j >= super::DOT_PIXELS {
+        return;
+    }
+    let n = cols.len().min(src.len() / 4);
+    let pairs = n / 2;
+    if pairs > 0 {
+        let sp = src.as_ptr();
+        // SAFETY: `j < DOT_PIXELS`, so `2 j + 1 < DOT_COLS` and the pointer is inside `cols[0]`.
+        let dp = unsafe { cols.as_mut_ptr().cast::<u32>().add(2 * j) };
+        // SAFETY: the loop runs `pairs >= 1` times. Iteration `i` reads the 8 bytes at
+        // `sp + 8 i` (groups `2i`, `2i + 1`, inside `src` as `2 pairs <= src.len() / 4`; LDR
+        // allows unaligned addresses) and writes the word pairs at `dp + 32 i` and
+        // `dp + 32 i + 32` bytes, i.e. `cols[2i][2j..2j+2]` and `cols[2i+1][2j..2j+2]`
+        // (inside `cols` as `2 pairs <= cols.len()`, 4-byte aligned as STRD requires).
+        // Only the listed registers and the flags are written; no stack use.
+        unsafe {
+            asm!(
+                ".arch armv7e-m",
+                "2:",
+                "ldr {a}, [{sp}], #4",
+                "ldr {b}, [{sp}], #4",
+                "sxtb16 {c}, {a}",
+                "sxtb16 {a}, {a}, ror #8",
+                "strd {c}, {a}, [{dp}], #32",
+                "sxtb16 {c}, {b}",
+                "sxtb16 {b}, {b}, ror #8",
+                "strd {c}, {b}, [{dp}], #32",
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                sp = inout(reg) sp => _,
+                dp = inout(reg) dp => _,
+                n = inout(reg) pairs => _,
+                a = out(reg) _,
+                b = out(reg) _,
+                c = out(reg) _,
+                options(nostack),
+            );
+        }
+    }
+    if n % 2 == 1 {
+        super::widen_column_portable(&src[4 * (n - 1)..], &mut cols[n - 1..n], j);
+    }
+}
+
+/// Halfword-wise wrapping `a + b`.
+#[inline(always)]
+pub fn sadd16(a: u32, b: u32) -> u32 {
+    let r: u32;
+    // SAFETY: SADD16 reads two registers, writes one register and the APSR.GE bits, which no
+    // code here reads (hence no `preserves_flags`).
+    unsafe {
+        asm!(".arch armv7e-m", "sadd16 {r}, {a}, {b}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
+             options(pure, nomem, nostack));
+    }
+    r
+}
+
+/// `SMMLAR`: `acc + ((a * b + 2^31) >> 32)` (the 64-bit product rounded to its high word,
+/// wrapping add).
+#[inline(always)]
+pub fn smmlar(a: i32, b: i32, acc: i32) -> i32 {
+    let r: i32;
+    // SAFETY: SMMLAR only reads its three register operands and writes one register (no
+    // flags, no memory, no stack), as declared.
+    unsafe {
+        asm!(".arch armv7e-m", "smmlar {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
+             c = in(reg) acc, options(pure, nomem, nostack, preserves_flags));
+    }
+    r
+}
+
+/// Halfword-wise wrapping `a - b`.
+#[inline(always)]
+pub fn ssub16(a: u32, b: u32) -> u32 {
+    let r: u32;
+    // SAFETY: SSUB16 reads two registers, writes one register and the APSR.GE bits, which no
+    // code here reads (hence no `preserves_flags`).
+    unsafe {
+        asm!(".arch armv7e-m", "ssub16 {r}, {a}, {b}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
+             options(pure, nomem, nostack));
+    }
+    r
+}
