@@ -4,6 +4,7 @@ use nalgebra::RealField;
 
 use crate::error::EkfError;
 use crate::gate::Gate;
+use crate::ground_vehicle::GroundVehicle;
 use crate::measurement::{CovarianceMode, RotationCovariance};
 use crate::omni::{
     DEFAULT_INITIAL_COVARIANCE, DEFAULT_PROCESS_NOISE, ROBOT_LOCALIZATION_INITIAL_COVARIANCE, STATE_SIZE,
@@ -67,6 +68,23 @@ pub struct FilterConfig<T = f32> {
     /// Planar vehicle mode (robot_localization's `two_d_mode`): z, roll, pitch and their rates and
     /// az are held at zero, and a measurement updates only x, y and yaw (3-DoF gate). Default off.
     pub planar: bool,
+    /// Ground-vehicle (non-holonomic) constraint: after every CoordiNet measurement, fuse
+    /// "body-frame lateral and vertical velocity are zero" (see [`crate::ground_vehicle`]). For road
+    /// vehicles; wrong for holonomic robots, drones and boats. Default `None` (off, as in
+    /// robot_localization).
+    pub ground_vehicle: Option<GroundVehicle<T>>,
+    /// Information gate: skip a measurement whose position variance (trace of its x, y, z block of
+    /// `R`; x, y in planar mode) exceeds this multiple of the filter's predicted position variance
+    /// (the same trace of `P`). Its Kalman gain on position would be below `1/(1 + ratio)`, so it could
+    /// barely move the estimate; skipping it loses almost no information and keeps out the frames on
+    /// which the network itself says it does not know where it is (σ of several metres), whose errors
+    /// can be as large as a gross outlier's. Reported as [`UpdateOutcome::Uninformative`]. Never
+    /// applied to the initialising measurement; after a long gap `P` has grown, so uncertain
+    /// measurements are used again. Default `None` (off, as in robot_localization);
+    /// [`FilterConfig::road_vehicle`] uses 100 (gain below 1%).
+    ///
+    /// [`UpdateOutcome::Uninformative`]: crate::UpdateOutcome::Uninformative
+    pub uninformative_ratio: Option<T>,
 }
 
 impl<T: RealField + Copy> Default for FilterConfig<T> {
@@ -85,6 +103,8 @@ impl<T: RealField + Copy> Default for FilterConfig<T> {
             reinit_gap: 5.0,
             pitch_cos_floor: nalgebra::convert(0.01),
             planar: false,
+            ground_vehicle: None,
+            uninformative_ratio: None,
         }
     }
 }
@@ -100,6 +120,19 @@ impl<T: RealField + Copy> FilterConfig<T> {
             gate: Gate::Disabled,
             variance_floor: nalgebra::convert(1e-9),
             rotation_covariance: RotationCovariance::PaperDiagonal,
+            ..FilterConfig::default()
+        }
+    }
+
+    /// The profile for a road vehicle: [`Default`] plus the ground-vehicle constraint
+    /// ([`GroundVehicle::default`], σ = 0.1 m/s) and the information gate at ratio 100. Measured on
+    /// Oxford RobotCar LOOP in `docs/robotcar.md` (smoother trajectory, lower mean and max error,
+    /// no accepted measurement with a large error).
+    #[must_use]
+    pub fn road_vehicle() -> Self {
+        FilterConfig {
+            ground_vehicle: Some(GroundVehicle::default()),
+            uninformative_ratio: Some(nalgebra::convert(100.0)),
             ..FilterConfig::default()
         }
     }
@@ -155,6 +188,14 @@ impl<T: RealField + Copy> FilterConfig<T> {
         if !(self.pitch_cos_floor > T::zero() && self.pitch_cos_floor < T::one()) {
             return Err(EkfError::InvalidConfig("pitch_cos_floor must be in (0, 1)"));
         }
+        if let Some(g) = &self.ground_vehicle {
+            g.validate()?;
+        }
+        if let Some(r) = self.uninformative_ratio
+            && !(r.is_finite() && r > T::zero())
+        {
+            return Err(EkfError::InvalidConfig("uninformative_ratio must be finite and > 0"));
+        }
         Ok(())
     }
 }
@@ -176,6 +217,11 @@ mod tests {
         assert_eq!(rl.initial_covariance, [1e-9; 15]);
         assert_eq!(rl.gate, Gate::Disabled);
         assert!(FilterConfig::<f32>::default().validate().is_ok());
+        let car = FilterConfig::<f32>::road_vehicle();
+        assert!(car.validate().is_ok());
+        assert_eq!(car.uninformative_ratio, Some(100.0));
+        assert_eq!(car.ground_vehicle, Some(GroundVehicle::default()));
+        assert_eq!(FilterConfig { ground_vehicle: None, uninformative_ratio: None, ..car }, FilterConfig::default());
     }
 
     #[test]
@@ -186,6 +232,12 @@ mod tests {
             FilterConfig { reinit_gap: -1.0, ..FilterConfig::default() },
             FilterConfig { gate: Gate::Threshold(f32::NAN), ..FilterConfig::default() },
             FilterConfig { pitch_cos_floor: 1.0, ..FilterConfig::default() },
+            FilterConfig {
+                ground_vehicle: Some(GroundVehicle { lateral_velocity_std: 0.0, vertical_velocity_std: 0.1 }),
+                ..FilterConfig::default()
+            },
+            FilterConfig { uninformative_ratio: Some(0.0), ..FilterConfig::default() },
+            FilterConfig { uninformative_ratio: Some(f32::INFINITY), ..FilterConfig::default() },
             FilterConfig {
                 covariance: CovarianceMode::Calibrated { translation_factors: [1.0, 0.0, 1.0], rotation_factor: 1.0 },
                 ..FilterConfig::default()

@@ -8,7 +8,9 @@
 //! and correction the angles are wrapped into (−π, π] and pitch is kept in [−π/2, π/2] (a pitch
 //! beyond ±π/2 is rewritten as the same rotation `(roll + π, ±π − pitch, yaw + π)`, with the pitch
 //! row and column of `P` negated), so the state never disagrees with [`quat_to_rpy`] about which of
-//! the two Euler triples it uses.
+//! the two Euler triples it uses. With [`FilterConfig::ground_vehicle`] set, every measurement
+//! (initialising, accepted or rejected) is followed by the zero lateral/vertical body-velocity
+//! pseudo-measurement of [`crate::ground_vehicle`].
 //!
 //! # Robustness policy
 //! | Input | Policy |
@@ -23,11 +25,15 @@
 //! | more than `reinit_gap` since the last accepted measurement | reset; the next measurement initialises |
 //! | angle variance above `max_angle_variance` (in `R` or `P`) | scaled down by a diagonal congruence (keeps `P` SPD) |
 //! | gate fails | `Ok` with `outcome: Rejected` and `d²`; state predicted to the measurement time, not corrected |
+//! | position variance > `uninformative_ratio` × the filter's (opt-in) | `Ok` with `outcome: Uninformative`; predicted, not corrected |
 //! | numerical failure in a correction (non-PD `S`, result not SPD) | `Err(NotPositiveDefinite)`, filter unchanged |
 //! | numerical failure in a prediction | reset (`PredictReport::reset`); the next measurement initialises |
 //!
 //! Every result is checked before it is committed (finite state, finite symmetric covariance that
-//! passes a Cholesky factorisation), so the filter never outputs NaN and `P` is always symmetric
+//! passes a Cholesky-type factorisation; inside [`CoordinetEkf::update_coordinet`] the prediction
+//! to the measurement time is proved by the check of the corrected covariance computed from it, or
+//! checked itself when nothing corrects it, and any failure re-runs the cycle with every step
+//! checked), so the filter never outputs NaN and `P` is always symmetric
 //! positive definite; the soak test re-checks this after each of 10⁶ adversarial steps.
 //!
 //! [`quat_to_rpy`]: coordinet_core::geom::quat_to_rpy
@@ -37,6 +43,7 @@ use nalgebra::{RealField, SMatrix, SVector, UnitQuaternion, Vector3};
 
 use crate::config::FilterConfig;
 use crate::error::{EkfError, Quantity};
+use crate::ground_vehicle::CONSTRAINED_STATES;
 use crate::kalman::Ekf;
 use crate::measurement::{self, CoordinetMeasurement, Limits, ValidMeasurement, VarianceAdjustments};
 use crate::omni::{self, STATE_SIZE, state::*};
@@ -72,6 +79,10 @@ pub enum UpdateOutcome {
     Accepted,
     /// The measurement failed the gate; the state was predicted to its time but not corrected.
     Rejected,
+    /// The measurement was skipped by the information gate
+    /// ([`FilterConfig::uninformative_ratio`]): its position variance is so much larger than the
+    /// filter's that it could barely move the estimate. Predicted, not corrected, like a rejection.
+    Uninformative,
 }
 
 /// What [`CoordinetEkf::update_coordinet`] did with a measurement.
@@ -92,6 +103,9 @@ pub struct UpdateReport<T = f32> {
     pub quaternion_renormalised: bool,
     /// The prediction to the measurement time.
     pub predict: PredictReport,
+    /// The ground-vehicle constraint ([`FilterConfig::ground_vehicle`]) was fused after the pose
+    /// (always `false` when it is off).
+    pub ground_constraint: bool,
 }
 
 impl<T> UpdateReport<T> {
@@ -217,41 +231,56 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
     /// [`EkfError::NonFinite`] for a NaN/inf `t`, [`EkfError::TimeWentBackwards`] for `t` before the
     /// filter time; the filter is then unchanged.
     pub fn predict(&mut self, t: f64) -> Result<PredictReport, EkfError> {
+        self.predict_impl(t, false).map(|(report, _)| report)
+    }
+
+    /// [`CoordinetEkf::predict`]; with `defer_check` the invariant check of the last sub-step is
+    /// skipped and the second value tells whether such an unchecked result is now in the filter
+    /// (the caller must check it, or check a result computed from it, before returning).
+    fn predict_impl(&mut self, t: f64, defer_check: bool) -> Result<(PredictReport, bool), EkfError> {
         if !t.is_finite() {
             return Err(EkfError::NonFinite(Quantity::Time));
         }
         if !self.initialised {
-            return Ok(PredictReport::default());
+            return Ok((PredictReport::default(), false));
         }
         if t < self.time {
             return Err(EkfError::TimeWentBackwards { last: self.time, requested: t });
         }
         if t - self.last_accepted > self.config.reinit_gap {
             self.reset();
-            return Ok(PredictReport { dt: t - self.time, substeps: 0, reset: true });
+            return Ok((PredictReport { dt: t - self.time, substeps: 0, reset: true }, false));
         }
         let dt = t - self.time;
         if dt == 0.0 {
-            return Ok(PredictReport::default());
+            return Ok((PredictReport::default(), false));
         }
-        // ceil(dt / max_step) without std; dt <= reinit_gap bounds the count.
-        let ratio = dt / self.config.max_step;
-        let mut substeps = ratio as u32;
-        if (substeps as f64) < ratio {
-            substeps += 1;
-        }
-        let substeps = substeps.max(1);
-        let step: T = nalgebra::convert(dt / substeps as f64);
-        for _ in 0..substeps {
-            if self.step(step).is_err() {
+        // ceil(dt / max_step) without std; dt <= reinit_gap bounds the count. dt <= max_step (the
+        // usual case) is one step of exactly dt, without the two f64 divisions (software routines
+        // on a single-precision FPU).
+        let (substeps, step_f64) = if dt <= self.config.max_step {
+            (1, dt)
+        } else {
+            let ratio = dt / self.config.max_step;
+            let mut substeps = ratio as u32;
+            if (substeps as f64) < ratio {
+                substeps += 1;
+            }
+            let substeps = substeps.max(1);
+            (substeps, dt / substeps as f64)
+        };
+        let step: T = nalgebra::convert(step_f64);
+        for i in 0..substeps {
+            let check = !(defer_check && i + 1 == substeps);
+            if self.step(step, check).is_err() {
                 // Numerical failure (P lost positive definiteness in rounding): the estimate cannot
                 // be trusted any more; start again from the next measurement.
                 self.reset();
-                return Ok(PredictReport { dt, substeps, reset: true });
+                return Ok((PredictReport { dt, substeps, reset: true }, false));
             }
         }
         self.time = t;
-        Ok(PredictReport { dt, substeps, reset: false })
+        Ok((PredictReport { dt, substeps, reset: false }, defer_check))
     }
 
     /// Validates a CoordiNet measurement, predicts to its time, and fuses it (or initialises the
@@ -272,8 +301,32 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
         if self.initialised && m.time < self.time {
             return Err(EkfError::TimeWentBackwards { last: self.time, requested: m.time });
         }
-        let saved = self.clone();
-        let predict = self.predict(m.time)?;
+        // Only the estimate and the clock change below (not the configuration): restoring those
+        // on an error is the whole rollback, at a quarter of the cost of cloning the filter.
+        let saved = (self.core.clone(), self.initialised, self.time, self.last_accepted);
+        // Fast path: the prediction's invariant check is deferred to the check of the corrected
+        // result (or run on the predicted one if nothing corrects it), so one factorisation per
+        // cycle proves what is committed. On any failure, start again from the snapshot with
+        // every step checked: the behaviour of the fully checked path, at its cost, only then.
+        if let Ok(report) = self.update_validated(m.time, &valid, true) {
+            return Ok(report);
+        }
+        (self.core, self.initialised, self.time, self.last_accepted) = saved.clone();
+        self.update_validated(m.time, &valid, false).inspect_err(|_| {
+            (self.core, self.initialised, self.time, self.last_accepted) = saved;
+        })
+    }
+
+    /// Predicts to `t` and initialises, skips, corrects or rejects with `valid`. With `defer_check`
+    /// the last prediction step is not checked on its own (see [`Ekf::check_omni`]); any error
+    /// leaves the filter in an arbitrary state that the caller must restore.
+    fn update_validated(
+        &mut self,
+        t: f64,
+        valid: &ValidMeasurement<T>,
+        defer_check: bool,
+    ) -> Result<UpdateReport<T>, EkfError> {
+        let (predict, unchecked) = self.predict_impl(t, defer_check)?;
         let mut report = UpdateReport {
             outcome: UpdateOutcome::Initialised,
             mahalanobis_sq: None,
@@ -282,41 +335,77 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
             variance_adjustments: valid.adjustments,
             quaternion_renormalised: valid.renormalised,
             predict,
+            ground_constraint: false,
         };
         if !self.initialised {
-            if let Err(e) = self.initialise(&valid, m.time) {
-                *self = saved;
-                return Err(e);
-            }
+            self.initialise(valid, t)?;
+            report.ground_constraint = self.apply_ground_vehicle();
             return Ok(report);
         }
-        match self.correct(&valid) {
-            Ok((correction, threshold)) => {
-                report.mahalanobis_sq = Some(correction.mahalanobis_sq);
-                report.gate_threshold = threshold;
-                report.outcome = if correction.accepted {
-                    self.last_accepted = m.time;
-                    UpdateOutcome::Accepted
-                } else {
-                    UpdateOutcome::Rejected
-                };
-                Ok(report)
+        if self.is_uninformative(valid) {
+            if unchecked {
+                self.core.check_omni()?;
             }
-            Err(e) => {
-                *self = saved;
-                Err(e)
-            }
+            report.outcome = UpdateOutcome::Uninformative;
+            report.ground_constraint = self.apply_ground_vehicle();
+            return Ok(report);
         }
+        let (correction, threshold) = self.correct(valid)?;
+        report.mahalanobis_sq = Some(correction.mahalanobis_sq);
+        report.gate_threshold = threshold;
+        report.outcome = if correction.accepted {
+            // The corrected result passed its own check (`Ekf::update_pose_in_place`).
+            self.last_accepted = t;
+            UpdateOutcome::Accepted
+        } else {
+            if unchecked {
+                self.core.check_omni()?;
+            }
+            UpdateOutcome::Rejected
+        };
+        report.ground_constraint = self.apply_ground_vehicle();
+        Ok(report)
+    }
+
+    /// Whether the information gate ([`FilterConfig::uninformative_ratio`]) skips `m`.
+    fn is_uninformative(&self, m: &ValidMeasurement<T>) -> bool {
+        let Some(ratio) = self.config.uninformative_ratio else {
+            return false;
+        };
+        let axes = if self.config.planar { 2 } else { 3 };
+        let p = self.core.covariance();
+        let (mut r_trace, mut p_trace) = (T::zero(), T::zero());
+        for i in 0..axes {
+            r_trace += m.variances[i];
+            p_trace += p[(i, i)];
+        }
+        r_trace > ratio * p_trace
+    }
+
+    /// Fuses the ground-vehicle pseudo-measurement if it is configured; whether it was applied.
+    /// A numerical failure leaves the filter as it was (the update is commit-or-nothing).
+    fn apply_ground_vehicle(&mut self) -> bool {
+        let Some(g) = self.config.ground_vehicle else {
+            return false;
+        };
+        let (nu, r) = g.pseudo_measurement(self.core.state());
+        let config = &self.config;
+        let post = |x: &mut SVector<T, STATE_SIZE>, p: &mut SMatrix<T, STATE_SIZE, STATE_SIZE>| normalise(config, x, p);
+        self.core.update_selected_with(&nu, &CONSTRAINED_STATES, &r, None, post).is_ok()
     }
 
     /// One prediction step of `dt` seconds.
-    fn step(&mut self, dt: T) -> Result<(), EkfError> {
+    fn step(&mut self, dt: T, check: bool) -> Result<(), EkfError> {
         let (f, j) = omni::transition_compact(self.core.state(), dt, self.config.pitch_cos_floor);
         let q = SVector::<T, STATE_SIZE>::from_fn(|i, _| self.config.process_noise[i] * dt);
         let config = &self.config;
         // Same result as `predict_sparse_with(.., &omni::JACOBIAN_PATTERN, ..)` with the full Jacobian
         // (unit tests), without the index tables.
-        self.core.predict_omni_with(&f, &j, &q, |x, p| normalise(config, x, p))
+        if check {
+            self.core.predict_omni_in_place(&f, &j, &q, |x, p| normalise(config, x, p))
+        } else {
+            self.core.predict_omni_in_place_unchecked(&f, &j, &q, |x, p| normalise(config, x, p))
+        }
     }
 
     /// Sets the measured states from the measurement and their covariance block from `R`
@@ -360,7 +449,7 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
         } else {
             let threshold = config.gate.threshold(6);
             // `update_selected_with(.., &POSE_INDICES, ..)`, specialised (same result, unit tests).
-            Ok((self.core.update_pose_with(&nu, &r, threshold, post)?, threshold))
+            Ok((self.core.update_pose_in_place(&nu, &r, threshold, post)?, threshold))
         }
     }
 

@@ -14,7 +14,10 @@ use nalgebra::{RealField, SMatrix, SVector};
 /// lower triangle is read): unit lower-triangular `L` stored row-major (`l[i][k]`, `k < i`) and the
 /// reciprocals of the pivots `D`. `None` unless every pivot is finite and positive, i.e. unless `a`
 /// is positive definite. Square roots are avoided because on a single-precision Cortex-M without
-/// a `sqrt` instruction in `libm` each one costs ~100 instructions.
+/// a `sqrt` instruction in `libm` each one costs ~100 instructions. Always inlined: returned by
+/// value from a call, the factors are copied out with `memcpy` (~500 instructions for 6×6 on a
+/// Cortex-M7, a third of the factorisation itself).
+#[inline(always)]
 pub(crate) fn ldlt<T: RealField + Copy, const N: usize>(a: &SMatrix<T, N, N>) -> Option<([[T; N]; N], [T; N])> {
     let a = &a.data.0;
     let mut l = [[T::zero(); N]; N];

@@ -14,6 +14,8 @@
 //! - [`measurement`]: the CoordiNet measurement, covariance modes (fixed, learned, calibrated), and
 //!   the two rotation-covariance mappings (paper diagonal, tangent-space isotropic).
 //! - [`gate`]: χ² gating thresholds.
+//! - [`ground_vehicle`]: the opt-in non-holonomic constraint for road vehicles (zero lateral and
+//!   vertical body velocity as a pseudo-measurement).
 //! - [`config`] and [`filter`]: [`CoordinetEkf`], the filter a caller uses, and its robustness
 //!   policy (table in [`filter`]).
 //!
@@ -68,16 +70,19 @@
 //!   [`measurement`]); [`RotationCovariance::PaperDiagonal`] is the paper's.
 //!
 //! # Cost
-//! One predict + gated 6-DoF update of the 15-state filter is ~3,200 multiply-adds for the Joseph
-//! update, ~950 for the sparse prediction and ~560 for each positive-definiteness check.
+//! One predict + gated 6-DoF update of the 15-state filter is ~2,800 multiply-adds for the Joseph
+//! update (~3,100 for a dense `R`; the pose noise's block structure is used in `K·R`), ~950 for
+//! the sparse prediction and ~560 for each positive-definiteness check.
 //! [`CoordinetEkf`] runs them through the private `omni_kernels` module, which hard-codes the
 //! model's structure (compact Jacobian, `H = [I₆ | 0]`, length-6 inner products written out) and
 //! performs the same floating-point operations in the same order as the generic `kernels` (the
 //! unit and property tests require bit-for-bit equality), which are in turn held equal to the dense
 //! nalgebra reference paths ([`Ekf::predict`], [`Ekf::update`]) to rounding. Measured on the
-//! Cortex-M7 under QEMU (firmware profile `opt-level = "s"`, f32): ~55,000 executed instructions
-//! per predict + update (was ~95,000 before `omni_kernels`). See the benchmark
-//! `benches/predict_update.rs` and the firmware `coordinet-fw/src/bin/ekf_bench.rs`.
+//! Cortex-M7 under QEMU (firmware profile `opt-level = "s"`, f32): ~26,200 executed instructions
+//! per predict + update (prediction alone ~10,200, update alone ~16,700; the two 15×15 commit
+//! checks are ~5,600 of the cycle), was ~95,000 before `omni_kernels` and ~55,000 before the
+//! in-place kernels. See the benchmark `benches/predict_update.rs` and the firmware
+//! `coordinet-fw/src/bin/ekf_bench.rs`.
 //!
 //! # Conventions
 //! State order `x y z roll pitch yaw vx vy vz vroll vpitch vyaw ax ay az` ([`omni::state`]);
@@ -93,11 +98,14 @@ pub mod config;
 pub mod error;
 pub mod filter;
 pub mod gate;
+pub mod ground_vehicle;
 pub mod kalman;
 mod kernels;
 pub mod measurement;
 pub mod omni;
 mod omni_kernels;
+mod spd_check;
+mod trig;
 
 #[cfg(test)]
 mod test_rng;
@@ -106,6 +114,7 @@ pub use config::FilterConfig;
 pub use error::{EkfError, Quantity};
 pub use filter::{CoordinetEkf, PredictReport, UpdateOutcome, UpdateReport};
 pub use gate::{Gate, chi_square_999};
+pub use ground_vehicle::GroundVehicle;
 pub use kalman::{Correction, Ekf, is_symmetric_positive_definite};
 pub use measurement::{CoordinetMeasurement, CovarianceMode, RotationCovariance, VarianceAdjustments};
 pub use omni::STATE_SIZE;

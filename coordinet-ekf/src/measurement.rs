@@ -220,7 +220,7 @@ pub fn rotation_covariance_rpy<T: RealField + Copy>(
     match model {
         RotationCovariance::PaperDiagonal => SMatrix::<T, 3, 3>::identity() * var_r,
         RotationCovariance::TangentIsotropic => {
-            let (s_raw, c_raw) = pitch.sin_cos();
+            let (s_raw, c_raw) = crate::trig::sin_cos(pitch);
             let c = crate::omni::guarded_cos(c_raw, pitch_cos_floor);
             // Keep s² + c² = 1 when c was moved, else the roll–yaw block (eigenvalues (1 ± s)/c²)
             // turns singular.

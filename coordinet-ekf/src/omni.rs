@@ -137,9 +137,14 @@ pub(crate) struct OmniJacobian<T> {
 impl<T: RealField + Copy> OmniJacobian<T> {
     /// Every entry (for the finite check before a prediction).
     pub(crate) fn all_finite(&self) -> bool {
-        let m = self.dpos_dangle.iter().chain(self.r_dt.iter()).chain(self.r_half_dt2.iter()).flatten();
-        m.chain(self.roll.iter()).chain(self.pitch.iter()).chain(self.yaw.iter()).all(|v| v.is_finite())
-            && self.dt.is_finite()
+        use crate::kalman::all_finite;
+        all_finite(self.dpos_dangle.as_flattened())
+            && all_finite(self.r_dt.as_flattened())
+            && all_finite(self.r_half_dt2.as_flattened())
+            && all_finite(&self.roll)
+            && all_finite(&self.pitch)
+            && all_finite(&self.yaw)
+            && all_finite(&[self.dt])
     }
 
     /// The full 15×15 Jacobian (zero outside [`JACOBIAN_PATTERN`]).
@@ -189,9 +194,9 @@ pub(crate) fn transition_compact<T: RealField + Copy>(
     dt: T,
     pitch_cos_floor: T,
 ) -> (SVector<T, STATE_SIZE>, OmniJacobian<T>) {
-    let (sr, cr) = x[ROLL].sin_cos();
-    let (sp, cp_raw) = x[PITCH].sin_cos();
-    let (sy, cy) = x[YAW].sin_cos();
+    let (sr, cr) = crate::trig::sin_cos(x[ROLL]);
+    let (sp, cp_raw) = crate::trig::sin_cos(x[PITCH]);
+    let (sy, cy) = crate::trig::sin_cos(x[YAW]);
     let cp = guarded_cos(cp_raw, pitch_cos_floor);
     let cpi = T::one() / cp;
     let tp = sp * cpi;

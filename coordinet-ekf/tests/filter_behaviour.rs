@@ -3,8 +3,10 @@
 mod common;
 
 use common::{Motion, Noise, raw_errors, run, simulate};
+use coordinet_core::metrics::smoothness;
 use coordinet_ekf::{
-    CoordinetEkf, CoordinetMeasurement, CovarianceMode, EkfError, FilterConfig, Gate, Quantity, UpdateOutcome,
+    CoordinetEkf, CoordinetMeasurement, CovarianceMode, EkfError, FilterConfig, Gate, GroundVehicle, Quantity,
+    UpdateOutcome,
 };
 
 fn meas(t: f64, p: [f32; 3]) -> CoordinetMeasurement<f32> {
@@ -262,4 +264,107 @@ fn robot_localization_start_with_gate_rejects_a_moving_vehicle() {
     let mut ours = CoordinetEkf::<f64>::with_defaults();
     let o = run(&mut ours, &frames, 0);
     assert!(o.rejected < 3, "rejected {}", o.rejected);
+}
+
+/// Filtered positions at every frame time.
+fn filtered_positions(config: FilterConfig<f64>, frames: &[common::Frame]) -> (Vec<nalgebra::Vector3<f64>>, f64) {
+    let mut ekf = CoordinetEkf::<f64>::new(config).unwrap();
+    let mut positions = Vec::new();
+    let mut lateral = 0.0f64;
+    for f in frames {
+        let report = ekf.update_coordinet(&f.measurement::<f64>()).unwrap();
+        assert_eq!(report.ground_constraint, config.ground_vehicle.is_some());
+        positions.push(ekf.position());
+        lateral = lateral.max(ekf.state()[7].abs());
+        assert!(ekf.core().is_symmetric_positive_definite());
+    }
+    (positions, lateral)
+}
+
+#[test]
+fn ground_vehicle_constraint_smooths_a_car_and_keeps_it_consistent() {
+    let frames = simulate(Motion::CAR, Noise::COORDINET, 2000, 16.0, 11);
+    let omni = FilterConfig::<f64>::default();
+    let car = FilterConfig::<f64> { ground_vehicle: Some(GroundVehicle::default()), ..FilterConfig::default() };
+    let (p_omni, lat_omni) = filtered_positions(omni, &frames);
+    let (p_car, lat_car) = filtered_positions(car, &frames);
+    let skip = 100;
+    let err = |p: &[nalgebra::Vector3<f64>]| {
+        p[skip..].iter().zip(&frames[skip..]).map(|(e, f)| (e - f.truth.translation).norm()).sum::<f64>()
+            / (p.len() - skip) as f64
+    };
+    let s_omni = smoothness(&p_omni[skip..], 1e-3).unwrap();
+    let s_car = smoothness(&p_car[skip..], 1e-3).unwrap();
+    let truth: Vec<_> = frames[skip..].iter().map(|f| f.truth.translation).collect();
+    let s_truth = smoothness(&truth, 1e-3).unwrap();
+    // The constraint makes the travel direction follow the heading: much smoother, closer to the
+    // truth's own score, and no less accurate.
+    assert!(s_car * 1.5 < s_omni, "smoothness car {s_car} omni {s_omni} truth {s_truth}");
+    assert!(err(&p_car) <= err(&p_omni) * 1.02, "mean error car {} omni {}", err(&p_car), err(&p_omni));
+    // The lateral body velocity stays near zero (the omnidirectional model lets it wander).
+    assert!(lat_car < 0.5 && lat_car < lat_omni, "max |vy| car {lat_car} omni {lat_omni}");
+}
+
+#[test]
+fn ground_vehicle_constraint_is_off_by_default_and_validated() {
+    assert_eq!(FilterConfig::<f32>::default().ground_vehicle, None);
+    let bad = FilterConfig::<f32> {
+        ground_vehicle: Some(GroundVehicle { lateral_velocity_std: f32::NAN, vertical_velocity_std: 0.1 }),
+        ..FilterConfig::default()
+    };
+    assert!(matches!(CoordinetEkf::new(bad), Err(EkfError::InvalidConfig(_))));
+    // With the constraint on, a stationary start and a gate-rejected outlier still get it.
+    let car = FilterConfig::<f32> { ground_vehicle: Some(GroundVehicle::default()), ..FilterConfig::default() };
+    let mut ekf = CoordinetEkf::new(car).unwrap();
+    let first = ekf.update_coordinet(&meas(0.0, [0.0, 0.0, 0.0])).unwrap();
+    assert!(first.ground_constraint && first.outcome == UpdateOutcome::Initialised);
+    assert!(ekf.covariance()[(7, 7)] < 0.011, "vy variance {}", ekf.covariance()[(7, 7)]);
+    let outlier = ekf.update_coordinet(&meas(0.1, [80.0, 0.0, 0.0])).unwrap();
+    assert!(outlier.ground_constraint && outlier.outcome == UpdateOutcome::Rejected);
+}
+
+#[test]
+fn information_gate_skips_only_measurements_that_could_barely_move_the_estimate() {
+    let config = FilterConfig::<f64> { uninformative_ratio: Some(100.0), ..FilterConfig::default() };
+    let m =
+        |t: f64, x: f64, var: f64| CoordinetMeasurement::new(t, [x, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [var; 3], 1e-4);
+    let mut ekf = CoordinetEkf::new(config).unwrap();
+    // Even a very uncertain first measurement initialises (there is no estimate to compare with).
+    assert_eq!(ekf.update_coordinet(&m(0.0, 0.0, 1e4)).unwrap().outcome, UpdateOutcome::Initialised);
+    for k in 1..40 {
+        let r = ekf.update_coordinet(&m(0.1 * k as f64, 0.0, 0.25)).unwrap();
+        assert_eq!(r.outcome, UpdateOutcome::Accepted, "frame {k}");
+    }
+    // Just above the ratio to the predicted position variance: skipped; the state is only predicted
+    // (compare with a plain prediction).
+    let mut predicted = ekf.clone();
+    predicted.predict(4.0).unwrap();
+    let p_trace: f64 = (0..3).map(|i| predicted.covariance()[(i, i)]).sum();
+    let var_skip = 1.01 * 100.0 * p_trace / 3.0;
+    let r = ekf.update_coordinet(&m(4.0, 2.0, var_skip)).unwrap();
+    assert_eq!(r.outcome, UpdateOutcome::Uninformative);
+    assert!(!r.accepted() && r.mahalanobis_sq.is_none());
+    assert_eq!(ekf.state(), predicted.state());
+    assert_eq!(ekf.covariance(), predicted.covariance());
+    // Clearly below it: fused (the gain is small but real).
+    let r = ekf.update_coordinet(&m(4.1, 1.0, 0.5 * var_skip)).unwrap();
+    assert_eq!(r.outcome, UpdateOutcome::Accepted);
+    // Without the option the same skipped measurement is fused.
+    let mut open = CoordinetEkf::new(FilterConfig::<f64>::default()).unwrap();
+    open.update_coordinet(&m(0.0, 0.0, 0.25)).unwrap();
+    assert_eq!(open.update_coordinet(&m(0.1, 0.0, 1e4)).unwrap().outcome, UpdateOutcome::Accepted);
+    // Skipped measurements do not count as accepted: after `reinit_gap` of them the filter resets and
+    // the next one initialises it again.
+    let mut t = 4.2;
+    let mut reset = false;
+    while t < 12.0 {
+        let r = ekf.update_coordinet(&m(t, 0.0, 1e4)).unwrap();
+        if r.outcome == UpdateOutcome::Initialised {
+            reset = true;
+            break;
+        }
+        assert_eq!(r.outcome, UpdateOutcome::Uninformative);
+        t += 0.1;
+    }
+    assert!(reset, "no re-initialisation after the gap");
 }

@@ -100,9 +100,16 @@ pub fn quat_to_rpy<T: RealField + Copy>(q: &UnitQuaternion<T>) -> [T; 3] {
     let r11 = one - two * (x * x + z * z);
     let r12 = two * (y * z - w * x);
     let r20 = two * (x * z - w * y);
-    let yaw =
-        if (r00 * r00 + r10 * r10).sqrt() <= T::default_epsilon() * lit(16.0) { T::zero() } else { r10.atan2(r00) };
-    let (sy, cy) = yaw.sin_cos();
+    // h = cos pitch ≥ 0; (sin yaw, cos yaw) = (r10, r00)/h exactly in real arithmetic, so no
+    // sin/cos of the computed yaw is needed (on a single-precision FPU libm's `sincosf` works in
+    // software f64; this is one division, and `h` is needed for the gimbal-lock test anyway).
+    let h = (r00 * r00 + r10 * r10).sqrt();
+    let (yaw, sy, cy) = if h <= T::default_epsilon() * lit(16.0) {
+        (T::zero(), T::zero(), one)
+    } else {
+        let inv_h = one / h;
+        (r10.atan2(r00), r10 * inv_h, r00 * inv_h)
+    };
     // Rows of Rz(−yaw)·R = Ry(pitch)·Rx(roll) = [[cp, sp·sr, sp·cr], [0, cr, −sr], [−sp, cp·sr, cp·cr]].
     let roll = (sy * r02 - cy * r12).atan2(cy * r11 - sy * r01);
     let pitch = (-r20).atan2(cy * r00 + sy * r10);

@@ -21,6 +21,7 @@ pub static CASES: &[Case] = &[
     Case { name: "ekf::gimbal_lock_stays_finite", run: gimbal_lock_stays_finite },
     Case { name: "ekf::sparse_predict_matches_dense", run: sparse_predict_matches_dense },
     Case { name: "ekf::selected_update_matches_dense", run: selected_update_matches_dense },
+    Case { name: "ekf::road_vehicle_profile_f32", run: road_vehicle_profile },
     Case { name: "ekf::soak_20k_steps_spd", run: soak },
 ];
 
@@ -96,18 +97,32 @@ fn position_error(ekf: &CoordinetEkf<f32>, truth: &[f64; 3]) -> f64 {
 }
 
 /// Runs `n` frames; returns (EKF mean error, raw mean error, EKF max error, raw max error,
-/// rejected, outliers rejected, outliers), scoring frames after the first 80.
-fn drive(mut d: Drive, n: usize) -> Result<[f64; 7], Failure> {
-    let mut ekf = CoordinetEkf::<f32>::with_defaults();
-    let mut s = [0.0f64; 7];
+/// rejected, outliers rejected, outliers, smoothness score of the estimates), scoring frames after
+/// the first 80.
+fn drive(d: Drive, n: usize) -> Result<[f64; 8], Failure> {
+    drive_with(FilterConfig::default(), d, n)
+}
+
+/// [`drive`] with a filter configuration. Gate rejections and information-gate skips both count
+/// as rejected.
+fn drive_with(config: FilterConfig<f32>, mut d: Drive, n: usize) -> Result<[f64; 8], Failure> {
+    let Ok(mut ekf) = CoordinetEkf::<f32>::new(config) else {
+        return Err(Failure::new(file!(), line!(), format_args!("invalid config")));
+    };
+    let mut s = [0.0f64; 8];
     let mut scored = 0.0;
+    // Smoothness (paper, section 4.3) accumulated without storing the trajectory: the previous
+    // position and unit step, steps under 1 mm merged as in `coordinet_core::metrics::smoothness`.
+    let mut last: Option<[f64; 3]> = None;
+    let mut last_dir: Option<[f64; 3]> = None;
+    let (mut turn_sum, mut turns) = (0.0f64, 0.0f64);
     for i in 0..n {
         let sample = d.next();
         let report = match ekf.update_coordinet(&sample.measurement) {
             Ok(r) => r,
             Err(e) => return Err(Failure::new(file!(), line!(), format_args!("frame {}: {}", i, e))),
         };
-        if report.outcome == UpdateOutcome::Rejected {
+        if matches!(report.outcome, UpdateOutcome::Rejected | UpdateOutcome::Uninformative) {
             s[4] += 1.0;
             if sample.outlier {
                 s[5] += 1.0;
@@ -126,6 +141,24 @@ fn drive(mut d: Drive, n: usize) -> Result<[f64; 7], Failure> {
             s[2] = s[2].max(e);
             s[3] = s[3].max(raw);
             scored += 1.0;
+            let p = ekf.position();
+            let p = [p.x as f64, p.y as f64, p.z as f64];
+            if let Some(q) = last {
+                let step = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                let len = libm::sqrt(step[0] * step[0] + step[1] * step[1] + step[2] * step[2]);
+                if len > 1e-3 {
+                    let dir = step.map(|c| c / len);
+                    if let Some(u) = last_dir {
+                        let dd = [dir[0] - u[0], dir[1] - u[1], dir[2] - u[2]];
+                        turn_sum += libm::sqrt(dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2]);
+                        turns += 1.0;
+                    }
+                    last_dir = Some(dir);
+                    last = Some(p);
+                }
+            } else {
+                last = Some(p);
+            }
             let yaw_err = rotation_distance(&ekf.orientation(), &quat_from_rpy(0.0, 0.0, sample.yaw as f32));
             ensure!(yaw_err < 0.2, "frame {}: orientation error {} rad", i, yaw_err);
         }
@@ -133,7 +166,21 @@ fn drive(mut d: Drive, n: usize) -> Result<[f64; 7], Failure> {
     ensure!(ekf.core().is_symmetric_positive_definite(), "P not SPD at the end");
     s[0] /= scored;
     s[1] /= scored;
+    s[7] = if turns > 0.0 { turn_sum / turns } else { 0.0 };
     Ok(s)
+}
+
+/// The road-vehicle profile (ground-vehicle constraint + information gate) against the default on
+/// the same turning drive with 5% outliers: every outlier still kept out, a much smoother and no
+/// less accurate estimate.
+fn road_vehicle_profile() -> Result<(), Failure> {
+    let default = drive(Drive::new(14, 8.0, 0.3, 0.05), 1200)?;
+    let road = drive_with(FilterConfig::road_vehicle(), Drive::new(14, 8.0, 0.3, 0.05), 1200)?;
+    ensure!(road[5] >= road[6] * 0.95, "{} of {} outliers kept out", road[5], road[6]);
+    ensure!(road[7] * 1.5 < default[7], "smoothness: road {} vs default {}", road[7], default[7]);
+    ensure!(road[0] < default[0] * 1.05, "mean error: road {} vs default {}", road[0], default[0]);
+    ensure!(road[2] * 5.0 < road[3], "max error: road {} vs raw {}", road[2], road[3]);
+    Ok(())
 }
 
 fn converges_straight() -> Result<(), Failure> {
