@@ -34,6 +34,8 @@ seed=2014        # base simulator seed: recording i uses seed+2i, its calibratio
 outliers=0.05    # fraction of gross outliers
 fixed_var=4,0.0003046174197867086   # fixed covariance: (2 m)² per axis, (1°)² — CoordiNet LOOP's median errors
 overconfident=0.25                  # second experiment: the network reports a quarter of the true variances
+ground_sigma=0.1                    # ground-vehicle constraint alone: σ of the lateral/vertical body velocity (m/s)
+                                    # (--road-vehicle = this constraint + the information gate at ratio 100)
 
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
@@ -59,6 +61,18 @@ check() {
     awk -v name="$1" -v v="$2" -v op="$3" -v lim="$4" 'BEGIN {
         ok = (op == ">=") ? (v >= lim) : (v < lim);
         printf "- %s: %s (target %s %s) — %s\n", name, v, op, lim, ok ? "met" : "**missed**" }'
+}
+
+# targets LEARNED_ROW FIXED_ROW ACCEPTED_ROW TITLE -> the issue's checks for one configuration (uses $w)
+targets() {
+    echo "Targets, $4 (EKF learned + gate vs raw):"
+    echo
+    check "max error ratio" "$(field "$w/main.md" "$1" 10)" ">=" 5
+    check "mean error ratio" "$(field "$w/main.md" "$1" 11)" ">=" 1.3
+    check "smoothness ratio" "$(field "$w/main.md" "$1" 12)" ">=" 3
+    check "mean error, learned (m) vs fixed" "$(field "$w/main.md" "$1" 4)" "<" "$(field "$w/main.md" "$2" 4)"
+    check "largest error of an accepted measurement (m)" "$(field "$w/accepted.md" "$3" 5)" "<" 20
+    echo
 }
 
 out="$work/robotcar.md"
@@ -96,6 +110,9 @@ for ((i = 0; i < n; i++)); do
             f fixed --cov fixed --fixed-var "$fixed_var"
             f nogate --gate off
             f q03 --process-noise-scale 0.3
+            f ground --ground-vehicle "$ground_sigma"
+            f road --road-vehicle
+            f road-fixed --road-vehicle --cov fixed --fixed-var "$fixed_var"
         fi
     done
     # Sensitivity: errors correlated from frame to frame (real regressors err alike on similar images).
@@ -107,18 +124,25 @@ for ((i = 0; i < n; i++)); do
     so="$w/s$overconfident"
     "$bin" eval --gt "$gt" --interpolate --markdown \
         "$s1-raw.csv" "$s1-learned.tum" "$s1-paper.tum" "$s1-fixed.tum" "$s1-calibrated.tum" "$s1-nogate.tum" \
-        "$s1-q03.tum" \
+        "$s1-q03.tum" "$s1-ground.tum" "$s1-road.tum" "$s1-road-fixed.tum" \
         --label raw --label "EKF learned + gate" --label "EKF learned + gate, paper-diagonal rotation" \
         --label "EKF fixed + gate" --label "EKF calibrated + gate" --label "EKF learned, no gate" \
-        --label "EKF learned + gate, process noise ×0.3 (tuned, not default)" > "$w/main.md"
+        --label "EKF learned + gate, process noise ×0.3 (tuned, not default)" \
+        --label "EKF learned + gate + ground-vehicle constraint" \
+        --label "EKF learned + gate, road-vehicle profile" --label "EKF fixed + gate, road-vehicle profile" \
+        > "$w/main.md"
     "$bin" eval --gt "$gt" --interpolate --markdown "$w/corr-raw.csv" "$w/corr-learned.tum" \
         --label "raw, errors correlated (ρ = 0.8)" --label "EKF learned + gate" > "$w/correlated.md"
     "$bin" eval --gt "$gt" --interpolate --markdown "$s1-raw.csv" --only-accepted "$s1-learned.updates.csv" \
         --label "raw measurements accepted by EKF learned + gate" > "$w/accepted.md"
+    "$bin" eval --gt "$gt" --interpolate --markdown "$s1-raw.csv" --only-accepted "$s1-road.updates.csv" \
+        --label "raw measurements accepted by EKF learned + gate, road-vehicle profile" | tail -n 1 >> "$w/accepted.md"
     "$bin" eval --gt "$gt" --interpolate --markdown "$so-raw.csv" "$so-learned.tum" "$so-calibrated.tum" \
         --label "raw (variances reported ×$overconfident)" --label "EKF learned + gate" --label "EKF calibrated + gate" \
         > "$w/overconfident.md"
     raw_accepted=$(awk -F, 'NR > 1 && $3 == 1' "$s1-learned.updates.csv" | wc -l)
+    road_accepted=$(awk -F, 'NR > 1 && $3 == 1' "$s1-road.updates.csv" | wc -l)
+    road_skipped=$(awk -F, 'NR > 1 && $2 == "rejected-uninformative"' "$s1-road.updates.csv" | wc -l)
     total=$(($(wc -l < "$s1-learned.updates.csv") - 1))
 
     {
@@ -133,6 +157,7 @@ for ((i = 0; i < n; i++)); do
         echo
         n_outliers=$(sed -n 's/.*(\([0-9]*\) outliers.*/\1/p' "$s1-raw.csv.log")
         echo "Learned + gate fused $raw_accepted of $total measurements; the simulation has $n_outliers gross outliers."
+        echo "Road-vehicle profile fused $road_accepted and skipped $road_skipped as uninformative."
         echo "Calibration factors estimated on $(basename "$other") (seed $((seed + 2 * i + 1))): \`$(cat "$s1-calib.txt")\`."
         echo
         echo "Over-confident network (reported variances ×$overconfident; calibration factors from $(basename "$other"): \`$(cat "$so-calib.txt")\`):"
@@ -143,15 +168,10 @@ for ((i = 0; i < n; i++)); do
         echo
         cat "$w/correlated.md"
         echo
-        echo "Targets (EKF learned + gate vs raw):"
-        echo
-        check "max error ratio" "$(field "$w/main.md" "EKF learned + gate" 10)" ">=" 5
-        check "mean error ratio" "$(field "$w/main.md" "EKF learned + gate" 11)" ">=" 1.3
-        check "smoothness ratio" "$(field "$w/main.md" "EKF learned + gate" 12)" ">=" 3
-        check "mean error, learned (m) vs fixed" "$(field "$w/main.md" "EKF learned + gate" 4)" "<" \
-            "$(field "$w/main.md" "EKF fixed + gate" 4)"
-        check "largest error of an accepted measurement (m)" \
-            "$(field "$w/accepted.md" "raw measurements accepted by EKF learned + gate" 5)" "<" 20
+        targets "EKF learned + gate" "EKF fixed + gate" "raw measurements accepted by EKF learned + gate" \
+            "robot_localization-compatible defaults"
+        targets "EKF learned + gate, road-vehicle profile" "EKF fixed + gate, road-vehicle profile" \
+            "raw measurements accepted by EKF learned + gate, road-vehicle profile" "road-vehicle profile (\`--road-vehicle\`)"
     } >> "$out"
 done
 

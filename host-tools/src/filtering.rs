@@ -32,6 +32,8 @@ pub struct FilterSummary {
     pub accepted: usize,
     /// Measurements rejected by the Mahalanobis gate.
     pub rejected_gate: usize,
+    /// Measurements skipped by the information gate (`--uninformative-ratio`).
+    pub rejected_uninformative: usize,
     /// Measurements the filter refused as invalid (or failed numerically on).
     pub rejected_invalid: usize,
     /// Measurements with a variance floored or capped by the filter's policy.
@@ -129,6 +131,10 @@ pub fn run_filter<T: FilterScalar>(
                     UpdateOutcome::Rejected => {
                         run.summary.rejected_gate += 1;
                         "rejected-gate".into()
+                    }
+                    UpdateOutcome::Uninformative => {
+                        run.summary.rejected_uninformative += 1;
+                        "rejected-uninformative".into()
                     }
                     other => format!("{other:?}").to_lowercase(),
                 };

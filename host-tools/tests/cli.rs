@@ -108,6 +108,8 @@ fn pipeline_on_generated_data() {
         &["--cov", "fixed", "--fixed-var", "4,0.0003"][..],
         &["--cov", "calibrated", "--calib", "2"],
         &["--gate", "off", "--rotation-cov", "paper", "--precision", "f64"],
+        &["--road-vehicle"],
+        &["--ground-vehicle", "0.2", "--uninformative-ratio", "50", "--precision", "f64"],
     ] {
         coordinet().arg("filter").arg(&meas).arg("-o").arg(s.path("x.tum")).args(extra).assert().success();
     }
@@ -244,6 +246,9 @@ fn exit_codes() {
         .code(2)
         .stderr(predicate::str::contains("--cov calibrated needs --calib"));
     coordinet().arg("filter").arg(&meas).arg("-o").arg(&out).args(["--gate", "-3"]).assert().code(2);
+    for bad in [["--ground-vehicle", "0"], ["--uninformative-ratio", "-1"], ["--uninformative-ratio", "nan"]] {
+        coordinet().arg("filter").arg(&meas).arg("-o").arg(&out).args(bad).assert().code(2);
+    }
     assert!(!out.exists());
     coordinet().args(["simulate", "--gt", "a", "--times", "b", "-o", "c", "--outliers", "1.5"]).assert().code(2);
     // A missing input is an input error.

@@ -124,3 +124,28 @@ fn calibration_factors_ignore_gross_outliers() {
         }
     }
 }
+
+#[test]
+fn road_vehicle_profile_is_smoother_and_keeps_large_errors_out() {
+    let gt = ground_truth(200.0);
+    let model = NoiseModel { outlier_fraction: 0.05, ..NoiseModel::coordinet_loop() };
+    let sim = simulate(&gt, &camera_seconds(200.0), &model, 5, || {});
+    let default = run_filter::<f32>(&sim.measurements, FilterConfig::default(), || {}).unwrap();
+    let road = run_filter::<f32>(&sim.measurements, FilterConfig::road_vehicle(), || {}).unwrap();
+    let d = evaluate(&default.poses, None, &gt, &EVAL).unwrap();
+    let r = evaluate(&road.poses, None, &gt, &EVAL).unwrap();
+    assert!(r.smoothness.unwrap() * 1.2 < d.smoothness.unwrap(), "road {r:?} default {d:?}");
+    assert!(r.translation_m.mean < d.translation_m.mean * 1.05, "road {r:?} default {d:?}");
+    assert_eq!(default.summary.rejected_uninformative, 0);
+    assert!(road.summary.rejected_uninformative > 0);
+    let skipped = road.rows.iter().filter(|row| row.outcome == "rejected-uninformative").count();
+    assert_eq!(skipped, road.summary.rejected_uninformative);
+    // No outlier accepted, and no accepted measurement with a raw error above 20 m.
+    for (row, &outlier) in road.rows.iter().zip(&sim.is_outlier) {
+        assert!(!(row.accepted && outlier), "outlier at t = {} accepted", row.t);
+    }
+    let accepted: Vec<_> =
+        road.rows.iter().zip(&sim.measurements).filter(|(row, _)| row.accepted).map(|(_, m)| m.stamped()).collect();
+    let e = evaluate(&accepted, None, &gt, &EVAL).unwrap();
+    assert!(e.translation_m.max < 20.0, "{e:?}");
+}

@@ -13,13 +13,14 @@ use std::path::{Path, PathBuf};
 const EXAMPLES: &str = "\
 Defaults are robot_localization's (process noise, initial covariance) with the chi-square 99.9% gate
 (22.458 for the 6-DoF pose). The report lists, per measurement, the outcome (initialised, accepted,
-rejected-gate, rejected-invalid:REASON), d^2, the gate threshold and the state covariance diagonal.
+rejected-gate, rejected-uninformative, rejected-invalid:REASON), d^2, the gate threshold and the state covariance diagonal.
 
 Examples:
   coordinet filter meas.csv -o ekf.tum                       # learned covariance, gated
   coordinet filter meas.csv -o ekf.tum --cov fixed --fixed-var 4,0.0001
   coordinet filter meas.csv -o ekf.tum --cov calibrated --calib 4,4,4,4 --report updates.csv
-  coordinet filter meas.csv -o ekf.tum --gate off --rotation-cov paper";
+  coordinet filter meas.csv -o ekf.tum --gate off --rotation-cov paper
+  coordinet filter meas.csv -o ekf.tum --road-vehicle               # ground-vehicle constraint + information gate";
 
 /// Where the measurement covariance comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -103,6 +104,17 @@ pub struct FilterArgs {
     /// Planar vehicle mode: fuse only x, y, yaw.
     #[arg(long)]
     pub planar: bool,
+    /// Road-vehicle constraint: after every measurement fuse "body-frame lateral and vertical
+    /// velocity are 0" with this standard deviation (m/s, e.g. 0.1). Off by default.
+    #[arg(long, value_name = "SIGMA")]
+    pub ground_vehicle: Option<f64>,
+    /// Information gate: skip a measurement whose position variance exceeds RATIO times the
+    /// filter's predicted position variance (e.g. 100: Kalman gain below 1%). Off by default.
+    #[arg(long, value_name = "RATIO")]
+    pub uninformative_ratio: Option<f64>,
+    /// The road-vehicle profile: --ground-vehicle 0.1 --uninformative-ratio 100 (explicit values win).
+    #[arg(long)]
+    pub road_vehicle: bool,
     /// Scalar type of the filter.
     #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
     pub precision: PrecisionArg,
@@ -134,7 +146,15 @@ fn config<T: RealField + Copy>(args: &FilterArgs) -> Result<FilterConfig<T>, Cli
     if !(args.process_noise_scale.is_finite() && args.process_noise_scale > 0.0) {
         return Err(CliError::input(format!("--process-noise-scale must be > 0, got {}", args.process_noise_scale)));
     }
-    let mut config = FilterConfig::<T> { covariance, planar: args.planar, ..FilterConfig::default() };
+    let base = if args.road_vehicle { FilterConfig::<T>::road_vehicle() } else { FilterConfig::<T>::default() };
+    let ground_vehicle = match args.ground_vehicle {
+        Some(sigma) => {
+            Some(coordinet_ekf::GroundVehicle { lateral_velocity_std: t(sigma), vertical_velocity_std: t(sigma) })
+        }
+        None => base.ground_vehicle,
+    };
+    let uninformative_ratio = args.uninformative_ratio.map(t).or(base.uninformative_ratio);
+    let mut config = FilterConfig::<T> { covariance, planar: args.planar, ground_vehicle, uninformative_ratio, ..base };
     let scale = t(args.process_noise_scale);
     config.process_noise = config.process_noise.map(|q| q * scale);
     if let Some(gate) = args.gate {
@@ -204,12 +224,13 @@ pub fn run(args: &FilterArgs) -> Result<(), CliError> {
         println!("{}", serde_json::to_string_pretty(&doc).map_err(CliError::runtime)?);
     } else {
         eprintln!(
-            "filter: {} measurements: {} initialised, {} accepted, {} rejected by the gate, {} invalid, \
-             {} with adjusted variances; wrote {} poses to {} and the report to {}",
+            "filter: {} measurements: {} initialised, {} accepted, {} rejected by the gate, {} skipped as \
+             uninformative, {} invalid, {} with adjusted variances; wrote {} poses to {} and the report to {}",
             s.measurements,
             s.initialised,
             s.accepted,
             s.rejected_gate,
+            s.rejected_uninformative,
             s.rejected_invalid,
             s.variances_adjusted,
             s.poses,

@@ -3,7 +3,8 @@
 //! `t,outcome,accepted,d2,threshold,variances_adjusted,p_x,p_y,p_z,p_roll,p_pitch,p_yaw,p_vx,p_vy,p_vz,p_vroll,p_vpitch,p_vyaw,p_ax,p_ay,p_az`
 //!
 //! - `outcome`: `initialised` (the measurement initialised or re-initialised the filter), `accepted`
-//!   (fused), `rejected-gate` (Mahalanobis gate), `rejected-invalid` (refused by the filter's input
+//!   (fused), `rejected-gate` (Mahalanobis gate), `rejected-uninformative` (information gate,
+//!   `--uninformative-ratio`), `rejected-invalid` (refused by the filter's input
 //!   validation; the reason is in `outcome` after a colon, e.g. `rejected-invalid:position[0] out of range`).
 //! - `accepted`: 1 when the measurement changed the state (initialised or accepted), else 0.
 //! - `d2`, `threshold`: the squared Mahalanobis distance of the innovation and the gate's threshold
