@@ -19,9 +19,12 @@ built from the runtime shape with ``torch.linspace`` / ``expand`` / ``cat`` -- t
 so the exported ONNX contains the shape arithmetic (Shape/Gather/Range/Expand/Concat...) that a
 converter has to constant-fold.
 
-Encoders: torchvision ``resnet18``, ``resnet34``, ``mobilenet_v2``, ``efficientnet_b0``,
-``efficientnet_b3`` (random init, ``weights=None``: no download), and ``tiny``: a small custom
-encoder of conv/BN/ReLU, depthwise-separable, residual and squeeze-excitation blocks for MCUs.
+Encoders: torchvision ``resnet18``, ``resnet34``, ``mobilenet_v2``, ``mobilenet_v3_small``,
+``efficientnet_b0``, ``efficientnet_b3`` (random init, ``weights=None``: no download), ``tiny``: a
+small custom encoder of conv/BN/ReLU, depthwise-separable, residual and squeeze-excitation blocks
+for MCUs, and ``micro_hs_<form>``: a very small MobileNetV3-style encoder (hard-swish activations,
+squeeze-excitation with a hard-sigmoid gate) whose hard-swish / hard-sigmoid are written in one of
+the forms of ``HARDSWISH_FORMS`` (converter test fixtures).
 
 Loss (``heteroscedastic_loss``): L = sum_i L_i exp(-s_i) + s_i over i in (Tx, Ty, Tz, R), with
 L_Tx, L_Ty, L_Tz the per-axis L1 errors and L_R the geodesic angle
@@ -38,7 +41,9 @@ from torch import nn
 
 __all__ = [
     "ENCODERS",
+    "HARDSWISH_FORMS",
     "CoordConv2d",
+    "MicroHardSwishEncoder",
     "CoordiNet",
     "TinyEncoder",
     "build_coordinet",
@@ -176,6 +181,90 @@ class TinyEncoder(nn.Module):
         return self.blocks(self.stem(x))
 
 
+# ---------------------------------------------------------------- micro hard-swish encoder
+
+# How the micro encoder writes hard-swish (x * relu6(x + 3) / 6) and the SE's hard-sigmoid gate
+# (relu6(x + 3) / 6): each form exports to a different ONNX pattern the converter must recognise.
+HARDSWISH_FORMS = {
+    # nn.Hardswish / nn.Hardsigmoid modules: ONNX HardSwish / HardSigmoid(alpha 1/6, beta 0.5).
+    "module": (nn.functional.hardswish, nn.functional.hardsigmoid),
+    # x * F.hardsigmoid(x): Mul(x, HardSigmoid(x)).
+    "hardsigmoid": (lambda x: x * F.hardsigmoid(x), F.hardsigmoid),
+    # x * F.relu6(x + 3) / 6: Div(Mul(x, Clip(Add(x, 3), 0, 6)), 6).
+    "relu6_div": (lambda x: x * F.relu6(x + 3.0) / 6.0, lambda x: F.relu6(x + 3.0) / 6.0),
+    # x * (F.relu6(x + 3) * (1/6)): Mul(x, Mul(Clip(Add(x, 3), 0, 6), 1/6)).
+    "relu6_mul": (lambda x: x * (F.relu6(x + 3.0) * (1.0 / 6.0)), lambda x: F.relu6(x + 3.0) * (1.0 / 6.0)),
+}
+
+
+class _Act(nn.Module):
+    def __init__(self, fn):
+        super().__init__()
+        self.fn = fn
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.fn(x)
+
+
+class HardSqueezeExcitation(nn.Module):
+    """MobileNetV3 SE: GAP -> 1x1 conv -> ReLU -> 1x1 conv -> hard-sigmoid -> channel multiply."""
+
+    def __init__(self, channels: int, squeeze: int, gate):
+        super().__init__()
+        self.fc1 = nn.Conv2d(channels, squeeze, 1)
+        self.fc2 = nn.Conv2d(squeeze, channels, 1)
+        self.gate = _Act(gate)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        s = F.adaptive_avg_pool2d(x, 1)
+        return x * self.gate(self.fc2(F.relu(self.fc1(s))))
+
+
+class _InvertedResidual(nn.Module):
+    """[pw expand-BN-hswish] -> dw3x3-BN-hswish -> SE -> pw-BN, + identity when shapes match."""
+
+    def __init__(self, cin: int, hidden: int, cout: int, stride: int, act, gate):
+        super().__init__()
+        layers: list[nn.Module] = []
+        if hidden != cin:
+            layers += [nn.Conv2d(cin, hidden, 1, bias=False), nn.BatchNorm2d(hidden), _Act(act)]
+        layers += [
+            nn.Conv2d(hidden, hidden, 3, stride=stride, padding=1, groups=hidden, bias=False),
+            nn.BatchNorm2d(hidden),
+            _Act(act),
+            HardSqueezeExcitation(hidden, max(4, hidden // 4), gate),
+            nn.Conv2d(hidden, cout, 1, bias=False),
+            nn.BatchNorm2d(cout),
+        ]
+        self.body = nn.Sequential(*layers)
+        self.residual = stride == 1 and cin == cout
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.body(x)
+        return y + x if self.residual else y
+
+
+class MicroHardSwishEncoder(nn.Module):
+    """MobileNetV3-style encoder, output stride 8, 32 channels; hard-swish written as ``form``."""
+
+    out_channels = 32
+
+    def __init__(self, form: str = "module"):
+        super().__init__()
+        act, gate = HARDSWISH_FORMS[form]
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, 16, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(16), _Act(act)
+        )
+        self.blocks = nn.Sequential(
+            _InvertedResidual(16, 16, 24, 2, act, gate),
+            _InvertedResidual(24, 48, 32, 2, act, gate),
+            _InvertedResidual(32, 64, 32, 1, act, gate),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.blocks(self.stem(x))
+
+
 # ---------------------------------------------------------------- torchvision encoders
 
 
@@ -190,6 +279,8 @@ def _torchvision_encoder(name: str) -> tuple[nn.Module, int]:
         return body, 512
     if name == "mobilenet_v2":
         return tvm.mobilenet_v2(weights=None).features, 1280
+    if name == "mobilenet_v3_small":
+        return tvm.mobilenet_v3_small(weights=None).features, 576
     if name == "efficientnet_b0":
         return tvm.efficientnet_b0(weights=None).features, 1280
     if name == "efficientnet_b3":
@@ -211,8 +302,10 @@ ENCODERS: dict[str, EncoderConfig] = {
     "resnet18": EncoderConfig((128, 224), 128, 64),
     "resnet34": EncoderConfig((256, 455), 128, 64),
     "mobilenet_v2": EncoderConfig((96, 160), 128, 64),
+    "mobilenet_v3_small": EncoderConfig((128, 224), 128, 64),
     "efficientnet_b0": EncoderConfig((128, 224), 128, 64),
     "efficientnet_b3": EncoderConfig((128, 224), 128, 64),
+    **{f"micro_hs_{form}": EncoderConfig((32, 64), 24, 16) for form in HARDSWISH_FORMS},
 }
 
 
@@ -246,6 +339,9 @@ def build_coordinet(encoder: str = "tiny") -> CoordiNet:
     cfg = ENCODERS[encoder]
     if encoder == "tiny":
         enc, ch = TinyEncoder(), TinyEncoder.out_channels
+    elif encoder.startswith("micro_hs_"):
+        enc = MicroHardSwishEncoder(encoder.removeprefix("micro_hs_"))
+        ch = MicroHardSwishEncoder.out_channels
     else:
         enc, ch = _torchvision_encoder(encoder)
     return CoordiNet(enc, ch, cfg.pose_hidden, cfg.unc_hidden)

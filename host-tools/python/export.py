@@ -87,6 +87,11 @@ def prepare_model(encoder: str, hw: tuple[int, int], seed: int, steps: int, batc
             if isinstance(m, torch.nn.BatchNorm2d):
                 m.weight.uniform_(0.5, 1.5, generator=gen)
                 m.bias.normal_(0.0, 0.1, generator=gen)
+                # torchvision's MobileNetV3 uses BN momentum 0.01: after 20 steps the running
+                # statistics are still near their init and the eval-mode encoder output is a
+                # constant (std across inputs 5e-9). A cumulative average fixes that.
+                if encoder == "mobilenet_v3_small":
+                    m.momentum = None
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     model.train()
     losses = []

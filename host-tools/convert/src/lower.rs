@@ -9,10 +9,12 @@
 //! | `Conv` (+ `Mul`/`Add` by per-channel constants: unfolded BatchNorm) | `Conv`, BN folded into weights and bias |
 //! | `Relu` = `Max(x, 0)`; `Clip(0, 6)` = `Max` + `Min`; `Clip(a, b)` | fused activation of the producing conv/add |
 //! | `x * Sigmoid(x)` | fused SiLU |
-//! | `HardSwish(x)` | fused hard-swish |
+//! | `HardSwish(x)`; `x * HardSigmoid(x)` (alpha 1/6, beta 0.5); `x * Clip(x + 3, 0, 6) / 6` or `* (1/6)` | fused hard-swish ([`chain`]: other constants are an error) |
+//! | scalar `Mul`/`Div` by `k > 0` after a ReLU/ReLU6/clip conv, e.g. `Clip(x + 3, 0, 6) / 6` | folded: weights and bias `* k`, `Clip(k lo, k hi)` |
 //! | `Concat(x, X, Y)` with constant `X`, `Y` = `linspace(-1, 1)` grids, then `Conv` | `CoordConv` (values verified) |
 //! | `GlobalAveragePool` / `ReduceMean(2, 3)` / `ReduceSum(2, 3) / (H W)` | `GlobalAvgPool` |
 //! | `x * Sigmoid(conv(...))` with a `[C, 1, 1]` gate | sigmoid fused into the gate conv, `MulChannel` (squeeze-excitation) |
+//! | `x * HardSigmoid(conv(...))` / `x * (Clip(conv(...) + 3, 0, 6) / 6)`, `[C, 1, 1]` gate | `Clip(0, 1)` fused into the gate conv (its affine part folded into the weights), `MulChannel` |
 //! | `Slice(est) → Reshape [N, K, HW]`, `Slice(conf) → Reshape → Softmax(2)`, `Mul`, `ReduceSum(2)` | `Cwap` |
 //! | `q / Clip(ReduceL2(q), eps)` with `q = pose[3..7]` | quaternion normalisation (the blob's output head) |
 //!
@@ -29,6 +31,9 @@ use tract_onnx::tract_core::ops::nn::{DataFormat, Reduce, Reducer, Softmax, Soft
 use crate::error::{ConvertError, Result};
 use crate::ir::{ConvOp, Graph, Op, ValueId};
 use crate::load::Loaded;
+
+mod chain;
+use chain::Chain;
 
 /// Symbolic value of a tract outlet.
 #[derive(Debug, Clone)]
@@ -106,6 +111,24 @@ enum Sym {
         start: usize,
         len: usize,
     },
+    /// A pending scalar element-wise chain of a value with several readers ([`chain`]).
+    Chain(Chain),
+    /// `x * chain(x)`, a scaled hard-swish waiting for its `/ 6` (`x` = `chain.v`).
+    SelfGated(Chain),
+}
+
+/// A scalar binary op with a constant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ScalarOp {
+    Add,
+    Sub,
+    Mul,
+    Div,
+}
+
+/// The value of a one-element constant.
+fn scalar(t: &Tensor) -> Option<f64> {
+    (t.len() == 1).then(|| f32s(t)).flatten().map(|v| f64::from(v[0])).filter(|v| v.is_finite())
 }
 
 struct Lowerer<'a> {
@@ -194,6 +217,17 @@ impl<'a> Lowerer<'a> {
                 self.slices.insert((v, start, len), id);
                 Ok(id)
             }
+            Sym::Chain(ref ch) => self.fail(
+                node,
+                format!(
+                    "{} of a tensor read several times (or not produced by a convolution) is only supported as the hard-sigmoid of hard-swish, x * HardSigmoid(x)",
+                    ch.describe()
+                ),
+            ),
+            Sym::SelfGated(ref ch) => self.fail(
+                node,
+                format!("x * {} is a scaled hard-swish: it must be followed by the scalar that makes it x * relu6(x + 3) / 6", ch.describe()),
+            ),
             _ => self.fail(node, "expected a feature map [1, C, H, W] here"),
         }
     }
@@ -243,6 +277,13 @@ impl<'a> Lowerer<'a> {
         };
         match x {
             Sym::Norm { v, start, len } if is_max && c > 0.0 && c < 1e-6 => Ok(Sym::Norm { v, start, len }),
+            Sym::Chain(mut ch) => {
+                if ch.clamp(f64::from(c), is_max).is_none() {
+                    return self.fail(node, format!("Min/Max after {} is not supported", ch.describe()));
+                }
+                ch.note(self.src.onnx_node(&node.name, &node.op.name()).0);
+                Ok(Sym::Chain(ch))
+            }
             Sym::Val(v) => {
                 let current = match self.ops.get(v.wrapping_sub(1)) {
                     Some(Op::Conv(cv)) => cv.activation,
@@ -322,6 +363,131 @@ impl<'a> Lowerer<'a> {
         Ok(Sym::Val(v))
     }
 
+    /// `v (op) c` for a constant `c`: BatchNorm-style folding into the producing conv when it
+    /// is the conv's only reader; else a positive scalar multiply of a clamp-activated conv
+    /// (folded, see [`Self::scale_clamped`]); else, for a scalar, the start of a pending
+    /// [`Chain`] (hard-swish written out); anything else is the folding's error.
+    fn scalar_or_affine(&mut self, node: &TypedNode, v: ValueId, c: &Tensor, op: ScalarOp) -> Result<Sym> {
+        let foldable = self.fusable(v, 1) && matches!(self.ops.get(v.wrapping_sub(1)), Some(Op::Conv(_)));
+        if !foldable && let Some(k) = scalar(c) {
+            let factor = match op {
+                ScalarOp::Mul => Some(k),
+                ScalarOp::Div if k != 0.0 => Some(1.0 / k),
+                _ => None,
+            };
+            if let Some(f) = factor.filter(|f| *f > 0.0 && f.is_finite())
+                && self.clamp_scalable(v)
+            {
+                return self.scale_clamped(node, v, f as f32);
+            }
+            let open = match self.ops.get(v.wrapping_sub(1)) {
+                Some(Op::Conv(cv)) => cv.activation == Activation::None,
+                Some(Op::Add { activation, .. }) => *activation == Activation::None,
+                _ => false,
+            };
+            if open {
+                return self.extend_chain(node, Chain::new(v), c, op);
+            }
+        }
+        match op {
+            ScalarOp::Add => self.fold_affine(node, v, c, false, |x| x),
+            ScalarOp::Sub => self.fold_affine(node, v, c, false, |x| -x),
+            ScalarOp::Mul => self.fold_affine(node, v, c, true, |x| x),
+            ScalarOp::Div => self.fold_affine(node, v, c, true, |x| 1.0 / x),
+        }
+    }
+
+    /// `chain (op) c` for a scalar `c`.
+    fn extend_chain(&mut self, node: &TypedNode, mut ch: Chain, c: &Tensor, op: ScalarOp) -> Result<Sym> {
+        let Some(k) = scalar(c) else {
+            return self.fail(node, format!("non-scalar constant applied to {}", ch.describe()));
+        };
+        let ok = match op {
+            ScalarOp::Add => ch.add(k),
+            ScalarOp::Sub => ch.add(-k),
+            ScalarOp::Mul => {
+                ch.mul(k);
+                Some(())
+            }
+            ScalarOp::Div if k != 0.0 => {
+                ch.mul(1.0 / k);
+                Some(())
+            }
+            ScalarOp::Div => None,
+        };
+        if ok.is_none() {
+            return self.fail(node, format!("{op:?} by {k} after {} is not supported", ch.describe()));
+        }
+        ch.note(self.src.onnx_node(&node.name, &node.op.name()).0);
+        Ok(Sym::Chain(ch))
+    }
+
+    /// `x * chain`: hard-swish when `chain` is hard-sigmoid of `x` itself, a pending scaled
+    /// hard-swish when it is a multiple of it; anything else is an error naming this node.
+    fn gate_by_chain(&mut self, node: &TypedNode, x: ValueId, ch: Chain) -> Result<Sym> {
+        if ch.v != x {
+            return self.fail(
+                node,
+                format!(
+                    "multiplying by {} of another tensor: an element-wise gate (hard-sigmoid squeeze-excitation) must be the only reader of its 1x1 convolution",
+                    ch.describe()
+                ),
+            );
+        }
+        self.self_gated(node, ch, 1.0, false)
+    }
+
+    /// `x * chain(x) * k`. With `exact`, the result must be hard-swish now.
+    fn self_gated(&mut self, node: &TypedNode, mut ch: Chain, k: f64, exact: bool) -> Result<Sym> {
+        ch.mul(k);
+        ch.note(self.src.onnx_node(&node.name, &node.op.name()).0);
+        if ch.is_hard_sigmoid() {
+            return self.set_activation(node, ch.v, 2, Activation::HardSwish);
+        }
+        if !exact && ch.hard_sigmoid_scale().is_some() {
+            return Ok(Sym::SelfGated(ch));
+        }
+        self.fail(
+            node,
+            format!(
+                "x * {} is not hard-swish: expected x * HardSigmoid(x) with alpha 1/6, beta 0.5, or x * clip(x + 3, 0, 6) / 6 (or * (1/6))",
+                ch.describe()
+            ),
+        )
+    }
+
+    /// Whether `v` is the only read output of a conv with a ReLU / ReLU6 / clip activation.
+    fn clamp_scalable(&self, v: ValueId) -> bool {
+        let clamp = matches!(
+            self.ops.get(v.wrapping_sub(1)),
+            Some(Op::Conv(c)) if matches!(c.activation, Activation::Relu | Activation::Relu6 | Activation::Clip { .. })
+        );
+        clamp && self.model().outlet_successors(self.outlet_of[v]).len() == 1
+    }
+
+    /// `act(conv(x)) * k` for `k > 0` = `(k act)(k conv(x))`: weights and bias scaled, the clamp
+    /// bounds scaled (e.g. `relu6(z + 3) / 6` = `clip(z / 6 + 1/2, 0, 1)`, a hard-sigmoid gate).
+    fn scale_clamped(&mut self, node: &TypedNode, v: ValueId, k: f32) -> Result<Sym> {
+        let Some(Op::Conv(conv)) = self.ops.get_mut(v - 1) else {
+            return self.fail(node, "internal: scaling a value that is not a convolution");
+        };
+        let bound = |b: f32| if b == f32::MIN || b == f32::MAX { b } else { b * k };
+        conv.activation = match conv.activation {
+            Activation::Relu => Activation::Relu,
+            Activation::Relu6 => Activation::Clip { min: 0.0, max: 6.0 * k },
+            Activation::Clip { min, max } => Activation::Clip { min: bound(min), max: bound(max) },
+            a => a,
+        };
+        if conv.activation == (Activation::Clip { min: 0.0, max: 6.0 }) {
+            conv.activation = Activation::Relu6;
+        }
+        for w in conv.weights.iter_mut().chain(conv.bias.iter_mut()) {
+            *w *= k;
+        }
+        self.outlet_of[v] = OutletId::new(node.id, 0);
+        Ok(Sym::Val(v))
+    }
+
     fn lower_node(&mut self, node: &TypedNode) -> Result<Option<Sym>> {
         let name = node.op.name();
         let here = OutletId::new(node.id, 0);
@@ -341,7 +507,10 @@ impl<'a> Lowerer<'a> {
                 let (a, b) = (self.sym(node, 0)?, self.sym(node, 1)?);
                 match (a, b) {
                     (Sym::Const(c), Sym::Val(v)) | (Sym::Val(v), Sym::Const(c)) => {
-                        self.fold_affine(node, v, &c, false, |x| x)?
+                        self.scalar_or_affine(node, v, &c, ScalarOp::Add)?
+                    }
+                    (Sym::Const(c), Sym::Chain(ch)) | (Sym::Chain(ch), Sym::Const(c)) => {
+                        self.extend_chain(node, ch, &c, ScalarOp::Add)?
                     }
                     (a, b) => {
                         let (a, b) = (self.value(node, &a)?, self.value(node, &b)?);
@@ -354,7 +523,8 @@ impl<'a> Lowerer<'a> {
                 }
             }
             "Sub" => match (self.sym(node, 0)?, self.sym(node, 1)?) {
-                (Sym::Val(v), Sym::Const(c)) => self.fold_affine(node, v, &c, false, |x| -x)?,
+                (Sym::Val(v), Sym::Const(c)) => self.scalar_or_affine(node, v, &c, ScalarOp::Sub)?,
+                (Sym::Chain(ch), Sym::Const(c)) => self.extend_chain(node, ch, &c, ScalarOp::Sub)?,
                 _ => return self.fail(node, "Sub is only supported as x - constant after a convolution"),
             },
             "Mul" => self.mul(node)?,
@@ -371,7 +541,12 @@ impl<'a> Lowerer<'a> {
                 {
                     Sym::Unit { v, start, len }
                 }
-                (Sym::Val(v), Sym::Const(c)) => self.fold_affine(node, v, &c, true, |x| 1.0 / x)?,
+                (Sym::Val(v), Sym::Const(c)) => self.scalar_or_affine(node, v, &c, ScalarOp::Div)?,
+                (Sym::Chain(ch), Sym::Const(c)) => self.extend_chain(node, ch, &c, ScalarOp::Div)?,
+                (Sym::SelfGated(ch), Sym::Const(c)) => match scalar(&c) {
+                    Some(k) if k != 0.0 => self.self_gated(node, ch, 1.0 / k, true)?,
+                    _ => return self.fail(node, "a scaled hard-swish divided by a non-scalar constant"),
+                },
                 _ => {
                     return self.fail(
                         node,
@@ -467,8 +642,16 @@ impl<'a> Lowerer<'a> {
                 Sym::Val(self.push(Op::MulChannel { x, gate: g }, [c, h, w], here))
             }
             (Sym::Const(c), Sym::Val(v)) | (Sym::Val(v), Sym::Const(c)) => {
-                self.fold_affine(node, v, &c, true, |x| x)?
+                self.scalar_or_affine(node, v, &c, ScalarOp::Mul)?
             }
+            (Sym::Const(c), Sym::Chain(ch)) | (Sym::Chain(ch), Sym::Const(c)) => {
+                self.extend_chain(node, ch, &c, ScalarOp::Mul)?
+            }
+            (Sym::Val(x), Sym::Chain(ch)) | (Sym::Chain(ch), Sym::Val(x)) => self.gate_by_chain(node, x, ch)?,
+            (Sym::SelfGated(ch), Sym::Const(c)) | (Sym::Const(c), Sym::SelfGated(ch)) => match scalar(&c) {
+                Some(k) => self.self_gated(node, ch, k, true)?,
+                None => return self.fail(node, "a scaled hard-swish multiplied by a non-scalar constant"),
+            },
             (Sym::Flat { v, start, len }, Sym::Softmax { v: cv, index })
             | (Sym::Softmax { v: cv, index }, Sym::Flat { v, start, len }) => {
                 Sym::Weighted { est: v, est_first: start, k: len, conf: cv, conf_index: index }
@@ -759,7 +942,7 @@ impl<'a> Lowerer<'a> {
 }
 
 /// ONNX op types the lowering knows (after constant folding only these may remain).
-pub const SUPPORTED_ONNX_OPS: [&str; 31] = [
+pub const SUPPORTED_ONNX_OPS: [&str; 32] = [
     "Add",
     "AveragePool",
     "BatchNormalization",
@@ -773,6 +956,7 @@ pub const SUPPORTED_ONNX_OPS: [&str; 31] = [
     "Equal",
     "Expand",
     "GlobalAveragePool",
+    "HardSigmoid",
     "HardSwish",
     "Identity",
     "MaxPool",

@@ -1,0 +1,200 @@
+//! Hard-swish in every form the exporters and users produce, and MobileNetV3-style
+//! squeeze-excitation gated by hard-sigmoid, end to end without Python: export (f32 and int8) →
+//! run with the device executor → compare with the committed onnxruntime outputs. Fixtures:
+//! `tests/fixtures/hardswish/` (made by `host-tools/python/make_hardswish_fixtures.py`, the same
+//! trained weights exported once per form) and the hand-made wrong-constant look-alikes of
+//! `tests/fixtures/make_bad_onnx.py`.
+
+use std::path::{Path, PathBuf};
+
+use coordinet_convert::ConvertError;
+use coordinet_convert::commands::{ExportOptions, ExportPrecision, export};
+use coordinet_convert::engine::{Engine, rel_l2};
+use coordinet_convert::inputs::{npy_samples, read_npy};
+
+const INPUTS: usize = 4;
+
+fn dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/hardswish")
+}
+
+fn input_paths() -> Vec<PathBuf> {
+    (0..INPUTS).map(|i| dir().join(format!("input_{i}.npy"))).collect()
+}
+
+fn inputs() -> Vec<Vec<f32>> {
+    input_paths().iter().map(|p| npy_samples(p, [3, 32, 64]).unwrap()[0].chw.clone()).collect()
+}
+
+/// (N, 11) rows: t (3), q (4), s (4) from onnxruntime for `model`.
+fn reference(model: &str) -> Vec<Vec<f32>> {
+    let (shape, v) = read_npy(&dir().join(format!("{model}_reference.npy"))).unwrap();
+    assert_eq!(shape, vec![INPUTS, 11]);
+    v.chunks_exact(11).map(|c| c.to_vec()).collect()
+}
+
+fn export_to(model: &str, out_dir: &Path, precision: ExportPrecision) -> (Vec<u8>, String) {
+    let out = out_dir.join(format!("{model}.{precision:?}.cnb"));
+    let mut opts = ExportOptions::new(dir().join(format!("{model}.onnx")), &out);
+    opts.precision = precision;
+    if precision == ExportPrecision::Int8 {
+        opts.calib = input_paths();
+    }
+    let report = export(&opts).unwrap_or_else(|e| panic!("{model}: {e}"));
+    (std::fs::read(out).unwrap(), report.to_string())
+}
+
+/// f32 blob vs onnxruntime: relative error of t, q, s at most 1e-4 on every input.
+fn check_f32(model: &str) {
+    let tmp = tempfile::tempdir().unwrap();
+    let (bytes, _) = export_to(model, tmp.path(), ExportPrecision::F32);
+    let mut engine = Engine::new(&bytes).unwrap();
+    for (x, r) in inputs().iter().zip(reference(model)) {
+        let o = engine.run_normalized(x).unwrap().output;
+        let (et, eq, es) = (rel_l2(&o.t, &r[0..3]), rel_l2(&o.q, &r[3..7]), rel_l2(&o.log_var, &r[7..11]));
+        eprintln!("{model} f32: relative error t {et:.2e} q {eq:.2e} s {es:.2e}");
+        assert!(et <= 1e-4 && eq <= 1e-4 && es <= 1e-4, "{model}: t {et} q {eq} s {es}");
+    }
+}
+
+/// int8 vs f32 pre-normalisation pose on the fixture inputs (also the calibration set), held to
+/// the tiny fixture's bounds: mean <= 2 %, worst input <= 3.5 %.
+fn check_int8(model: &str) {
+    let tmp = tempfile::tempdir().unwrap();
+    let (q, report) = export_to(model, tmp.path(), ExportPrecision::Int8);
+    let (f, _) = export_to(model, tmp.path(), ExportPrecision::F32);
+    eprintln!("{report}");
+    let (mut qi, mut fl) = (Engine::new(&q).unwrap(), Engine::new(&f).unwrap());
+    assert!(qi.is_int8().unwrap() && !fl.is_int8().unwrap());
+    let (mut sum, mut worst) = (0.0, 0.0f64);
+    for x in &inputs() {
+        let (a, b) = (qi.run_normalized(x).unwrap(), fl.run_normalized(x).unwrap());
+        let e = rel_l2(&a.raw_pose, &b.raw_pose);
+        eprintln!("{model} int8: pre-normalisation pose relative L2 error {:.3} %", 100.0 * e);
+        sum += e;
+        worst = worst.max(e);
+    }
+    let mean = sum / INPUTS as f64;
+    assert!(mean <= 0.02 && worst <= 0.035, "{model}: mean {mean} worst {worst}");
+}
+
+/// The f32 blobs of all forms are the same network: their ops must agree (one hard-swish fused
+/// per activation, one `Clip(0, 1)`-gated `MulChannel` per squeeze-excitation).
+fn op_names(model: &str) -> Vec<String> {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("m.cnb");
+    export(&ExportOptions::new(dir().join(format!("{model}.onnx")), &out)).unwrap();
+    let r = coordinet_convert::commands::inspect(&out).unwrap();
+    r.ops.iter().map(|o| o.op.clone()).collect()
+}
+
+#[test]
+fn hardswish_op_torchscript_f32() {
+    check_f32("micro_hs_module");
+}
+
+#[test]
+fn hardswish_op_dynamo_f32() {
+    check_f32("micro_hs_module_dynamo");
+}
+
+#[test]
+fn x_times_hardsigmoid_f32() {
+    check_f32("micro_hs_hardsigmoid");
+}
+
+#[test]
+fn x_times_relu6_plus3_div6_f32() {
+    check_f32("micro_hs_relu6_div");
+}
+
+#[test]
+fn x_times_relu6_plus3_times_sixth_f32() {
+    check_f32("micro_hs_relu6_mul");
+}
+
+#[test]
+fn hardswish_op_torchscript_int8() {
+    check_int8("micro_hs_module");
+}
+
+#[test]
+fn hardswish_op_dynamo_int8() {
+    check_int8("micro_hs_module_dynamo");
+}
+
+#[test]
+fn x_times_hardsigmoid_int8() {
+    check_int8("micro_hs_hardsigmoid");
+}
+
+#[test]
+fn x_times_relu6_plus3_div6_int8() {
+    check_int8("micro_hs_relu6_div");
+}
+
+#[test]
+fn x_times_relu6_plus3_times_sixth_int8() {
+    check_int8("micro_hs_relu6_mul");
+}
+
+#[test]
+fn every_form_lowers_to_the_same_ops() {
+    let reference = op_names("micro_hs_module");
+    eprintln!("{reference:?}");
+    // 3 SE blocks, each one channel multiply; no element-wise op left over from the activations.
+    assert_eq!(reference.iter().filter(|o| o.contains("Mul")).count(), 3, "{reference:?}");
+    for model in ["micro_hs_module_dynamo", "micro_hs_hardsigmoid", "micro_hs_relu6_div", "micro_hs_relu6_mul"] {
+        assert_eq!(op_names(model), reference, "{model}");
+    }
+}
+
+/// Exports a wrong-constant look-alike; the error must name `node` and nothing may be written.
+fn rejected(fixture: &str, node: &str) -> String {
+    let tmp = tempfile::tempdir().unwrap();
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(fixture);
+    for precision in [ExportPrecision::F32, ExportPrecision::Int8] {
+        let mut opts = ExportOptions::new(&model, tmp.path().join("out.cnb"));
+        opts.precision = precision;
+        opts.calib = vec![tmp.path().join("unused.npy")];
+        let err = export(&opts).expect_err("export must fail");
+        let left: Vec<_> = std::fs::read_dir(tmp.path()).unwrap().collect();
+        assert!(left.is_empty(), "files written despite the error: {left:?}");
+        match &err {
+            ConvertError::Unsupported { node: n, reason, .. } => {
+                assert_eq!(n, node, "{err}");
+                assert!(reason.contains("not hard-swish"), "{reason}");
+            }
+            other => panic!("{fixture}: expected Unsupported, got {other:?}"),
+        }
+        assert_eq!(err.exit_code(), 2);
+        if precision == ExportPrecision::Int8 {
+            return err.to_string();
+        }
+    }
+    unreachable!()
+}
+
+#[test]
+fn relu6_of_x_plus_2_is_rejected() {
+    let msg = rejected("hswish_bad_shift.onnx", "/enc/hswish/Mul");
+    assert!(msg.contains("clamp(1 * x + 2, 0, 6)"), "{msg}");
+}
+
+#[test]
+fn division_by_5_is_rejected() {
+    let msg = rejected("hswish_bad_div.onnx", "/enc/hswish/Div");
+    assert!(msg.contains("/enc/hswish/Div"), "{msg}");
+}
+
+#[test]
+fn hardsigmoid_alpha_0_2_is_rejected() {
+    let msg = rejected("hswish_bad_alpha.onnx", "/enc/hswish/Mul");
+    assert!(msg.contains("/enc/hswish/HardSigmoid") && msg.contains("0.2"), "{msg}");
+}
+
+#[test]
+fn clip_to_5_is_rejected() {
+    let msg = rejected("hswish_bad_clip.onnx", "/enc/hswish/Mul_1");
+    assert!(msg.contains("/enc/hswish/Clip"), "{msg}");
+}
