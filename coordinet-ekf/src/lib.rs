@@ -78,10 +78,12 @@
 //! performs the same floating-point operations in the same order as the generic `kernels` (the
 //! unit and property tests require bit-for-bit equality), which are in turn held equal to the dense
 //! nalgebra reference paths ([`Ekf::predict`], [`Ekf::update`]) to rounding. Measured on the
-//! Cortex-M7 under QEMU (firmware profile `opt-level = "s"`, f32): ~26,200 executed instructions
-//! per predict + update (prediction alone ~10,200, update alone ~16,700; the two 15×15 commit
-//! checks are ~5,600 of the cycle), was ~95,000 before `omni_kernels` and ~55,000 before the
-//! in-place kernels. See the benchmark `benches/predict_update.rs` and the firmware
+//! Cortex-M7 under QEMU (firmware profile `opt-level = "s"`, f32): ~22,700 executed instructions
+//! per [`CoordinetEkf::update_coordinet`] cycle (prediction + accepted update, one ~2,800-instruction
+//! 15×15 commit check: the prediction's check is deferred to the check of the corrected result);
+//! a [`CoordinetEkf::predict`] call alone ~10,200 and an update at an unchanged time ~16,700, each
+//! with its own check. It was ~95,000 before `omni_kernels` and ~55,000 before the in-place
+//! kernels. See the benchmark `benches/predict_update.rs` and the firmware
 //! `coordinet-fw/src/bin/ekf_bench.rs`.
 //!
 //! # Conventions
