@@ -81,7 +81,7 @@
 //! Cortex-M7 under QEMU (firmware profile `opt-level = "s"`, f32): ~22,700 executed instructions
 //! per [`CoordinetEkf::update_coordinet`] cycle (prediction + accepted update, one ~2,800-instruction
 //! 15×15 commit check: the prediction's check is deferred to the check of the corrected result);
-//! a [`CoordinetEkf::predict`] call alone ~10,200 and an update at an unchanged time ~16,700, each
+//! a [`CoordinetEkf::predict`] call alone ~10,300 and an update at an unchanged time ~16,300, each
 //! with its own check. It was ~95,000 before `omni_kernels` and ~55,000 before the in-place
 //! kernels. See the benchmark `benches/predict_update.rs` and the firmware
 //! `coordinet-fw/src/bin/ekf_bench.rs`.
