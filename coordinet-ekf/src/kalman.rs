@@ -311,9 +311,6 @@ impl<T: RealField + Copy> Ekf<T, STATE_SIZE> {
         q_diag: &SVector<T, STATE_SIZE>,
         post: impl FnOnce(&mut SVector<T, STATE_SIZE>, &mut SMatrix<T, STATE_SIZE, STATE_SIZE>),
     ) -> Result<(), EkfError> {
-        if !all_finite(x_pred.as_slice()) || !jacobian.all_finite() || !all_finite(q_diag.as_slice()) {
-            return Err(EkfError::NonFinite(Quantity::ProcessModel));
-        }
         self.predict_omni_in_place_unchecked(x_pred, jacobian, q_diag, post)?;
         self.check_omni()
     }
