@@ -78,7 +78,7 @@
 //! performs the same floating-point operations in the same order as the generic `kernels` (the
 //! unit and property tests require bit-for-bit equality), which are in turn held equal to the dense
 //! nalgebra reference paths ([`Ekf::predict`], [`Ekf::update`]) to rounding. Measured on the
-//! Cortex-M7 under QEMU (firmware profile `opt-level = "s"`, f32): ~22,700 executed instructions
+//! Cortex-M7 under QEMU (firmware profile `opt-level = "s"`, f32): ~22,800 executed instructions
 //! per [`CoordinetEkf::update_coordinet`] cycle (prediction + accepted update, one ~2,800-instruction
 //! 15×15 commit check: the prediction's check is deferred to the check of the corrected result);
 //! a [`CoordinetEkf::predict`] call alone ~10,300 and an update at an unchanged time ~16,300, each
