@@ -45,6 +45,22 @@ pub enum ConvertError {
     /// A blob did not parse.
     #[error("invalid blob: {0}")]
     Blob(#[from] BlobError),
+    /// A blob file did not parse.
+    #[error("{path}: invalid blob: {source}")]
+    BlobFile {
+        /// The blob file.
+        path: PathBuf,
+        /// Why.
+        source: BlobError,
+    },
+    /// An input file could not be read (missing, a directory, no permission, I/O error).
+    #[error("{path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
     /// The engine failed to run a blob.
     #[error("running the blob failed: {0}")]
     Run(#[from] RunError),
@@ -73,20 +89,40 @@ impl ConvertError {
         ConvertError::Io { path: path.into(), source }
     }
 
+    /// A failure to read the input file `path` (an input error: exit 2).
+    pub fn read(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        let path = path.into();
+        if path.is_dir() {
+            let source = std::io::Error::new(std::io::ErrorKind::IsADirectory, "is a directory, expected a file");
+            return ConvertError::Read { path, source };
+        }
+        ConvertError::Read { path, source }
+    }
+
+    /// Gives a blob error the path of the blob file it came from.
+    pub fn in_blob(self, path: &std::path::Path) -> Self {
+        match self {
+            ConvertError::Blob(source) => ConvertError::BlobFile { path: path.to_path_buf(), source },
+            other => other,
+        }
+    }
+
     /// An input error on `path`.
     pub fn input(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
         ConvertError::Input { path: path.into(), reason: reason.into() }
     }
 
     /// Exit code for scripts, as the `coordinet` CLI defines them: 2 for a usage or input
-    /// error (bad option, missing/malformed input file, a model that cannot be converted, an
-    /// invalid blob), 1 for a runtime failure (writing failed, the engine or tract failed on
-    /// valid input). (3, a failed check, is `verify`'s `passed == false`, not an error.)
+    /// error (bad option, missing/unreadable/malformed input file, a model that cannot be
+    /// converted, an invalid blob), 1 for a runtime failure (writing failed, the engine or tract
+    /// failed on valid input). (3, a failed check, is `verify`'s `passed == false`, not an error.)
     pub fn exit_code(&self) -> u8 {
         match self {
             ConvertError::Io { source, .. } if source.kind() != std::io::ErrorKind::NotFound => 1,
             ConvertError::Option(_)
             | ConvertError::Io { .. }
+            | ConvertError::Read { .. }
+            | ConvertError::BlobFile { .. }
             | ConvertError::Input { .. }
             | ConvertError::Load { .. }
             | ConvertError::Interface(_)

@@ -19,7 +19,7 @@ pub struct Sample {
 
 /// Reads a float32 (or float64) C-order `.npy` file: `(shape, values)`.
 pub fn read_npy(path: &Path) -> Result<(Vec<usize>, Vec<f32>)> {
-    let bytes = std::fs::read(path).map_err(|e| ConvertError::io(path, e))?;
+    let bytes = std::fs::read(path).map_err(|e| ConvertError::read(path, e))?;
     let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| ConvertError::input(path, format!("not a .npy file: {e}")))?;
     if npy.order() != npyz::Order::C {
         return Err(ConvertError::input(path, "Fortran-order arrays are not supported"));
@@ -81,6 +81,9 @@ pub fn npy_samples(path: &Path, chw: [usize; 3]) -> Result<Vec<Sample>> {
     if let Some(i) = values.iter().position(|v| !v.is_finite()) {
         return Err(ConvertError::input(path, format!("value {i} is not finite")));
     }
+    if batch == 0 {
+        return Err(ConvertError::input(path, format!("shape {shape:?} holds no input")));
+    }
     let name = path.display().to_string();
     Ok(values
         .chunks_exact(n)
@@ -89,9 +92,35 @@ pub fn npy_samples(path: &Path, chw: [usize; 3]) -> Result<Vec<Sample>> {
         .collect())
 }
 
+/// The last 12 bytes of every complete PNG: the empty `IEND` chunk with its CRC.
+const PNG_END: [u8; 12] = [0, 0, 0, 0, b'I', b'E', b'N', b'D', 0xae, 0x42, 0x60, 0x82];
+
+/// Refuses a truncated image before decoding: decoders fill a JPEG cut short with grey and may stop
+/// reading a PNG before its end, so a truncated file would silently give another input. A PNG must
+/// end with its `IEND` chunk, a JPEG with its end-of-image marker (`FF D9`, trailing zero padding
+/// allowed). Corruption inside a PNG is caught by its chunk CRCs while decoding.
+fn check_complete(path: &Path, bytes: &[u8]) -> Result<()> {
+    let complete = if bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
+        bytes.ends_with(&PNG_END)
+    } else if bytes.starts_with(&[0xff, 0xd8]) {
+        let end = bytes.iter().rposition(|&b| b != 0).map_or(0, |i| i + 1);
+        bytes[..end].ends_with(&[0xff, 0xd9])
+    } else {
+        return Err(ConvertError::input(path, "not a PNG or JPEG file (unknown signature)"));
+    };
+    if complete { Ok(()) } else { Err(ConvertError::input(path, "truncated image (no end marker)")) }
+}
+
 /// Decodes an image, resizes it to `h x w` and returns RGB `[3, H, W]` pixels in `[0, 1]`.
+/// Truncated or corrupt files are refused (see [`check_complete`]).
 pub fn image_pixels(path: &Path, h: usize, w: usize) -> Result<Vec<f32>> {
-    let img = image::open(path).map_err(|e| ConvertError::input(path, format!("cannot decode image: {e}")))?;
+    let bytes = std::fs::read(path).map_err(|e| ConvertError::read(path, e))?;
+    check_complete(path, &bytes)?;
+    let img = image::ImageReader::new(std::io::Cursor::new(&bytes))
+        .with_guessed_format()
+        .map_err(|e| ConvertError::io(path, e))?
+        .decode()
+        .map_err(|e| ConvertError::input(path, format!("cannot decode image: {e}")))?;
     let rgb = image::imageops::resize(&img.to_rgb8(), w as u32, h as u32, image::imageops::FilterType::Triangle);
     let mut chw = vec![0.0f32; 3 * h * w];
     for (x, y, p) in rgb.enumerate_pixels() {
@@ -129,7 +158,7 @@ pub fn expand_paths(paths: &[PathBuf]) -> Result<Vec<(PathBuf, bool)>> {
     for p in paths {
         if p.is_dir() {
             let mut entries: Vec<PathBuf> = std::fs::read_dir(p)
-                .map_err(|e| ConvertError::io(p, e))?
+                .map_err(|e| ConvertError::read(p, e))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|f| f.is_file() && (is_npy(f) || is_image(f)))
                 .collect();
@@ -148,19 +177,16 @@ pub fn expand_paths(paths: &[PathBuf]) -> Result<Vec<(PathBuf, bool)>> {
 }
 
 /// Loads every sample of `paths` (files or directories) as normalised `[C, H, W]` tensors:
-/// `.npy` as the exact tensor, images resized and normalised with `mean`/`std`. Other files in
-/// a directory are skipped, and so are `.npy` files in a directory whose shape is not the
-/// model input's (e.g. reference outputs stored beside the inputs); an explicitly named file
-/// that is not a valid input is an error.
+/// `.npy` as the exact tensor, images resized and normalised with `mean`/`std`. In a directory,
+/// only `.npy`, `.png`, `.jpg` and `.jpeg` files are inputs (other files are not looked at); each
+/// of them must be a valid input of the model's shape, exactly as a file named on the command
+/// line: a `.npy` of another shape (e.g. reference outputs stored beside the inputs) is an error
+/// naming it, never silently skipped.
 pub fn load_samples(paths: &[PathBuf], chw: [usize; 3], mean: &[f32], std: &[f32]) -> Result<Vec<Sample>> {
     let mut out = Vec::new();
-    for (p, in_dir) in expand_paths(paths)? {
+    for (p, _in_dir) in expand_paths(paths)? {
         if is_npy(&p) {
-            match npy_samples(&p, chw) {
-                Ok(s) => out.extend(s),
-                Err(ConvertError::Input { reason, .. }) if in_dir && reason.contains("does not match") => {}
-                Err(e) => return Err(e),
-            }
+            out.extend(npy_samples(&p, chw)?);
         } else if is_image(&p) {
             if chw[0] != 3 {
                 return Err(ConvertError::input(&p, "images need a 3-channel model input"));

@@ -40,8 +40,11 @@ fn load_err(path: &Path, e: impl std::fmt::Display) -> ConvertError {
 
 /// Loads `path`; the input must be a static `[1, C, H, W]` float tensor.
 pub fn load(path: &Path) -> Result<Loaded> {
+    if let Err(e) = std::fs::File::open(path) {
+        return Err(ConvertError::read(path, e));
+    }
     if !path.is_file() {
-        return Err(ConvertError::io(path, std::io::Error::new(std::io::ErrorKind::NotFound, "no such file")));
+        return Err(ConvertError::read(path, std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file")));
     }
     let onnx = tract_onnx::onnx();
     let proto = onnx.proto_model_for_path(path).map_err(|e| load_err(path, format!("{e:#}")))?;

@@ -346,6 +346,9 @@ impl<'a> Lowerer<'a> {
                 "multiplying/adding a constant is only supported as a per-channel affine map (BatchNorm) directly after a convolution",
             );
         }
+        if let Some(i) = vals.iter().position(|v| !v.is_finite()) {
+            return self.fail(node, format!("constant {i} is {} (not finite): the model is broken", vals[i]));
+        }
         let Some(Op::Conv(conv)) = self.ops.get_mut(v - 1) else { unreachable!() };
         let per_out = conv.weights.len() / conv.out_c;
         for o in 0..conv.out_c {
@@ -358,6 +361,9 @@ impl<'a> Lowerer<'a> {
             } else {
                 conv.bias[o] += k;
             }
+        }
+        if conv.weights.iter().chain(&conv.bias).any(|w| !w.is_finite()) {
+            return self.fail(node, "folding this constant into the convolution overflows f32");
         }
         self.outlet_of[v] = OutletId::new(node.id, 0);
         Ok(Sym::Val(v))
@@ -729,6 +735,12 @@ impl<'a> Lowerer<'a> {
             },
             _ => vec![0.0; out_c],
         };
+        if let Some(i) = weights.iter().position(|v| !v.is_finite()) {
+            return self.fail(node, format!("weight {i} is {} (not finite): the model is broken", weights[i]));
+        }
+        if let Some(i) = bias.iter().position(|v| !v.is_finite()) {
+            return self.fail(node, format!("bias {i} is {} (not finite): the model is broken", bias[i]));
+        }
         let in_chw = self.shapes[input];
         let in_c = in_chw[0];
         let total_in = in_c + if coord.is_some() { 2 } else { 0 };

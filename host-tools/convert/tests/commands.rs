@@ -8,11 +8,17 @@ fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures")
 }
 
+/// The four input tensors (the fixture directory also holds reference outputs, which are not
+/// inputs: a directory of inputs must hold inputs only).
+fn inputs() -> Vec<PathBuf> {
+    (0..4).map(|i| fixtures().join(format!("input_{i}.npy"))).collect()
+}
+
 fn export_tiny(dir: &Path, precision: ExportPrecision) -> PathBuf {
     let out = dir.join(format!("tiny_{precision:?}.cnb"));
     let mut o = ExportOptions::new(fixtures().join("tiny_coordinet.onnx"), &out);
     o.precision = precision;
-    o.calib = vec![fixtures()];
+    o.calib = inputs();
     o.methods = vec![coordinet_convert::calibrate::RangeMethod::MinMax];
     export(&o).unwrap();
     out
@@ -66,7 +72,7 @@ fn verify_passes_for_f32_and_thresholds_bite() {
     let mut o = VerifyOptions {
         onnx: fixtures().join("tiny_coordinet.onnx"),
         blob,
-        inputs: vec![fixtures()],
+        inputs: inputs(),
         thresholds: None,
         progress: false,
     };

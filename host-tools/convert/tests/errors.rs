@@ -59,7 +59,7 @@ fn not_onnx_at_all() {
 #[test]
 fn missing_file_is_an_io_error() {
     let err = export_fails(Path::new("/nonexistent/model.onnx"), |_| {});
-    assert!(matches!(err, ConvertError::Io { .. }), "{err:?}");
+    assert!(matches!(err, ConvertError::Read { .. }), "{err:?}");
     assert_eq!(err.exit_code(), 2);
 }
 

@@ -102,15 +102,31 @@ fn time(runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<(f64, f64, f64
     Ok((median, v[0], v[v.len() - 1]))
 }
 
-/// Runs `bench`.
+/// Most timed runs per engine (`--runs`).
+pub const MAX_RUNS: usize = 10_000;
+/// Most values in the model input (`C * H * W`; 64 Mi values, 256 MiB of f32).
+pub const MAX_INPUT_VALUES: usize = 1 << 26;
+
+/// Runs `bench`. `--runs` and the model's input size are checked before anything is allocated.
 pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
     if opts.threads != 1 {
         return Err(ConvertError::Option("only --threads 1 is supported: the engine is single-threaded".into()));
     }
-    let runs = opts.runs.max(1);
-    let (_, graph) = super::export::lower_model(&opts.model)?;
-    let chw = graph.input_chw;
+    if !(1..=MAX_RUNS).contains(&opts.runs) {
+        return Err(ConvertError::Option(format!("--runs must be in 1..={MAX_RUNS}, got {}", opts.runs)));
+    }
+    let runs = opts.runs;
+    let loaded = crate::load::load(&opts.model)?;
+    let chw = loaded.input_chw;
     let [c, h, w] = chw;
+    let values = c.checked_mul(h).and_then(|v| v.checked_mul(w));
+    if values.is_none_or(|v| v > MAX_INPUT_VALUES) {
+        return Err(ConvertError::input(
+            &opts.model,
+            format!("input [1, {c}, {h}, {w}] is larger than bench supports ({MAX_INPUT_VALUES} values)"),
+        ));
+    }
+    let graph = crate::lower::lower(&loaded)?;
     let calib: Vec<Vec<f32>> = if opts.calib.is_empty() {
         synthetic_inputs(chw, 4, 0x5eed)
     } else {

@@ -156,11 +156,35 @@ fn triple(v: &Option<Vec<f32>>, c: usize, default: f32, what: &str) -> Result<[f
         for (o, x) in out.iter_mut().zip(v) {
             *o = *x;
         }
-        if what == "std" && v.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(ConvertError::Option("--std values must be positive".into()));
-        }
+        check_normalisation(v, what)?;
     }
     Ok(out)
+}
+
+/// Largest |mean| and the range of std accepted: pixels are in [0, 1] (or [0, 255]); a constant
+/// outside these is a typo, and a tiny std turns every pixel into ±1e30.
+pub const MEAN_LIMIT: f32 = 1e3;
+/// Smallest accepted std.
+pub const STD_MIN: f32 = 1e-4;
+/// Largest accepted std.
+pub const STD_MAX: f32 = 1e4;
+
+fn check_normalisation(v: &[f32], what: &str) -> Result<()> {
+    let ok = |x: f32| match what {
+        "std" => x.is_finite() && (STD_MIN..=STD_MAX).contains(&x),
+        _ => x.is_finite() && x.abs() <= MEAN_LIMIT,
+    };
+    match v.iter().position(|&x| !ok(x)) {
+        None => Ok(()),
+        Some(i) if what == "std" => Err(ConvertError::Option(format!(
+            "--std value {:e} (channel {i}) is outside [{STD_MIN:e}, {STD_MAX:e}]",
+            v[i]
+        ))),
+        Some(i) => Err(ConvertError::Option(format!(
+            "--{what} value {:e} (channel {i}) is not a finite number within ±{MEAN_LIMIT:e}",
+            v[i]
+        ))),
+    }
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file in the same directory, then rename.
@@ -170,11 +194,12 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    let mut tmp = tempfile::Builder::new()
-        .prefix(".coordinet-export-")
-        .suffix(".tmp")
-        .tempfile_in(&dir)
-        .map_err(|e| ConvertError::io(&dir, e))?;
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".coordinet-export-").suffix(".tmp");
+    // Ordinary file permissions for the result (0644 under umask 022; tempfile's default is 0600).
+    #[cfg(unix)]
+    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
+    let mut tmp = builder.tempfile_in(&dir).map_err(|e| ConvertError::io(&dir, e))?;
     tmp.write_all(bytes).map_err(|e| ConvertError::io(tmp.path(), e))?;
     tmp.as_file().sync_all().map_err(|e| ConvertError::io(tmp.path(), e))?;
     tmp.persist(path).map_err(|e| ConvertError::io(path, e.error))?;
@@ -190,7 +215,7 @@ pub fn lower_model(model: &Path) -> Result<(load::Loaded, Graph)> {
 
 /// Runs `export`. On any error nothing is written.
 pub fn export(opts: &ExportOptions) -> Result<ExportReport> {
-    let model_bytes = std::fs::read(&opts.model).map_err(|e| ConvertError::io(&opts.model, e))?;
+    let model_bytes = std::fs::read(&opts.model).map_err(|e| ConvertError::read(&opts.model, e))?;
     let (loaded, graph) = lower_model(&opts.model)?;
     let c = graph.input_chw[0];
     let mut meta = MetadataSpec {

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use coordinet_core::blob::format::{DType, OpCode, Storage, header};
-use coordinet_core::blob::{AlignedBuf, BlobError, Model, Quant};
+use coordinet_core::blob::{AlignedBuf, Model, Quant};
 use serde::Serialize;
 
 use crate::error::{ConvertError, Result};
@@ -145,7 +145,7 @@ fn dtype_name(d: DType) -> &'static str {
 
 /// Reads and validates a blob file into aligned memory.
 pub fn read_blob(path: &Path) -> Result<AlignedBuf> {
-    let bytes = std::fs::read(path).map_err(|e| ConvertError::io(path, e))?;
+    let bytes = std::fs::read(path).map_err(|e| ConvertError::read(path, e))?;
     Ok(AlignedBuf::from_bytes(&bytes))
 }
 
@@ -155,11 +155,7 @@ pub fn inspect(path: &Path) -> Result<InspectReport> {
     let bytes = buf.as_bytes();
     let rd16 = |o: usize| bytes.get(o..o + 2).map(|b| u16::from_le_bytes([b[0], b[1]])).unwrap_or(0);
     let version = format!("{}.{}", rd16(header::MAJOR), rd16(header::MINOR));
-    let model = match Model::parse(bytes) {
-        Ok(m) => m,
-        Err(e @ BlobError::CrcMismatch { .. }) => return Err(ConvertError::Blob(e)),
-        Err(e) => return Err(ConvertError::Blob(e)),
-    };
+    let model = Model::parse(bytes).map_err(|source| ConvertError::BlobFile { path: path.to_path_buf(), source })?;
     let meta = *model.metadata();
     let shape_of = |id: u16| model.tensor(id as usize).map(|t| t.shape.as_slice().to_vec()).unwrap_or_default();
     let mut ops = Vec::new();

@@ -97,8 +97,8 @@ impl std::fmt::Display for VerifyReport {
 /// Runs `verify`.
 pub fn verify(opts: &VerifyOptions) -> Result<VerifyReport> {
     let reference = TractReference::new(&opts.onnx)?;
-    let bytes = std::fs::read(&opts.blob).map_err(|e| ConvertError::io(&opts.blob, e))?;
-    let mut engine = Engine::new(&bytes)?;
+    let bytes = std::fs::read(&opts.blob).map_err(|e| ConvertError::read(&opts.blob, e))?;
+    let mut engine = Engine::new(&bytes).map_err(|e| e.in_blob(&opts.blob))?;
     let meta = *engine.model()?.metadata();
     let [h, w, c] = meta.input_hwc.map(|d| d as usize);
     if [c, h, w] != reference.input_chw {
