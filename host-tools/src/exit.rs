@@ -7,6 +7,15 @@
 //! | 2 | usage or input error: bad arguments (clap), or an input file that is missing or malformed |
 //! | 3 | a check the command performs did not pass (reserved for `verify`-style commands) |
 //!
+//! What counts as what, for every command:
+//! - **2**: clap's argument errors; an option value out of range; an input that is missing, a
+//!   directory, unreadable (permissions), binary or malformed (the message names the file and the
+//!   line, node or field); an output path that is a directory, whose directory does not exist, or
+//!   that is the same file as an input or another output. Nothing is written.
+//! - **1**: writing an output failed (disk full, I/O error), stdout/stderr failed, or a
+//!   computation failed on valid input.
+//! - **0** also when stdout is a pipe whose reader has gone (`| head`): the command stops quietly.
+//!
 //! Scripts can rely on these: 2 means "fix the command line or the input", 1 means "the same
 //! command may succeed on another machine or after freeing disk space".
 
@@ -32,6 +41,8 @@ pub enum FailureKind {
     Input,
     /// Exit code 3.
     CheckFailed,
+    /// Exit code 0 without a message: stdout or stderr is a pipe whose reader has gone.
+    ClosedPipe,
 }
 
 /// A failed command: the message printed on stderr and the class that picks the exit code.
@@ -59,11 +70,15 @@ impl CliError {
         CliError { kind: FailureKind::CheckFailed, message: message.to_string() }
     }
 
-    /// An error while reading an input file: input error, except when the OS failed to read a file
-    /// that exists (permissions, I/O error), which is a runtime failure; a missing file is an input error.
+    /// The reader of stdout has gone: stop quietly (exit 0, no message).
+    pub fn closed_pipe() -> Self {
+        CliError { kind: FailureKind::ClosedPipe, message: String::new() }
+    }
+
+    /// An error while reading an input file: always an input error (missing, a directory,
+    /// unreadable, binary or malformed: the user has to fix the input).
     pub fn reading(e: FileError) -> Self {
-        let runtime = matches!(&e.kind, crate::io::IoErrorKind::Os(os) if os.kind() != std::io::ErrorKind::NotFound);
-        if runtime { CliError::runtime(e) } else { CliError::input(e) }
+        CliError::input(e)
     }
 
     /// An error while writing an output file (always a runtime failure).
@@ -77,6 +92,7 @@ impl CliError {
             FailureKind::Runtime => EXIT_RUNTIME,
             FailureKind::Input => EXIT_USAGE,
             FailureKind::CheckFailed => EXIT_CHECK_FAILED,
+            FailureKind::ClosedPipe => EXIT_OK,
         }
     }
 }

@@ -76,25 +76,32 @@ fn to_f64<T: FilterScalar>(v: T) -> f64 {
     v.to_f64()
 }
 
-/// Filters `measurements` (sorted by time) with `config`; `progress` is called once per measurement.
-///
-/// # Errors
-/// Only an invalid `config` ([`EkfError::InvalidConfig`]); problems with single measurements are
-/// reported in their rows.
-pub fn run_filter<T: FilterScalar>(
-    measurements: &[Measurement],
-    config: FilterConfig<T>,
-    mut progress: impl FnMut(),
-) -> Result<FilterRun, EkfError> {
-    let mut ekf = CoordinetEkf::new(config)?;
-    let origin = measurements.first().map_or_else(Vector3::zeros, |m| m.pose.translation);
-    let mut run = FilterRun {
-        poses: Vec::with_capacity(measurements.len()),
-        rows: Vec::with_capacity(measurements.len()),
-        summary: FilterSummary { measurements: measurements.len(), ..FilterSummary::default() },
-    };
-    for m in measurements {
-        progress();
+/// The filter over a stream of measurements, one at a time (memory independent of the length).
+pub struct FilterRunner<T: FilterScalar> {
+    ekf: CoordinetEkf<T>,
+    origin: Option<Vector3<f64>>,
+    summary: FilterSummary,
+}
+
+impl<T: FilterScalar> FilterRunner<T> {
+    /// A filter with `config`.
+    ///
+    /// # Errors
+    /// An invalid `config` ([`EkfError::InvalidConfig`]).
+    pub fn new(config: FilterConfig<T>) -> Result<Self, EkfError> {
+        Ok(FilterRunner { ekf: CoordinetEkf::new(config)?, origin: None, summary: FilterSummary::default() })
+    }
+
+    /// The totals so far.
+    pub fn summary(&self) -> FilterSummary {
+        self.summary
+    }
+
+    /// Feeds the next measurement (times strictly increasing): its report row, and the filtered
+    /// pose once the filter is initialised.
+    pub fn step(&mut self, m: &Measurement) -> (Option<StampedPose>, UpdateRow) {
+        self.summary.measurements += 1;
+        let origin = *self.origin.get_or_insert(m.pose.translation);
         let local = m.pose.translation - origin;
         let q = quat_to_xyzw(&m.pose.rotation);
         let input = CoordinetMeasurement::new(
@@ -113,53 +120,83 @@ pub fn run_filter<T: FilterScalar>(
             variances_adjusted: false,
             covariance_diagonal: [0.0; 15],
         };
-        match ekf.update_coordinet(&input) {
+        match self.ekf.update_coordinet(&input) {
             Ok(report) => {
                 row.accepted = report.accepted();
                 row.d2 = report.mahalanobis_sq.map(to_f64);
                 row.threshold = report.gate_threshold.map(to_f64);
                 row.variances_adjusted = report.variance_adjustments.any();
-                row.outcome = match report.outcome {
-                    UpdateOutcome::Initialised => {
-                        run.summary.initialised += 1;
-                        "initialised".into()
-                    }
-                    UpdateOutcome::Accepted => {
-                        run.summary.accepted += 1;
-                        "accepted".into()
-                    }
-                    UpdateOutcome::Rejected => {
-                        run.summary.rejected_gate += 1;
-                        "rejected-gate".into()
-                    }
-                    UpdateOutcome::Uninformative => {
-                        run.summary.rejected_uninformative += 1;
-                        "rejected-uninformative".into()
-                    }
-                    other => format!("{other:?}").to_lowercase(),
-                };
+                row.outcome = self.count(report.outcome);
                 if row.variances_adjusted {
-                    run.summary.variances_adjusted += 1;
+                    self.summary.variances_adjusted += 1;
                 }
             }
             Err(e) => {
-                run.summary.rejected_invalid += 1;
+                self.summary.rejected_invalid += 1;
                 row.outcome = format!("rejected-invalid:{e}");
                 // Keep the output on the measurement clock; a failed prediction leaves the filter as it was.
-                let _ = ekf.predict(m.t);
+                let _ = self.ekf.predict(m.t);
             }
         }
-        let cov = ekf.covariance();
+        let cov = self.ekf.covariance();
         row.covariance_diagonal = core::array::from_fn(|i| to_f64(cov[(i, i)]));
-        if let Some(pose) = ekf.pose() {
+        let pose = self.ekf.pose().map(|pose| {
             let t = pose.translation;
             let translation = Vector3::new(to_f64(t.x), to_f64(t.y), to_f64(t.z)) + origin;
             let rotation =
                 nalgebra::UnitQuaternion::new_normalize(pose.rotation.into_inner().coords.map(to_f64).into());
-            run.poses.push(StampedPose { t: m.t, pose: Pose::new(translation, rotation) });
+            StampedPose { t: m.t, pose: Pose::new(translation, rotation) }
+        });
+        if pose.is_some() {
+            self.summary.poses += 1;
         }
-        run.rows.push(row);
+        (pose, row)
     }
-    run.summary.poses = run.poses.len();
-    Ok(run)
+
+    /// Counts an outcome and names it for the report.
+    fn count(&mut self, outcome: UpdateOutcome) -> String {
+        let s = &mut self.summary;
+        match outcome {
+            UpdateOutcome::Initialised => {
+                s.initialised += 1;
+                "initialised".into()
+            }
+            UpdateOutcome::Accepted => {
+                s.accepted += 1;
+                "accepted".into()
+            }
+            UpdateOutcome::Rejected => {
+                s.rejected_gate += 1;
+                "rejected-gate".into()
+            }
+            UpdateOutcome::Uninformative => {
+                s.rejected_uninformative += 1;
+                "rejected-uninformative".into()
+            }
+            other => format!("{other:?}").to_lowercase(),
+        }
+    }
+}
+
+/// Filters `measurements` (sorted by time) with `config`; `progress` is called once per measurement.
+/// The same [`FilterRunner`] as the streaming `filter` command, with the results collected.
+///
+/// # Errors
+/// Only an invalid `config` ([`EkfError::InvalidConfig`]); problems with single measurements are
+/// reported in their rows.
+pub fn run_filter<T: FilterScalar>(
+    measurements: &[Measurement],
+    config: FilterConfig<T>,
+    mut progress: impl FnMut(),
+) -> Result<FilterRun, EkfError> {
+    let mut runner = FilterRunner::new(config)?;
+    let mut poses = Vec::with_capacity(measurements.len());
+    let mut rows = Vec::with_capacity(measurements.len());
+    for m in measurements {
+        progress();
+        let (pose, row) = runner.step(m);
+        poses.extend(pose);
+        rows.push(row);
+    }
+    Ok(FilterRun { poses, rows, summary: runner.summary() })
 }

@@ -12,7 +12,8 @@
 //! - [`simulation`], [`filtering`], [`evaluation`]: the work behind `simulate`, `filter` and
 //!   `eval`. Geometry and metrics come from `coordinet_core`, the filter from `coordinet_ekf`;
 //!   nothing numerical is re-implemented here.
-//! - [`progress`]: progress bars that stay silent off a terminal.
+//! - [`progress`]: progress bars that stay silent off a terminal; [`output`]: the one path for
+//!   stdout and stderr (no panic when a stream fails).
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
@@ -22,6 +23,7 @@ pub mod evaluation;
 pub mod exit;
 pub mod filtering;
 pub mod io;
+pub mod output;
 pub mod progress;
 pub mod simulation;
 pub mod trajectory;

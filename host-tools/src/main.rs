@@ -11,7 +11,7 @@ fn main() -> ExitCode {
     match host_tools::cmd::run(&cli.command) {
         Ok(()) => ExitCode::from(host_tools::exit::EXIT_OK),
         Err(e) => {
-            eprintln!("error: {e}");
+            host_tools::output::report_error(&e);
             ExitCode::from(e.exit_code())
         }
     }

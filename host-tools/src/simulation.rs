@@ -103,6 +103,9 @@ impl NoiseModel {
         correlation("error correlation", self.error_correlation)?;
         for v in self.reported_variance_scale {
             positive("reported variance scale", v)?;
+            if !(1e-6..=1e6).contains(&v) {
+                return Err(format!("reported variance scale must be in [1e-6, 1e6], got {v}"));
+            }
         }
         if !(0.0..=1.0).contains(&self.outlier_fraction) {
             return Err(format!("outlier fraction must be in [0, 1], got {}", self.outlier_fraction));

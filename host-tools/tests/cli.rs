@@ -253,14 +253,14 @@ fn exit_codes() {
     coordinet().args(["simulate", "--gt", "a", "--times", "b", "-o", "c", "--outliers", "1.5"]).assert().code(2);
     // A missing input is an input error.
     coordinet().arg("filter").arg(s.path("absent.csv")).arg("-o").arg(s.path("o.tum")).assert().code(2);
-    // An output that cannot be written is a runtime failure.
+    // An output in a directory that does not exist is a usage error, caught before any work.
     coordinet()
         .arg("filter")
         .arg(&meas)
         .arg("-o")
         .arg(s.path("no/such/dir/o.tum"))
         .assert()
-        .code(1)
+        .code(2)
         .stderr(predicate::str::contains("no/such/dir/o.tum"));
     // Success, with the report at the requested path.
     coordinet()

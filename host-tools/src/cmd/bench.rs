@@ -25,7 +25,7 @@ pub struct BenchArgs {
     /// Threads (the engine is single-threaded: only 1).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
-    /// Timed runs per engine.
+    /// Timed runs per engine (1 to 10000).
     #[arg(long, default_value_t = 10)]
     pub runs: usize,
     /// Calibration inputs for the int8 blob.

@@ -1,10 +1,10 @@
 //! `coordinet eval`: the paper's metrics for one or more trajectories against ground truth (see
 //! [`crate::evaluation`]), as a table, a markdown table (with raw/estimate ratios) or JSON.
 
-use crate::evaluation::{EvalOptions, Evaluation, evaluate};
+use crate::evaluation::{EstimateRow, EvalError, EvalOptions, Evaluation, evaluate_stream};
 use crate::exit::CliError;
-use crate::io::{self, TrajectoryFormat};
-use crate::trajectory::{Measurement, StampedPose, Trajectory};
+use crate::io::{self, FileError, TrajectoryFormat};
+use crate::output;
 use clap::Args;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -69,8 +69,38 @@ struct Row {
     evaluation: Evaluation,
 }
 
-/// Runs `coordinet eval`.
-pub fn run(args: &EvalArgs) -> Result<(), CliError> {
+/// Keeps the estimates whose time is (within 1 µs) one of the accepted update times of a report,
+/// walking both in time order (each strictly increases).
+struct OnlyAccepted<E, A: Iterator> {
+    estimates: E,
+    accepted: std::iter::Peekable<A>,
+}
+
+impl<E, A> Iterator for OnlyAccepted<E, A>
+where
+    E: Iterator<Item = Result<EstimateRow, FileError>>,
+    A: Iterator<Item = Result<f64, FileError>>,
+{
+    type Item = Result<EstimateRow, FileError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            let row = match self.estimates.next()? {
+                Ok(row) => row,
+                Err(e) => return Some(Err(e)),
+            };
+            let t = row.0.t;
+            while self.accepted.next_if(|a| a.as_ref().is_ok_and(|&a| a < t - 1e-6)).is_some() {}
+            match self.accepted.peek() {
+                Some(Ok(a)) if (a - t).abs() <= 1e-6 => return Some(Ok(row)),
+                Some(Err(_)) => return self.accepted.next().and_then(|r| r.err()).map(Err),
+                _ => {}
+            }
+        }
+    }
+}
+
+fn check_options(args: &EvalArgs) -> Result<(), CliError> {
     if !(args.max_dt.is_finite() && args.max_dt >= 0.0) {
         return Err(CliError::input(format!("--max-dt must be a finite number >= 0, got {}", args.max_dt)));
     }
@@ -84,30 +114,54 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
             args.estimates.len()
         )));
     }
-    let (gt_format, gt) = io::read_trajectory(&args.gt).map_err(CliError::reading)?;
-    let accepted = match &args.only_accepted {
-        Some(p) => Some(io::read_accepted_times(p).map_err(CliError::reading)?),
-        None => None,
-    };
-    let options = EvalOptions { max_dt: args.max_dt, interpolate: args.interpolate, min_step: args.min_step };
+    Ok(())
+}
 
-    let mut rows = Vec::with_capacity(args.estimates.len());
-    for (k, path) in args.estimates.iter().enumerate() {
-        let (format, mut traj) = io::read_trajectory(path).map_err(CliError::reading)?;
-        if let Some(times) = &accepted {
-            traj = keep_accepted(traj, times);
+fn eval_error(e: EvalError) -> CliError {
+    match e {
+        EvalError::Input(e) => CliError::reading(e),
+        other => CliError::runtime(other),
+    }
+}
+
+/// Streams one EST file against the ground truth; the row and the ground truth's format and size.
+fn evaluate_file(args: &EvalArgs, k: usize, options: &EvalOptions) -> Result<(Row, TrajectoryFormat, usize), CliError> {
+    let path = &args.estimates[k];
+    let (gt_format, gt) = io::open_trajectory(&args.gt).map_err(CliError::reading)?;
+    let gt = gt.map(|r| r.map(|r| r.pose));
+    let (format, est) = io::open_trajectory(path).map_err(CliError::reading)?;
+    let est = est.map(|r| r.map(|r| (r.pose, r.measurement)));
+    let (evaluation, gt_samples) = match &args.only_accepted {
+        Some(p) => {
+            let accepted = io::open_accepted_times(p).map_err(CliError::reading)?.peekable();
+            evaluate_stream(OnlyAccepted { estimates: est, accepted }, gt, options)
         }
-        let evaluation = evaluate(&traj.poses, traj.measurements.as_deref(), &gt.poses, &options).ok_or_else(|| {
-            CliError::input(format!(
-                "{}: no estimate is within {} s of a ground-truth sample of {}{}",
-                path.display(),
-                args.max_dt,
-                args.gt.display(),
-                if accepted.is_some() { " (after --only-accepted)" } else { "" }
-            ))
-        })?;
-        let label = args.label.get(k).cloned().unwrap_or_else(|| file_label(path));
-        rows.push(Row { label, path: path.clone(), format, evaluation });
+        None => evaluate_stream(est, gt, options),
+    }
+    .map_err(eval_error)?;
+    let evaluation = evaluation.ok_or_else(|| {
+        CliError::input(format!(
+            "{}: no estimate is within {} s of a ground-truth sample of {}{}",
+            path.display(),
+            args.max_dt,
+            args.gt.display(),
+            if args.only_accepted.is_some() { " (after --only-accepted)" } else { "" }
+        ))
+    })?;
+    let label = args.label.get(k).cloned().unwrap_or_else(|| file_label(path));
+    Ok((Row { label, path: path.clone(), format, evaluation }, gt_format, gt_samples))
+}
+
+/// Runs `coordinet eval`.
+pub fn run(args: &EvalArgs) -> Result<(), CliError> {
+    check_options(args)?;
+    let options = EvalOptions { max_dt: args.max_dt, interpolate: args.interpolate, min_step: args.min_step };
+    let mut rows = Vec::with_capacity(args.estimates.len());
+    let (mut gt_format, mut gt_samples) = (TrajectoryFormat::Tum, 0);
+    for k in 0..args.estimates.len() {
+        let (row, format, samples) = evaluate_file(args, k, &options)?;
+        (gt_format, gt_samples) = (format, samples);
+        rows.push(row);
     }
 
     let text = if args.calib_factors {
@@ -120,7 +174,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
         format!("{x},{y},{z},{r}\n")
     } else if args.json {
         let doc = serde_json::json!({
-            "ground_truth": { "path": args.gt, "format": gt_format, "poses": gt.poses.len() },
+            "ground_truth": { "path": args.gt, "format": gt_format, "poses": gt_samples },
             "max_dt": args.max_dt,
             "interpolate": args.interpolate,
             "min_step": args.min_step,
@@ -132,24 +186,11 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
     } else {
         table(&rows, &args.gt, gt_format)
     };
-    print!("{text}");
-    Ok(())
+    output::stdout(&text)
 }
 
 fn file_label(path: &Path) -> String {
     path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned())
-}
-
-/// Keeps the rows whose time is (within 1 µs) one of the accepted update times (both sorted).
-fn keep_accepted(traj: Trajectory, accepted: &[f64]) -> Trajectory {
-    let is_accepted = |t: f64| {
-        let i = accepted.partition_point(|&a| a < t - 1e-6);
-        accepted.get(i).is_some_and(|&a| (a - t).abs() <= 1e-6)
-    };
-    let poses: Vec<StampedPose> = traj.poses.into_iter().filter(|p| is_accepted(p.t)).collect();
-    let measurements: Option<Vec<Measurement>> =
-        traj.measurements.map(|m| m.into_iter().filter(|m| is_accepted(m.t)).collect());
-    Trajectory { poses, measurements }
 }
 
 fn fmt_opt(v: Option<f64>, digits: usize) -> String {

@@ -3,6 +3,7 @@
 use super::onnx_common::{cli_error, print, progress};
 use crate::cli::parse_numbers;
 use crate::exit::CliError;
+use crate::io::clash::{Named, check_outputs};
 use clap::{Args, ValueEnum};
 use coordinet_convert::commands::{ExportOptions, ExportPrecision, export};
 use std::path::PathBuf;
@@ -45,10 +46,10 @@ pub struct ExportArgs {
     /// Calibration inputs: directories or files (.npy [N,C,H,W] normalised tensors, PNG/JPEG images).
     #[arg(long, value_name = "DIR|NPY", num_args = 1..)]
     pub calib: Vec<PathBuf>,
-    /// Per-channel pixel mean recorded in the blob (R,G,B); default 0.
+    /// Per-channel pixel mean recorded in the blob (R,G,B), each within ±1000; default 0.
     #[arg(long, value_name = "R,G,B", value_parser = |s: &str| parse_numbers::<3>(s, true))]
     pub mean: Option<[f64; 3]>,
-    /// Per-channel pixel standard deviation (R,G,B); default 1.
+    /// Per-channel pixel standard deviation (R,G,B), each in [1e-4, 1e4]; default 1.
     #[arg(long, value_name = "R,G,B", value_parser = |s: &str| parse_numbers::<3>(s, true))]
     pub std: Option<[f64; 3]>,
     /// Print the summary as JSON.
@@ -58,6 +59,9 @@ pub struct ExportArgs {
 
 /// Runs `coordinet export`.
 pub fn run(args: &ExportArgs) -> Result<(), CliError> {
+    let mut inputs = vec![Named::new("MODEL.onnx", &args.model)];
+    inputs.extend(args.calib.iter().map(|c| Named::new("--calib", c)));
+    check_outputs(&inputs, &[Named::new("-o", &args.output)]).map_err(CliError::input)?;
     let mut o = ExportOptions::new(&args.model, &args.output);
     o.precision = match args.precision {
         PrecisionArg::F32 => ExportPrecision::F32,

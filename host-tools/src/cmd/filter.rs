@@ -3,8 +3,13 @@
 
 use crate::cli::parse_numbers;
 use crate::exit::CliError;
-use crate::filtering::{FilterRun, FilterScalar, run_filter};
+use crate::filtering::{FilterRunner, FilterScalar, FilterSummary};
+use crate::io::clash::{Named, check_outputs};
+use crate::io::measurements::VariancePolicy;
+use crate::io::update_report::UpdateRow;
 use crate::io::{self, atomic::PendingFile};
+use crate::output;
+use crate::trajectory::{Measurement, StampedPose};
 use clap::{Args, ValueEnum};
 use coordinet_ekf::{CovarianceMode, FilterConfig, Gate, RotationCovariance};
 use nalgebra::RealField;
@@ -118,6 +123,10 @@ pub struct FilterArgs {
     /// Scalar type of the filter.
     #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
     pub precision: PrecisionArg,
+    /// Pass zero and negative variances to the filter, which floors them (reported per row on
+    /// stderr and in the report's `variances_adjusted` column). Without it such a row is refused.
+    #[arg(long)]
+    pub floor_variances: bool,
     /// Print the summary as JSON on stdout (it goes to stderr as text otherwise).
     #[arg(long)]
     pub json: bool,
@@ -173,15 +182,69 @@ fn config<T: RealField + Copy>(args: &FilterArgs) -> Result<FilterConfig<T>, Cli
     Ok(config)
 }
 
-fn filter<T: FilterScalar>(
-    args: &FilterArgs,
-    measurements: &[crate::trajectory::Measurement],
-) -> Result<FilterRun, CliError> {
-    let config = config::<T>(args)?;
-    let bar = crate::progress::bar(measurements.len(), "filter");
-    let run = run_filter(measurements, config, || bar.inc(1)).map_err(CliError::input)?;
+/// How many floored rows are named one by one on stderr (the rest are counted).
+const FLOOR_NOTES: usize = 10;
+
+/// The outputs being written.
+struct Outputs {
+    tum: PendingFile,
+    report: PendingFile,
+}
+
+impl Outputs {
+    fn create(tum: &Path, report: &Path) -> Result<Self, CliError> {
+        let mut out = Outputs {
+            tum: PendingFile::create(tum).map_err(CliError::writing)?,
+            report: PendingFile::create(report).map_err(CliError::writing)?,
+        };
+        io::tum::write_tum_header(out.tum.writer()).map_err(|e| CliError::writing(out.tum.wrap(e)))?;
+        io::update_report::write_report_header(out.report.writer())
+            .map_err(|e| CliError::writing(out.report.wrap(e)))?;
+        Ok(out)
+    }
+
+    fn write(&mut self, pose: Option<StampedPose>, row: &UpdateRow) -> Result<(), CliError> {
+        if let Some(p) = pose {
+            io::tum::write_tum_pose(self.tum.writer(), &p).map_err(|e| CliError::writing(self.tum.wrap(e)))?;
+        }
+        io::update_report::write_report_row(self.report.writer(), row)
+            .map_err(|e| CliError::writing(self.report.wrap(e)))
+    }
+}
+
+/// Streams the measurements through the filter into the outputs; returns the summary and the
+/// number of rows whose variances were floored on request.
+fn filter<T: FilterScalar>(args: &FilterArgs, out: &mut Outputs) -> Result<(FilterSummary, usize), CliError> {
+    let mut runner = FilterRunner::new(config::<T>(args)?).map_err(CliError::input)?;
+    let policy = if args.floor_variances { VariancePolicy::PassToFilter } else { VariancePolicy::Refuse };
+    let mut reader = io::open_measurements(&args.measurements, policy).map_err(CliError::reading)?;
+    let bar = crate::progress::counter("filter");
+    let mut floored = 0;
+    while let Some(m) = reader.next() {
+        let m = m.map_err(CliError::reading)?;
+        let (pose, row) = runner.step(&m);
+        if let Some(column) = non_positive_variance(&m) {
+            floored += 1;
+            if floored <= FLOOR_NOTES {
+                let line = reader.line();
+                output::stderr_line(&format!(
+                    "{}:{line}: {column} is not positive; floored by the filter (--floor-variances){}",
+                    args.measurements.display(),
+                    if row.variances_adjusted { "" } else { " [not adjusted]" }
+                ))?;
+            }
+        }
+        out.write(pose, &row)?;
+        bar.inc(1);
+    }
     bar.finish_and_clear();
-    Ok(run)
+    Ok((runner.summary(), floored))
+}
+
+/// The first variance column of `m` that is zero or negative.
+fn non_positive_variance(m: &Measurement) -> Option<&'static str> {
+    let v = [m.var_t[0], m.var_t[1], m.var_t[2], m.var_r];
+    v.iter().position(|&x| x <= 0.0).map(|i| ["var_tx", "var_ty", "var_tz", "var_r"][i])
 }
 
 /// Runs `coordinet filter`.
@@ -192,40 +255,41 @@ pub fn run(args: &FilterArgs) -> Result<(), CliError> {
         PrecisionArg::F64 => config::<f64>(args).map(|_| ())?,
     }
     let report_path = args.report.clone().unwrap_or_else(|| default_report_path(&args.output));
-    if report_path == args.output {
-        return Err(CliError::input("--report must differ from the output trajectory"));
-    }
-    let measurements = io::read_measurements(&args.measurements).map_err(CliError::reading)?;
-    let run = match args.precision {
-        PrecisionArg::F32 => filter::<f32>(args, &measurements)?,
-        PrecisionArg::F64 => filter::<f64>(args, &measurements)?,
+    let report_arg = if args.report.is_some() { "--report" } else { "(default report)" };
+    check_outputs(
+        &[Named::new("MEAS.csv", &args.measurements)],
+        &[Named::new("-o", &args.output), Named::new(report_arg, &report_path)],
+    )
+    .map_err(CliError::input)?;
+    let mut out = Outputs::create(&args.output, &report_path)?;
+    let (s, floored) = match args.precision {
+        PrecisionArg::F32 => filter::<f32>(args, &mut out)?,
+        PrecisionArg::F64 => filter::<f64>(args, &mut out)?,
     };
-    if run.poses.is_empty() {
+    if s.poses == 0 {
         return Err(CliError::input(format!(
             "{}: the filter accepted no measurement, nothing to write",
             args.measurements.display()
         )));
     }
-
-    let mut tum = PendingFile::create(&args.output).map_err(CliError::writing)?;
-    io::tum::write_tum(tum.writer(), &run.poses).map_err(|e| CliError::writing(tum.wrap(e)))?;
-    let mut report = PendingFile::create(&report_path).map_err(CliError::writing)?;
-    io::update_report::write_report(report.writer(), &run.rows).map_err(|e| CliError::writing(report.wrap(e)))?;
-    io::atomic::commit_all(vec![tum, report]).map_err(CliError::writing)?;
-
-    let s = &run.summary;
+    io::atomic::commit_all(vec![out.tum, out.report]).map_err(CliError::writing)?;
+    if floored > FLOOR_NOTES {
+        output::stderr_line(&format!("filter: {} more rows floored", floored - FLOOR_NOTES))?;
+    }
     if args.json {
         let doc = serde_json::json!({
             "measurements_path": args.measurements,
             "output": args.output,
             "report": report_path,
             "summary": s,
+            "variances_floored": floored,
         });
-        println!("{}", serde_json::to_string_pretty(&doc).map_err(CliError::runtime)?);
+        output::stdout_line(&serde_json::to_string_pretty(&doc).map_err(CliError::runtime)?)
     } else {
-        eprintln!(
+        output::stderr_line(&format!(
             "filter: {} measurements: {} initialised, {} accepted, {} rejected by the gate, {} skipped as \
-             uninformative, {} invalid, {} with adjusted variances; wrote {} poses to {} and the report to {}",
+             uninformative, {} invalid, {} with adjusted variances ({} floored on request); wrote {} poses to {} \
+             and the report to {}",
             s.measurements,
             s.initialised,
             s.accepted,
@@ -233,10 +297,10 @@ pub fn run(args: &FilterArgs) -> Result<(), CliError> {
             s.rejected_uninformative,
             s.rejected_invalid,
             s.variances_adjusted,
+            floored,
             s.poses,
             args.output.display(),
             report_path.display()
-        );
+        ))
     }
-    Ok(())
 }

@@ -13,13 +13,8 @@ pub fn cli_error(e: ConvertError) -> CliError {
 
 /// Prints `report` on stdout: pretty JSON with `json`, else its `Display`.
 pub fn print<R: std::fmt::Display + serde::Serialize>(report: &R, json: bool) -> Result<(), CliError> {
-    if json {
-        let text = serde_json::to_string_pretty(report).map_err(CliError::runtime)?;
-        println!("{text}");
-    } else {
-        println!("{report}");
-    }
-    Ok(())
+    let text = if json { serde_json::to_string_pretty(report).map_err(CliError::runtime)? } else { report.to_string() };
+    crate::output::stdout_line(&text)
 }
 
 /// Whether to draw progress bars: never with `--json`, and the bars hide themselves when stderr

@@ -2,7 +2,9 @@
 
 use crate::cli::parse_numbers;
 use crate::exit::CliError;
+use crate::io::clash::{Named, check_outputs};
 use crate::io::{self, atomic::PendingFile};
+use crate::output;
 use crate::simulation::{NoiseModel, simulate};
 use clap::Args;
 use std::path::PathBuf;
@@ -54,6 +56,11 @@ pub fn run(args: &SimulateArgs) -> Result<(), CliError> {
         ..NoiseModel::coordinet_loop()
     };
     model.validate().map_err(CliError::input)?;
+    check_outputs(
+        &[Named::new("--gt", &args.gt), Named::new("--times", &args.times)],
+        &[Named::new("-o", &args.output)],
+    )
+    .map_err(CliError::input)?;
     let (_, gt) = io::read_trajectory(&args.gt).map_err(CliError::reading)?;
     let times = io::read_camera_times(&args.times).map_err(CliError::reading)?;
 
@@ -75,12 +82,11 @@ pub fn run(args: &SimulateArgs) -> Result<(), CliError> {
         .map_err(|e| CliError::writing(out.wrap(e)))?;
     io::atomic::commit_all(vec![out]).map_err(CliError::writing)?;
     let outliers = sim.is_outlier.iter().filter(|&&o| o).count();
-    eprintln!(
+    output::stderr_line(&format!(
         "simulate: wrote {} measurements ({} outliers, {} camera times outside the ground truth skipped) to {}",
         sim.measurements.len(),
         outliers,
         sim.skipped,
         args.output.display()
-    );
-    Ok(())
+    ))
 }

@@ -44,6 +44,13 @@ pub struct VerifyArgs {
 
 /// Runs `coordinet verify`.
 pub fn run(args: &VerifyArgs) -> Result<(), CliError> {
+    for (name, v) in [("--max-t", args.max_t), ("--max-q", args.max_q), ("--max-s", args.max_s)] {
+        if let Some(v) = v
+            && !(v.is_finite() && v >= 0.0)
+        {
+            return Err(CliError::input(format!("{name} must be a finite number >= 0, got {v}")));
+        }
+    }
     let mut o = VerifyOptions {
         onnx: args.onnx.clone(),
         blob: args.blob.clone(),

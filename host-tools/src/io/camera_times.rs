@@ -13,7 +13,7 @@ pub fn parse_camera_times(reader: impl BufRead, path: &Path) -> Result<Vec<f64>,
     let mut order = IncreasingTime::default();
     for (index, line) in reader.lines().enumerate() {
         let place = Place { path, line: index as u64 + 1 };
-        let line = line.map_err(|e| place.error(IoErrorKind::Os(e)))?;
+        let line = line.map_err(|e| super::text::read_error(path, Some(place.line), e))?;
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;

@@ -22,16 +22,24 @@ pub(crate) struct ColumnCsv<'p, R: Read> {
     reader: csv::Reader<R>,
     /// `index[i]` is the position in each record of `required[i]`.
     index: Vec<usize>,
+    /// The record buffer, reused for every row.
+    record: csv::StringRecord,
 }
 
 fn csv_error(path: &Path, e: csv::Error) -> FileError {
     let line = e.position().map(|p| p.line());
+    let message = e.to_string();
     let kind = match e.into_kind() {
-        csv::ErrorKind::Io(io) => IoErrorKind::Os(io),
+        csv::ErrorKind::Io(io) => return super::text::read_error(path, line, io),
+        csv::ErrorKind::Utf8 { pos, .. } => {
+            let line = pos.map(|p| p.line()).or(line);
+            let kind = IoErrorKind::NotText("not a text file (invalid UTF-8)".into());
+            return FileError { path: path.to_path_buf(), line, kind };
+        }
         csv::ErrorKind::UnequalLengths { expected_len, len, .. } => {
             IoErrorKind::FieldCount { expected: expected_len as usize, found: len as usize }
         }
-        other => IoErrorKind::Csv(format!("{other:?}")),
+        _ => IoErrorKind::Csv(message),
     };
     FileError { path: path.to_path_buf(), line, kind }
 }
@@ -59,24 +67,32 @@ impl<'p, R: Read> ColumnCsv<'p, R> {
         if let Some(i) = index.iter().position(|&i| i == usize::MAX) {
             return Err(header_line(IoErrorKind::MissingColumn(required[i])));
         }
-        Ok(ColumnCsv { path, reader, index })
+        Ok(ColumnCsv { path, reader, index, record: csv::StringRecord::new() })
+    }
+
+    /// Reads the next data row and hands its fields (in `required` order) to `row`; `None` at the
+    /// end of the file. Only one record is held at a time, so memory does not grow with the file.
+    pub fn next_with<T>(
+        &mut self,
+        row: impl FnOnce(Place<'_>, &[&str]) -> Result<T, FileError>,
+    ) -> Result<Option<T>, FileError> {
+        match self.reader.read_record(&mut self.record) {
+            Ok(true) => {}
+            Ok(false) => return Ok(None),
+            Err(e) => return Err(csv_error(self.path, e)),
+        }
+        let line = self.record.position().map_or(0, |p| p.line());
+        let fields: Vec<&str> = self.index.iter().map(|&i| self.record.get(i).unwrap_or("")).collect();
+        row(Place { path: self.path, line }, &fields).map(Some)
     }
 
     /// Calls `row` for every data row with the fields in `required` order.
+    #[allow(dead_code)] // for readers outside the streaming ones (e.g. a dataset index)
     pub fn for_each_row(
         mut self,
         mut row: impl FnMut(Place<'_>, &[&str]) -> Result<(), FileError>,
     ) -> Result<(), FileError> {
-        let mut record = csv::StringRecord::new();
-        loop {
-            match self.reader.read_record(&mut record) {
-                Ok(true) => {}
-                Ok(false) => return Ok(()),
-                Err(e) => return Err(csv_error(self.path, e)),
-            }
-            let line = record.position().map_or(0, |p| p.line());
-            let fields: Vec<&str> = self.index.iter().map(|&i| record.get(i).unwrap_or("")).collect();
-            row(Place { path: self.path, line }, &fields)?;
-        }
+        while self.next_with(&mut row)?.is_some() {}
+        Ok(())
     }
 }

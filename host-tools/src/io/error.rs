@@ -64,6 +64,22 @@ pub enum IoErrorKind {
     /// The file's format could not be recognised.
     #[error("unrecognised format: {0}")]
     UnknownFormat(String),
+    /// The path is a directory where a file is expected.
+    #[error("is a directory, expected a file")]
+    IsDirectory,
+    /// Binary data, invalid UTF-8 or an over-long line (see [`crate::io::text`]).
+    #[error("{0}")]
+    NotText(String),
+    /// A variance is zero or negative (refused: it would make the measurement near-certain).
+    #[error(
+        "column `{column}`: variance {value} is not positive (refused; `filter --floor-variances` applies the filter's floor instead)"
+    )]
+    NonPositiveVariance {
+        /// Column name.
+        column: String,
+        /// The value.
+        value: f64,
+    },
 }
 
 /// An error reading or writing one file, with the place it happened.

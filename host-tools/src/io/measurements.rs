@@ -8,8 +8,12 @@
 //!   error vector, the paper's σ²_R (its Σ repeats it on the three rotation axes).
 //!
 //! Columns may come in any order; all twelve are required and no other is allowed. Every value
-//! must be finite. Variances are *not* checked for sign here: negative or zero variances are passed
-//! to the filter, whose documented policy floors them and reports it.
+//! must be finite, and every variance positive: a zero or negative variance is refused with its
+//! file, line and column ([`VariancePolicy::Refuse`], the default). Only `filter
+//! --floor-variances` passes them on ([`VariancePolicy::PassToFilter`]) to the filter, whose
+//! documented floor then applies and is reported per row.
+//!
+//! [`MeasurementReader`] streams the rows (one CSV record in memory at a time).
 
 use super::csv_columns::{ColumnCsv, ExtraColumns};
 use super::error::{FileError, IoErrorKind};
@@ -27,26 +31,97 @@ pub fn is_measurement_header(fields: &[&str]) -> bool {
     fields.contains(&"var_r") || fields.first() == Some(&"t")
 }
 
-/// Parses a measurement CSV; `path` is only used in error messages.
-pub fn parse_measurements(input: impl Read, path: &Path) -> Result<Vec<Measurement>, FileError> {
-    let csv = ColumnCsv::open(input, path, &HEADER, ExtraColumns::Reject)?;
-    let mut out = Vec::new();
-    let mut order = IncreasingTime::default();
-    csv.for_each_row(|place, fields| {
-        let mut v = [0.0; 12];
-        for (i, (column, text)) in HEADER.iter().zip(fields).enumerate() {
-            v[i] = place.finite(column, text)?;
-        }
-        order.check(place, v[0])?;
-        let pose = Pose::from_xyz_xyzw([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]])
-            .ok_or_else(|| place.error(IoErrorKind::ZeroQuaternion))?;
-        out.push(Measurement { t: v[0], pose, var_t: [v[8], v[9], v[10]], var_r: v[11] });
-        Ok(())
-    })?;
-    if out.is_empty() {
-        return Err(FileError::file(path, IoErrorKind::Empty));
+/// What the reader does with a zero or negative variance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum VariancePolicy {
+    /// Refuse the file (exit 2, naming file, line and column): the default everywhere.
+    #[default]
+    Refuse,
+    /// Pass the value on to the filter, whose floor applies (`filter --floor-variances`).
+    PassToFilter,
+}
+
+/// Streams the measurements of a CSV, validating each row (see the module docs).
+pub struct MeasurementReader<'p, R: Read> {
+    csv: ColumnCsv<'p, R>,
+    path: &'p Path,
+    order: IncreasingTime,
+    policy: VariancePolicy,
+    rows: usize,
+    line: u64,
+    done: bool,
+}
+
+impl<'p, R: Read> MeasurementReader<'p, R> {
+    /// Reads and checks the header of `input`; `path` is only used in error messages.
+    pub fn new(input: R, path: &'p Path, policy: VariancePolicy) -> Result<Self, FileError> {
+        let csv = ColumnCsv::open(input, path, &HEADER, ExtraColumns::Reject)?;
+        let order = IncreasingTime::default();
+        Ok(MeasurementReader { csv, path, order, policy, rows: 0, line: 1, done: false })
     }
-    Ok(out)
+
+    /// The line of the row returned last.
+    pub fn line(&self) -> u64 {
+        self.line
+    }
+
+    fn read_row(&mut self) -> Result<Option<(u64, Measurement)>, FileError> {
+        let (order, policy) = (&mut self.order, self.policy);
+        self.csv.next_with(|place, fields| {
+            let mut v = [0.0; 12];
+            for (i, (column, text)) in HEADER.iter().zip(fields).enumerate() {
+                v[i] = place.finite(column, text)?;
+            }
+            order.check(place, v[0])?;
+            if policy == VariancePolicy::Refuse
+                && let Some(i) = (8..12).find(|&i| v[i] <= 0.0)
+            {
+                return Err(place.error(IoErrorKind::NonPositiveVariance { column: HEADER[i].into(), value: v[i] }));
+            }
+            let pose = Pose::from_xyz_xyzw([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]])
+                .ok_or_else(|| place.error(IoErrorKind::ZeroQuaternion))?;
+            Ok((place.line, Measurement { t: v[0], pose, var_t: [v[8], v[9], v[10]], var_r: v[11] }))
+        })
+    }
+}
+
+impl<R: Read> Iterator for MeasurementReader<'_, R> {
+    type Item = Result<Measurement, FileError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        match self.read_row() {
+            Ok(Some((line, m))) => {
+                self.rows += 1;
+                self.line = line;
+                Some(Ok(m))
+            }
+            Ok(None) => {
+                self.done = true;
+                (self.rows == 0).then(|| Err(FileError::file(self.path, IoErrorKind::Empty)))
+            }
+            Err(e) => {
+                self.done = true;
+                Some(Err(e))
+            }
+        }
+    }
+}
+
+/// Parses a measurement CSV (variances must be positive); `path` is only used in error messages.
+pub fn parse_measurements(input: impl Read, path: &Path) -> Result<Vec<Measurement>, FileError> {
+    parse_measurements_with(input, path, VariancePolicy::Refuse)
+}
+
+/// Parses a measurement CSV with the given variance policy.
+pub fn parse_measurements_with(
+    input: impl Read,
+    path: &Path,
+    policy: VariancePolicy,
+) -> Result<Vec<Measurement>, FileError> {
+    MeasurementReader::new(input, path, policy)?.collect()
 }
 
 /// Writes `rows` as a measurement CSV (header first; shortest round-trip number formatting).
@@ -84,7 +159,7 @@ mod tests {
 
     proptest::proptest! {
         /// Any finite measurements with increasing times survive write → parse (variances exactly,
-        /// including zero and negative ones, which the reader passes on to the filter's policy).
+        /// including zero and negative ones when they are passed on to the filter's floor).
         #[test]
         fn write_parse_round_trip(
             rows in proptest::collection::vec(
@@ -105,7 +180,7 @@ mod tests {
             proptest::prop_assume!(!ms.is_empty());
             let mut out = Vec::new();
             write_measurements(&mut out, &ms).unwrap();
-            let back = parse_measurements(out.as_slice(), Path::new("x")).unwrap();
+            let back = parse_measurements_with(out.as_slice(), Path::new("x"), VariancePolicy::PassToFilter).unwrap();
             proptest::prop_assert_eq!(back.len(), ms.len());
             for (a, b) in back.iter().zip(&ms) {
                 proptest::prop_assert_eq!((a.t, a.pose.translation, a.var_t, a.var_r), (b.t, b.pose.translation, b.var_t, b.var_r));
@@ -139,5 +214,12 @@ mod tests {
         assert_eq!(e.to_string(), "meas.csv:2: column `var_r`: `abc` is not a valid number");
         let e = parse(&format!("{HEAD}1,1,2,3,0,0,0,0,4,4,1,0.1\n")).unwrap_err();
         assert_eq!(e.to_string(), "meas.csv:2: quaternion has zero norm");
+        let e = parse(&format!("{HEAD}{ok}1,1,2,3,0,0,0,1,4,-4,1,0.1\n")).unwrap_err();
+        assert!(e.to_string().starts_with("meas.csv:3: column `var_ty`: variance -4 is not positive"), "{e}");
+        let e = parse(&format!("{HEAD}1,1,2,3,0,0,0,1,4,4,1,0\n")).unwrap_err();
+        assert!(e.to_string().starts_with("meas.csv:2: column `var_r`: variance 0 is not positive"), "{e}");
+        let text = format!("{HEAD}1,1,2,3,0,0,0,1,-4,4,1,0\n");
+        let rows = parse_measurements_with(text.as_bytes(), Path::new("m"), VariancePolicy::PassToFilter).unwrap();
+        assert_eq!((rows[0].var_t[0], rows[0].var_r), (-4.0, 0.0));
     }
 }

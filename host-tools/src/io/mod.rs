@@ -11,22 +11,33 @@
 //! | filter update report CSV | [`update_report`] | `filter` output, `eval --only-accepted` |
 //!
 //! [`read_trajectory`] recognises the three trajectory formats by their first line, so `eval` and
-//! `simulate` take any of them wherever a trajectory is expected. Files are read whole into memory:
-//! the largest expected input (a RobotCar `ins.csv` of a long run) is tens of megabytes.
+//! `simulate` take any of them wherever a trajectory is expected.
+//!
+//! Every reader streams ([`TrajectoryReader`], [`measurements::MeasurementReader`],
+//! [`update_report::AcceptedTimes`]): one line or CSV record is in memory at a time, so `filter`
+//! and `eval` run in memory independent of the input's length. Inputs are opened by [`text::open`]:
+//! a directory, binary data (a NUL byte), invalid UTF-8 or a line over
+//! [`text::MAX_LINE_BYTES`] is an error naming the file (and line). [`clash`] keeps outputs from
+//! overwriting inputs.
 
 pub mod atomic;
 pub mod camera_times;
+pub mod clash;
 mod csv_columns;
 pub mod error;
 mod fields;
 pub mod measurements;
 pub mod robotcar;
+pub mod spill;
+pub mod text;
 pub mod tum;
 pub mod update_report;
 
 pub use error::{FileError, IoErrorKind};
 
-use crate::trajectory::{Measurement, Trajectory};
+use crate::trajectory::{Measurement, StampedPose, Trajectory};
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
 
 /// The trajectory formats [`read_trajectory`] recognises.
@@ -52,9 +63,11 @@ impl std::fmt::Display for TrajectoryFormat {
     }
 }
 
-/// Reads a whole file.
+/// Reads a whole file (a directory is an error naming it).
 pub fn read_bytes(path: &Path) -> Result<Vec<u8>, FileError> {
-    std::fs::read(path).map_err(|e| FileError::file(path, IoErrorKind::Os(e)))
+    let mut bytes = Vec::new();
+    text::open(path)?.into_inner().into_inner().read_to_end(&mut bytes).map_err(|e| text::read_error(path, None, e))?;
+    Ok(bytes)
 }
 
 /// Recognises a trajectory format from the first line that is neither blank nor a `#` comment.
@@ -84,36 +97,100 @@ pub fn detect_format(bytes: &[u8], path: &Path) -> Result<TrajectoryFormat, File
     }
 }
 
-/// Reads a trajectory in any recognised format.
-pub fn read_trajectory(path: &Path) -> Result<(TrajectoryFormat, Trajectory), FileError> {
-    let bytes = read_bytes(path)?;
-    let format = detect_format(&bytes, path)?;
-    let traj = match format {
-        TrajectoryFormat::Tum => Trajectory { poses: tum::parse_tum(bytes.as_slice(), path)?, measurements: None },
-        TrajectoryFormat::RobotCarIns => {
-            Trajectory { poses: robotcar::parse_ins(bytes.as_slice(), path)?, measurements: None }
-        }
-        TrajectoryFormat::Measurements => {
-            let m = measurements::parse_measurements(bytes.as_slice(), path)?;
-            Trajectory { poses: m.iter().map(Measurement::stamped).collect(), measurements: Some(m) }
-        }
-    };
-    Ok((format, traj))
+/// One row of a trajectory file: the pose, and the measurement when the file is a measurement CSV.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrajectoryRow {
+    /// The stamped pose.
+    pub pose: StampedPose,
+    /// The full row of a measurement CSV.
+    pub measurement: Option<Measurement>,
 }
 
-/// Reads a measurement CSV.
+/// A text input as opened by [`text::open`].
+pub type TextFile = BufReader<text::TextInput<File>>;
+
+/// Streams a trajectory file in any recognised format.
+#[allow(clippy::large_enum_variant)]
+pub enum TrajectoryReader<'p> {
+    /// TUM.
+    Tum(tum::TumReader<'p, TextFile>),
+    /// RobotCar `ins.csv`.
+    RobotCarIns(robotcar::InsReader<'p, TextFile>),
+    /// Measurement CSV.
+    Measurements(measurements::MeasurementReader<'p, TextFile>),
+}
+
+impl Iterator for TrajectoryReader<'_> {
+    type Item = Result<TrajectoryRow, FileError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let pose_only = |p: Result<StampedPose, FileError>| p.map(|pose| TrajectoryRow { pose, measurement: None });
+        match self {
+            TrajectoryReader::Tum(r) => r.next().map(pose_only),
+            TrajectoryReader::RobotCarIns(r) => r.next().map(pose_only),
+            TrajectoryReader::Measurements(r) => {
+                r.next().map(|m| m.map(|m| TrajectoryRow { pose: m.stamped(), measurement: Some(m) }))
+            }
+        }
+    }
+}
+
+/// Opens a trajectory in any recognised format for streaming.
+pub fn open_trajectory(path: &Path) -> Result<(TrajectoryFormat, TrajectoryReader<'_>), FileError> {
+    let mut input = text::open(path)?;
+    let head = input.fill_buf().map_err(|e| text::read_error(path, None, e))?;
+    let format = detect_format(head, path)?;
+    let reader = match format {
+        TrajectoryFormat::Tum => TrajectoryReader::Tum(tum::TumReader::new(input, path)),
+        TrajectoryFormat::RobotCarIns => TrajectoryReader::RobotCarIns(robotcar::InsReader::new(input, path)?),
+        TrajectoryFormat::Measurements => TrajectoryReader::Measurements(measurements::MeasurementReader::new(
+            input,
+            path,
+            measurements::VariancePolicy::Refuse,
+        )?),
+    };
+    Ok((format, reader))
+}
+
+/// Reads a trajectory in any recognised format.
+pub fn read_trajectory(path: &Path) -> Result<(TrajectoryFormat, Trajectory), FileError> {
+    let (format, reader) = open_trajectory(path)?;
+    let (mut poses, mut measurements) = (Vec::new(), Vec::new());
+    for row in reader {
+        let row = row?;
+        poses.push(row.pose);
+        measurements.extend(row.measurement);
+    }
+    let measurements = (format == TrajectoryFormat::Measurements).then_some(measurements);
+    Ok((format, Trajectory { poses, measurements }))
+}
+
+/// Opens a measurement CSV for streaming.
+pub fn open_measurements(
+    path: &Path,
+    policy: measurements::VariancePolicy,
+) -> Result<measurements::MeasurementReader<'_, TextFile>, FileError> {
+    measurements::MeasurementReader::new(text::open(path)?, path, policy)
+}
+
+/// Reads a measurement CSV (variances must be positive).
 pub fn read_measurements(path: &Path) -> Result<Vec<Measurement>, FileError> {
-    measurements::parse_measurements(read_bytes(path)?.as_slice(), path)
+    open_measurements(path, measurements::VariancePolicy::Refuse)?.collect()
+}
+
+/// Opens a `filter` report for streaming its accepted update times.
+pub fn open_accepted_times(path: &Path) -> Result<update_report::AcceptedTimes<'_, TextFile>, FileError> {
+    update_report::AcceptedTimes::new(text::open(path)?, path)
 }
 
 /// Reads the times of the accepted updates from a `filter` report.
 pub fn read_accepted_times(path: &Path) -> Result<Vec<f64>, FileError> {
-    update_report::parse_accepted_times(read_bytes(path)?.as_slice(), path)
+    open_accepted_times(path)?.collect()
 }
 
 /// Reads a camera timestamp file (times in seconds).
 pub fn read_camera_times(path: &Path) -> Result<Vec<f64>, FileError> {
-    camera_times::parse_camera_times(read_bytes(path)?.as_slice(), path)
+    camera_times::parse_camera_times(text::open(path)?, path)
 }
 
 #[cfg(test)]

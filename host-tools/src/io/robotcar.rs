@@ -29,26 +29,64 @@ pub fn is_ins_header(fields: &[&str]) -> bool {
     fields.contains(&"northing") && fields.contains(&"timestamp")
 }
 
+/// Streams the poses of an `ins.csv`, one CSV record in memory at a time.
+pub struct InsReader<'p, R: Read> {
+    csv: ColumnCsv<'p, R>,
+    path: &'p Path,
+    order: IncreasingTime,
+    rows: usize,
+    done: bool,
+}
+
+impl<'p, R: Read> InsReader<'p, R> {
+    /// Reads and checks the header of `input`; `path` is only used in error messages.
+    pub fn new(input: R, path: &'p Path) -> Result<Self, FileError> {
+        let csv = ColumnCsv::open(input, path, &REQUIRED, ExtraColumns::Ignore)?;
+        Ok(InsReader { csv, path, order: IncreasingTime::default(), rows: 0, done: false })
+    }
+
+    fn read_pose(&mut self) -> Result<Option<StampedPose>, FileError> {
+        let order = &mut self.order;
+        self.csv.next_with(|place, f| {
+            let t = micros_to_seconds(place.integer(REQUIRED[0], f[0])?);
+            let mut v = [0.0; 6];
+            for (i, slot) in v.iter_mut().enumerate() {
+                *slot = place.finite(REQUIRED[i + 1], f[i + 1])?;
+            }
+            order.check(place, t)?;
+            let [n, e, d, roll, pitch, yaw] = v;
+            Ok(StampedPose { t, pose: Pose::new(Vector3::new(n, e, d), quat_from_rpy(roll, pitch, yaw)) })
+        })
+    }
+}
+
+impl<R: Read> Iterator for InsReader<'_, R> {
+    type Item = Result<StampedPose, FileError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        match self.read_pose() {
+            Ok(Some(p)) => {
+                self.rows += 1;
+                Some(Ok(p))
+            }
+            Ok(None) => {
+                self.done = true;
+                (self.rows == 0).then(|| Err(FileError::file(self.path, IoErrorKind::Empty)))
+            }
+            Err(e) => {
+                self.done = true;
+                Some(Err(e))
+            }
+        }
+    }
+}
+
 /// Parses an `ins.csv`; `path` is only used in error messages.
 pub fn parse_ins(input: impl Read, path: &Path) -> Result<Vec<StampedPose>, FileError> {
-    let csv = ColumnCsv::open(input, path, &REQUIRED, ExtraColumns::Ignore)?;
-    let mut out = Vec::new();
-    let mut order = IncreasingTime::default();
-    csv.for_each_row(|place, f| {
-        let t = micros_to_seconds(place.integer(REQUIRED[0], f[0])?);
-        let mut v = [0.0; 6];
-        for (i, slot) in v.iter_mut().enumerate() {
-            *slot = place.finite(REQUIRED[i + 1], f[i + 1])?;
-        }
-        order.check(place, t)?;
-        let [n, e, d, roll, pitch, yaw] = v;
-        out.push(StampedPose { t, pose: Pose::new(Vector3::new(n, e, d), quat_from_rpy(roll, pitch, yaw)) });
-        Ok(())
-    })?;
-    if out.is_empty() {
-        return Err(FileError::file(path, IoErrorKind::Empty));
-    }
-    Ok(out)
+    InsReader::new(input, path)?.collect()
 }
 
 #[cfg(test)]

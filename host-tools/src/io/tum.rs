@@ -15,43 +15,109 @@ use std::path::Path;
 
 const COLUMNS: [&str; 8] = ["timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw"];
 
+/// Streams the poses of a TUM file, one line in memory at a time.
+pub struct TumReader<'p, R: BufRead> {
+    reader: R,
+    path: &'p Path,
+    buf: String,
+    line: u64,
+    order: IncreasingTime,
+    rows: usize,
+    done: bool,
+}
+
+impl<'p, R: BufRead> TumReader<'p, R> {
+    /// Reads from `reader`; `path` is only used in error messages.
+    pub fn new(reader: R, path: &'p Path) -> Self {
+        TumReader { reader, path, buf: String::new(), line: 0, order: IncreasingTime::default(), rows: 0, done: false }
+    }
+
+    /// The next pose, `None` at the end.
+    fn read_pose(&mut self) -> Result<Option<StampedPose>, FileError> {
+        loop {
+            self.buf.clear();
+            self.line += 1;
+            let n = self
+                .reader
+                .read_line(&mut self.buf)
+                .map_err(|e| super::text::read_error(self.path, Some(self.line), e))?;
+            if n == 0 {
+                return Ok(None);
+            }
+            let place = Place { path: self.path, line: self.line };
+            let line = self.buf.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            return parse_line(place, line, &mut self.order).map(Some);
+        }
+    }
+}
+
+fn parse_line(place: Place<'_>, line: &str, order: &mut IncreasingTime) -> Result<StampedPose, FileError> {
+    let mut v = [0.0; 8];
+    let mut found = 0;
+    for text in line.split_whitespace() {
+        if let Some(slot) = v.get_mut(found) {
+            *slot = place.finite(COLUMNS[found], text)?;
+        }
+        found += 1;
+    }
+    if found != COLUMNS.len() {
+        return Err(place.error(IoErrorKind::FieldCount { expected: COLUMNS.len(), found }));
+    }
+    order.check(place, v[0])?;
+    let pose = Pose::from_xyz_xyzw([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]])
+        .ok_or_else(|| place.error(IoErrorKind::ZeroQuaternion))?;
+    Ok(StampedPose { t: v[0], pose })
+}
+
+impl<R: BufRead> Iterator for TumReader<'_, R> {
+    type Item = Result<StampedPose, FileError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        match self.read_pose() {
+            Ok(Some(p)) => {
+                self.rows += 1;
+                Some(Ok(p))
+            }
+            Ok(None) => {
+                self.done = true;
+                (self.rows == 0).then(|| Err(FileError::file(self.path, IoErrorKind::Empty)))
+            }
+            Err(e) => {
+                self.done = true;
+                Some(Err(e))
+            }
+        }
+    }
+}
+
 /// Parses a TUM trajectory from `reader`; `path` is only used in error messages.
 pub fn parse_tum(reader: impl BufRead, path: &Path) -> Result<Vec<StampedPose>, FileError> {
-    let mut poses = Vec::new();
-    let mut order = IncreasingTime::default();
-    for (index, line) in reader.lines().enumerate() {
-        let place = Place { path, line: index as u64 + 1 };
-        let line = line.map_err(|e| place.error(IoErrorKind::Os(e)))?;
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let fields: Vec<&str> = line.split_whitespace().collect();
-        if fields.len() != COLUMNS.len() {
-            return Err(place.error(IoErrorKind::FieldCount { expected: COLUMNS.len(), found: fields.len() }));
-        }
-        let mut v = [0.0; 8];
-        for (i, (column, text)) in COLUMNS.iter().zip(&fields).enumerate() {
-            v[i] = place.finite(column, text)?;
-        }
-        order.check(place, v[0])?;
-        let pose = Pose::from_xyz_xyzw([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]])
-            .ok_or_else(|| place.error(IoErrorKind::ZeroQuaternion))?;
-        poses.push(StampedPose { t: v[0], pose });
-    }
-    if poses.is_empty() {
-        return Err(FileError::file(path, IoErrorKind::Empty));
-    }
-    Ok(poses)
+    TumReader::new(reader, path).collect()
+}
+
+/// Writes the TUM header comment.
+pub fn write_tum_header(mut w: impl Write) -> std::io::Result<()> {
+    writeln!(w, "# {}", COLUMNS.join(" "))
+}
+
+/// Writes one pose as a TUM line.
+pub fn write_tum_pose(mut w: impl Write, p: &StampedPose) -> std::io::Result<()> {
+    let t = p.pose.translation;
+    let [qx, qy, qz, qw] = quat_to_xyzw(&p.pose.rotation);
+    writeln!(w, "{} {} {} {} {} {} {} {}", p.t, t.x, t.y, t.z, qx, qy, qz, qw)
 }
 
 /// Writes `poses` in TUM format, preceded by a `#` comment naming the columns.
 pub fn write_tum(mut w: impl Write, poses: &[StampedPose]) -> std::io::Result<()> {
-    writeln!(w, "# {}", COLUMNS.join(" "))?;
+    write_tum_header(&mut w)?;
     for p in poses {
-        let t = p.pose.translation;
-        let [qx, qy, qz, qw] = quat_to_xyzw(&p.pose.rotation);
-        writeln!(w, "{} {} {} {} {} {} {} {}", p.t, t.x, t.y, t.z, qx, qy, qz, qw)?;
+        write_tum_pose(&mut w, p)?;
     }
     Ok(())
 }

@@ -15,6 +15,7 @@
 
 use super::csv_columns::{ColumnCsv, ExtraColumns};
 use super::error::{FileError, IoErrorKind, excerpt};
+use super::fields::IncreasingTime;
 use std::io::{Read, Write};
 use std::path::Path;
 
@@ -45,49 +46,95 @@ pub struct UpdateRow {
 
 /// Writes the report (header first).
 pub fn write_report(mut w: impl Write, rows: &[UpdateRow]) -> std::io::Result<()> {
-    writeln!(w, "t,outcome,accepted,d2,threshold,variances_adjusted,{}", COVARIANCE_COLUMNS.join(","))?;
-    let opt = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+    write_report_header(&mut w)?;
     for r in rows {
-        // The outcome may carry a reason with spaces but never a comma or quote.
-        let outcome = r.outcome.replace([',', '"'], ";");
-        write!(
-            w,
-            "{},{},{},{},{},{}",
-            r.t,
-            outcome,
-            u8::from(r.accepted),
-            opt(r.d2),
-            opt(r.threshold),
-            u8::from(r.variances_adjusted)
-        )?;
-        for p in r.covariance_diagonal {
-            write!(w, ",{p}")?;
-        }
-        writeln!(w)?;
+        write_report_row(&mut w, r)?;
     }
     Ok(())
 }
 
-/// Reads the times of the accepted updates (`accepted == 1`) from a report.
-pub fn parse_accepted_times(input: impl Read, path: &Path) -> Result<Vec<f64>, FileError> {
-    let csv = ColumnCsv::open(input, path, &["t", "accepted"], ExtraColumns::Ignore)?;
-    let mut out = Vec::new();
-    csv.for_each_row(|place, f| {
-        let t = place.finite("t", f[0])?;
-        match f[1] {
-            "1" => out.push(t),
-            "0" => {}
-            other => {
-                return Err(place.error(IoErrorKind::NotANumber {
+/// Writes the report's header line.
+pub fn write_report_header(mut w: impl Write) -> std::io::Result<()> {
+    writeln!(w, "t,outcome,accepted,d2,threshold,variances_adjusted,{}", COVARIANCE_COLUMNS.join(","))
+}
+
+/// Writes one report row.
+pub fn write_report_row(mut w: impl Write, r: &UpdateRow) -> std::io::Result<()> {
+    let opt = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+    // The outcome may carry a reason with spaces but never a comma or quote.
+    let outcome = r.outcome.replace([',', '"'], ";");
+    write!(
+        w,
+        "{},{},{},{},{},{}",
+        r.t,
+        outcome,
+        u8::from(r.accepted),
+        opt(r.d2),
+        opt(r.threshold),
+        u8::from(r.variances_adjusted)
+    )?;
+    for p in r.covariance_diagonal {
+        write!(w, ",{p}")?;
+    }
+    writeln!(w)
+}
+
+/// Streams the times of the accepted updates (`accepted == 1`) of a report; every row's time
+/// must be after the previous row's (a `filter` report always is).
+pub struct AcceptedTimes<'p, R: Read> {
+    csv: ColumnCsv<'p, R>,
+    order: IncreasingTime,
+    done: bool,
+}
+
+impl<'p, R: Read> AcceptedTimes<'p, R> {
+    /// Reads and checks the header of `input`; `path` is only used in error messages.
+    pub fn new(input: R, path: &'p Path) -> Result<Self, FileError> {
+        let csv = ColumnCsv::open(input, path, &["t", "accepted"], ExtraColumns::Ignore)?;
+        Ok(AcceptedTimes { csv, order: IncreasingTime::default(), done: false })
+    }
+
+    /// The next row: `Some(Some(t))` accepted, `Some(None)` not accepted, `None` at the end.
+    fn read_row(&mut self) -> Result<Option<Option<f64>>, FileError> {
+        let order = &mut self.order;
+        self.csv.next_with(|place, f| {
+            let t = place.finite("t", f[0])?;
+            order.check(place, t)?;
+            match f[1] {
+                "1" => Ok(Some(t)),
+                "0" => Ok(None),
+                other => Err(place.error(IoErrorKind::NotANumber {
                     column: "accepted".into(),
                     text: excerpt(other),
                     expected: "flag (0 or 1)",
-                }));
+                })),
+            }
+        })
+    }
+}
+
+impl<R: Read> Iterator for AcceptedTimes<'_, R> {
+    type Item = Result<f64, FileError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        while !self.done {
+            match self.read_row() {
+                Ok(Some(Some(t))) => return Some(Ok(t)),
+                Ok(Some(None)) => {}
+                Ok(None) => self.done = true,
+                Err(e) => {
+                    self.done = true;
+                    return Some(Err(e));
+                }
             }
         }
-        Ok(())
-    })?;
-    Ok(out)
+        None
+    }
+}
+
+/// Reads the times of the accepted updates (`accepted == 1`) from a report.
+pub fn parse_accepted_times(input: impl Read, path: &Path) -> Result<Vec<f64>, FileError> {
+    AcceptedTimes::new(input, path)?.collect()
 }
 
 #[cfg(test)]
