@@ -514,13 +514,15 @@ const CASES: &[Case] = &[
         stderr: "output -o adir: is a directory",
         writes: &[],
     },
+    // A named pipe in the workspace, never a real device: a binary without the check would
+    // replace the node it is given by a regular file (it did so to /dev/null once).
     Case {
-        name: "an output that is a device node",
-        setup: nothing,
-        args: &["filter", "meas.csv", "-o", "/dev/null"],
+        name: "an output that is a named pipe (device nodes likewise)",
+        setup: |d| assert!(Command::new("mkfifo").arg(d.join("pipe.tum")).status().unwrap().success()),
+        args: &["filter", "meas.csv", "-o", "pipe.tum"],
         stdout: Stdout::Pipe,
         code: 2,
-        stderr: "output -o /dev/null: is not a regular file",
+        stderr: "output -o pipe.tum: is not a regular file",
         writes: &[],
     },
     Case {
