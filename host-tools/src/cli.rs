@@ -6,8 +6,8 @@
 //! formats go in [`crate::io`], never in a command module.
 
 use crate::cmd::{
-    bench::BenchArgs, eval::EvalArgs, export::ExportArgs, filter::FilterArgs, inspect::InspectArgs, run_model::RunArgs,
-    simulate::SimulateArgs, verify::VerifyArgs,
+    bench::BenchArgs, calibrate::CalibrateArgs, eval::EvalArgs, export::ExportArgs, filter::FilterArgs,
+    inspect::InspectArgs, replay::ReplayArgs, run_model::RunArgs, simulate::SimulateArgs, verify::VerifyArgs,
 };
 use clap::{Parser, Subcommand};
 
@@ -56,6 +56,10 @@ pub enum Command {
     Verify(VerifyArgs),
     /// Time our engine (f32, int8) against tract's optimised plan.
     Bench(BenchArgs),
+    /// Run a blob over a rendered set: EKF per covariance, metrics, coverage, plots.
+    Replay(ReplayArgs),
+    /// Fit per-axis variance factors on a rendered set and write them into a copy of the blob.
+    Calibrate(CalibrateArgs),
 }
 
 /// Parses `N` comma-separated finite numbers (`"1,2.5,3"`); a single number is repeated when

@@ -12,6 +12,8 @@
 //! - [`simulation`], [`filtering`], [`evaluation`]: the work behind `simulate`, `filter` and
 //!   `eval`. Geometry and metrics come from `coordinet_core`, the filter from `coordinet_ekf`;
 //!   nothing numerical is re-implemented here.
+//! - [`replay`]: the work behind `replay` and `calibrate`: a blob over a rendered set, the EKF per
+//!   covariance configuration, metrics, coverage, variance calibration and plots.
 //! - [`progress`]: progress bars that stay silent off a terminal; [`output`]: the one path for
 //!   stdout and stderr (no panic when a stream fails).
 #![deny(unsafe_code)]
@@ -25,5 +27,6 @@ pub mod filtering;
 pub mod io;
 pub mod output;
 pub mod progress;
+pub mod replay;
 pub mod simulation;
 pub mod trajectory;

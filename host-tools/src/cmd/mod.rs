@@ -4,11 +4,13 @@
 //! and no numerical logic of their own.
 
 pub mod bench;
+pub mod calibrate;
 pub mod eval;
 pub mod export;
 pub mod filter;
 pub mod inspect;
 pub mod onnx_common;
+pub mod replay;
 pub mod run_model;
 pub mod simulate;
 pub mod verify;
@@ -27,5 +29,7 @@ pub fn run(command: &Command) -> Result<(), CliError> {
         Command::Run(args) => run_model::run(args),
         Command::Verify(args) => verify::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Replay(args) => replay::run(args),
+        Command::Calibrate(args) => calibrate::run(args),
     }
 }

@@ -24,6 +24,7 @@ pub mod atomic;
 pub mod camera_times;
 pub mod clash;
 mod csv_columns;
+pub mod dataset;
 pub mod error;
 mod fields;
 pub mod measurements;
