@@ -52,6 +52,14 @@ pub struct ExportArgs {
     /// Per-channel pixel standard deviation (R,G,B), each in [1e-4, 1e4]; default 1.
     #[arg(long, value_name = "R,G,B", value_parser = |s: &str| parse_numbers::<3>(s, true))]
     pub std: Option<[f64; 3]>,
+    /// Translation scale recorded in the blob: the device reports `t = raw * scale + offset`
+    /// (a network trained on normalised positions, e.g. `train.py`'s `normalisation.t_scale`);
+    /// each finite and non-zero; default 1.
+    #[arg(long, value_name = "S|SX,SY,SZ", value_parser = |s: &str| parse_numbers::<3>(s, true))]
+    pub t_scale: Option<[f64; 3]>,
+    /// Translation offset recorded in the blob (m); default 0.
+    #[arg(long, value_name = "X,Y,Z", value_parser = |s: &str| parse_numbers::<3>(s, false))]
+    pub t_offset: Option<[f64; 3]>,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -70,6 +78,8 @@ pub fn run(args: &ExportArgs) -> Result<(), CliError> {
     o.calib = args.calib.clone();
     o.mean = args.mean.map(|m| m.iter().map(|&v| v as f32).collect());
     o.std = args.std.map(|m| m.iter().map(|&v| v as f32).collect());
+    o.t_scale = args.t_scale.map(|v| v.map(|x| x as f32));
+    o.t_offset = args.t_offset.map(|v| v.map(|x| x as f32));
     o.progress = progress(args.json);
     let report = export(&o).map_err(cli_error)?;
     print(&report, args.json)

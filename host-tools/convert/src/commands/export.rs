@@ -40,6 +40,10 @@ pub struct ExportOptions {
     pub mean: Option<Vec<f32>>,
     /// Pixel standard deviation; default 1.
     pub std: Option<Vec<f32>>,
+    /// Translation scale recorded in the blob (`t = raw * scale + offset`); default 1.
+    pub t_scale: Option<[f32; 3]>,
+    /// Translation offset recorded in the blob (m); default 0.
+    pub t_offset: Option<[f32; 3]>,
     /// Range methods to try (default: min/max, percentile 99.99 %, MSE).
     pub methods: Vec<RangeMethod>,
     /// Show progress bars (only when stderr is a terminal).
@@ -56,6 +60,8 @@ impl ExportOptions {
             calib: Vec::new(),
             mean: None,
             std: None,
+            t_scale: None,
+            t_offset: None,
             methods: DEFAULT_METHODS.to_vec(),
             progress: false,
         }
@@ -223,6 +229,20 @@ pub fn export(opts: &ExportOptions) -> Result<ExportReport> {
         std: triple(&opts.std, c, 1.0, "std")?,
         ..MetadataSpec::default()
     };
+    if let Some(k) = opts.t_scale {
+        if !k.iter().all(|v| v.is_finite() && v.abs() >= 1e-6 && v.abs() <= 1e6) {
+            return Err(ConvertError::Option(format!(
+                "--t-scale {k:?}: each value must be finite with 1e-6 <= |s| <= 1e6"
+            )));
+        }
+        meta.t_scale = k;
+    }
+    if let Some(o) = opts.t_offset {
+        if !o.iter().all(|v| v.is_finite() && v.abs() <= 1e7) {
+            return Err(ConvertError::Option(format!("--t-offset {o:?}: each value must be finite within ±1e7 m")));
+        }
+        meta.t_offset = o;
+    }
     meta.source_name = opts.model.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     meta.source_hash = Sha256::digest(&model_bytes).into();
     let (bytes, plan, quantization) = match opts.precision {

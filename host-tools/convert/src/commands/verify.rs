@@ -111,6 +111,7 @@ pub fn verify(opts: &VerifyOptions) -> Result<VerifyReport> {
     if samples.is_empty() {
         return Err(ConvertError::Option("no inputs".into()));
     }
+    let (t_scale, t_offset, calibration) = (meta.t_scale, meta.t_offset, meta.calibration);
     let int8 = engine.is_int8()?;
     let thresholds = opts.thresholds.unwrap_or(if int8 { Thresholds::INT8 } else { Thresholds::F32 });
     let pb = crate::progress::bar(samples.len() as u64, "verifying", opts.progress);
@@ -120,8 +121,12 @@ pub fn verify(opts: &VerifyOptions) -> Result<VerifyReport> {
     for x in &samples {
         let r = reference.run(&x.chw)?;
         let o = engine.run_normalized(&x.chw)?.output;
+        // The ONNX model's outputs, as the blob reports them: translation de-normalised
+        // (`raw * t_scale + t_offset`), log-variances with the calibration factors.
+        let r_t: [f32; 3] = core::array::from_fn(|i| r.t[i] * t_scale[i] + t_offset[i]);
+        let r_s: [f32; 4] = core::array::from_fn(|i| r.s[i] + calibration[i].ln());
         for (d, v) in
-            [(&mut t, maxabs(&o.t, &r.t)), (&mut q, quat_angle_deg(&o.q, &r.q)), (&mut s, maxabs(&o.log_var, &r.s))]
+            [(&mut t, maxabs(&o.t, &r_t)), (&mut q, quat_angle_deg(&o.q, &r.q)), (&mut s, maxabs(&o.log_var, &r_s))]
         {
             d.max = d.max.max(v);
             d.mean += v / samples.len() as f64;
