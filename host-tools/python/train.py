@@ -212,9 +212,34 @@ class PlainConvDecoder(nn.Module):
         return x.mean(dim=(2, 3))
 
 
-def build_model(encoder: str, coordconv: bool, pooling: str) -> nn.Module:
+class SplitHeadDecoder(nn.Module):
+    """The paper's pose decoder with the last 1x1 CoordConv split in two: 7 estimate channels and
+    1 confidence channel. Mathematically the same layer; in an int8 blob the estimates and the
+    confidence logits then get their own quantisation scales (one shared scale would be set by the
+    logits' range, leaving ~1/100 of it for the translations)."""
+
+    def __init__(self, in_channels: int, hidden: int):
+        super().__init__()
+        self.conv1 = CoordConv2d(in_channels, hidden, 3, bias=False)
+        self.bn1 = nn.BatchNorm2d(hidden)
+        self.conv2 = CoordConv2d(hidden, hidden, 3, bias=False)
+        self.bn2 = nn.BatchNorm2d(hidden)
+        self.head_est = CoordConv2d(hidden, 7, 1, bias=True)
+        self.head_conf = CoordConv2d(hidden, 1, 1, bias=True)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = F.relu(self.bn1(self.conv1(x)))
+        x = F.relu(self.bn2(self.conv2(x)))
+        return cwap(self.head_est(x), self.head_conf(x))
+
+
+def build_model(encoder: str, coordconv: bool, pooling: str, split_head: bool = False) -> nn.Module:
     model = build_coordinet(encoder)
-    if not coordconv or pooling != "cwap":
+    if split_head and coordconv and pooling == "cwap":
+        cfg = ENCODERS[encoder]
+        enc_ch = model.pose_decoder.conv1.conv.in_channels - 2
+        model.pose_decoder = SplitHeadDecoder(enc_ch, cfg.pose_hidden)
+    elif not coordconv or pooling != "cwap":
         cfg = ENCODERS[encoder]
         enc_ch = model.pose_decoder.conv1.conv.in_channels - 2
         model.pose_decoder = PlainConvDecoder(enc_ch, cfg.pose_hidden, coordconv, pooling)
@@ -475,6 +500,8 @@ def main() -> int:
     ap.add_argument("--no-coordconv", action="store_true", help="ablation: plain conv in the pose decoder")
     ap.add_argument("--homoscedastic", action="store_true",
                     help="ablation: s is 4 learned constants (uncertainty head weight fixed at 0, bias learned)")
+    ap.add_argument("--shared-head", dest="split_head", action="store_false",
+                    help="one 8-channel head conv (estimates and confidence share an int8 scale)")
     ap.add_argument("--calib-samples", type=int, default=64)
     ap.add_argument("--train-eval-max", type=int, default=1000,
                     help="final train-split metrics on at most this many evenly spaced frames (0: all)")
@@ -507,7 +534,7 @@ def main() -> int:
         q = torch.from_numpy(split.q[idx].astype(np.float32))
         return t, q
 
-    model = build_model(args.encoder, not args.no_coordconv, args.pooling)
+    model = build_model(args.encoder, not args.no_coordconv, args.pooling, args.split_head)
     n_params = count_parameters(model)
     macs = count_macs(model, hw)
     print(f"{args.encoder} (pooling {args.pooling}, coordconv {not args.no_coordconv}, "

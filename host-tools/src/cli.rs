@@ -6,8 +6,9 @@
 //! formats go in [`crate::io`], never in a command module.
 
 use crate::cmd::{
-    bench::BenchArgs, calibrate::CalibrateArgs, eval::EvalArgs, export::ExportArgs, filter::FilterArgs,
-    inspect::InspectArgs, replay::ReplayArgs, run_model::RunArgs, simulate::SimulateArgs, verify::VerifyArgs,
+    bench::BenchArgs, calibrate::CalibrateArgs, demo::DemoArgs, eval::EvalArgs, export::ExportArgs, filter::FilterArgs,
+    inspect::InspectArgs, replay::ReplayArgs, run_model::RunArgs, simulate::SimulateArgs, synth::SynthArgs,
+    verify::VerifyArgs,
 };
 use clap::{Parser, Subcommand};
 
@@ -40,6 +41,10 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 #[non_exhaustive]
 pub enum Command {
+    /// The paper end to end: render a held-out drive, run the sample model (f32, int8) and the EKF.
+    Demo(DemoArgs),
+    /// Build the procedural city around real drives, and render its camera views.
+    Synth(SynthArgs),
     /// Turn a ground-truth trajectory into CoordiNet-like measurements at camera times.
     Simulate(SimulateArgs),
     /// Run the EKF over a measurement CSV; write the filtered trajectory (TUM) and a per-update report.

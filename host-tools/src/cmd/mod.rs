@@ -5,6 +5,7 @@
 
 pub mod bench;
 pub mod calibrate;
+pub mod demo;
 pub mod eval;
 pub mod export;
 pub mod filter;
@@ -13,6 +14,7 @@ pub mod onnx_common;
 pub mod replay;
 pub mod run_model;
 pub mod simulate;
+pub mod synth;
 pub mod verify;
 
 use crate::cli::Command;
@@ -21,6 +23,8 @@ use crate::exit::CliError;
 /// Runs a parsed subcommand.
 pub fn run(command: &Command) -> Result<(), CliError> {
     match command {
+        Command::Demo(args) => demo::run(args),
+        Command::Synth(args) => synth::run(args),
         Command::Simulate(args) => simulate::run(args),
         Command::Filter(args) => filter::run(args),
         Command::Eval(args) => eval::run(args),

@@ -28,6 +28,7 @@ pub mod dataset;
 pub mod error;
 mod fields;
 pub mod measurements;
+pub mod render_set;
 pub mod robotcar;
 pub mod spill;
 pub mod text;
