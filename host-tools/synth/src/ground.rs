@@ -47,13 +47,7 @@ pub struct GroundMap {
 impl GroundMap {
     /// Builds the raster for roads given as polylines in the local frame (x north, y east).
     pub fn build(roads: &[Vec<[f32; 2]>]) -> Self {
-        let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
-        for p in roads.iter().flatten() {
-            for i in 0..2 {
-                lo[i] = lo[i].min(p[i]);
-                hi[i] = hi[i].max(p[i]);
-            }
-        }
+        let (lo, hi) = bounds(roads);
         let (x0, y0) = (lo[0] - MARGIN, lo[1] - MARGIN);
         let nx = ((hi[0] - lo[0] + 2.0 * MARGIN) / CELL).ceil().max(1.0) as usize;
         let ny = ((hi[1] - lo[1] + 2.0 * MARGIN) / CELL).ceil().max(1.0) as usize;
@@ -123,6 +117,18 @@ impl GroundMap {
             GroundKind::Grass
         }
     }
+}
+
+/// The bounding box `(min, max)` of every road point.
+pub(crate) fn bounds(roads: &[Vec<[f32; 2]>]) -> ([f32; 2], [f32; 2]) {
+    let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
+    for p in roads.iter().flatten() {
+        for i in 0..2 {
+            lo[i] = lo[i].min(p[i]);
+            hi[i] = hi[i].max(p[i]);
+        }
+    }
+    (lo, hi)
 }
 
 fn dist(a: [f32; 2], b: [f32; 2]) -> f32 {

@@ -459,13 +459,7 @@ struct Occupancy {
 
 impl Occupancy {
     fn new(roads: &[Vec<[f32; 2]>]) -> Self {
-        let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
-        for p in roads.iter().flatten() {
-            for i in 0..2 {
-                lo[i] = lo[i].min(p[i]);
-                hi[i] = hi[i].max(p[i]);
-            }
-        }
+        let (lo, hi) = crate::ground::bounds(roads);
         let m = 120.0;
         let (nx, ny) = ((hi[0] - lo[0] + 2.0 * m) as usize + 1, (hi[1] - lo[1] + 2.0 * m) as usize + 1);
         Occupancy { x0: lo[0] - m, y0: lo[1] - m, nx, ny, cells: vec![false; nx * ny] }
