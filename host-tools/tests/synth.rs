@@ -75,8 +75,9 @@ fn bad_inputs_are_refused_and_nothing_is_written() {
     let dir = tempfile::tempdir().unwrap();
     let world = make_world(dir.path());
     let out = dir.path().join("out");
-    // A size of 0.
+    // A size of 0, and a set too large to hold in memory.
     render(&world, &out, &["--size", "0x40"]).code(2).stderr(predicates::str::contains("0x40"));
+    render(&world, &out, &["--size", "4096x4096"]).code(2).stderr(predicates::str::contains("byte limit"));
     // A camera time outside the trajectory.
     let late = dir.path().join("late.timestamps");
     std::fs::write(&late, "1403772999000000 1\n").unwrap();

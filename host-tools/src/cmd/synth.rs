@@ -18,6 +18,10 @@ use sha2::Digest;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// Largest rendered set (frames × H × W × 3 bytes), checked before rendering: the frames are held
+/// in memory until the set is written.
+pub const MAX_SET_BYTES: u64 = 1 << 30;
+
 const EXAMPLES: &str = "\
 Examples:
   coordinet synth world --roads a/ins.csv,b/ins.csv --seed 1 -o world.json
@@ -206,6 +210,13 @@ fn render(args: &RenderArgs) -> Result<(), CliError> {
     let times = camera_times(args, &body)?;
     let (h, w) = args.size;
     let intrinsics = Intrinsics::new(h, w).map_err(CliError::input)?;
+    let bytes = times.len() as u64 * (h * w * 3) as u64;
+    if bytes > MAX_SET_BYTES {
+        return Err(CliError::input(format!(
+            "{} frames of {h}x{w} would be {bytes} bytes, over the {MAX_SET_BYTES}-byte limit of one set; use --window or --stride",
+            times.len()
+        )));
+    }
     let cond = if args.conditions == 0 {
         Conditions::nominal()
     } else {
