@@ -53,6 +53,39 @@ impl IncreasingTime {
     }
 }
 
+/// The end-of-input rule every streaming reader shares: after the end or the first error the
+/// stream is over, and an input that ended before its first row is [`IoErrorKind::Empty`].
+#[derive(Debug, Default)]
+pub(crate) struct RowStream {
+    rows: usize,
+    done: bool,
+}
+
+impl RowStream {
+    /// Whether the stream has ended (the reader must not read again).
+    pub fn is_done(&self) -> bool {
+        self.done
+    }
+
+    /// Turns one read (`Ok(None)` = end of input) into the iterator's next item.
+    pub fn step<T>(&mut self, path: &Path, read: Result<Option<T>, FileError>) -> Option<Result<T, FileError>> {
+        match read {
+            Ok(Some(row)) => {
+                self.rows += 1;
+                Some(Ok(row))
+            }
+            Ok(None) => {
+                self.done = true;
+                (self.rows == 0).then(|| Err(FileError::file(path, IoErrorKind::Empty)))
+            }
+            Err(e) => {
+                self.done = true;
+                Some(Err(e))
+            }
+        }
+    }
+}
+
 /// Converts integer microseconds to seconds.
 pub(crate) fn micros_to_seconds(us: i64) -> f64 {
     us as f64 * 1e-6

@@ -17,7 +17,7 @@
 
 use super::csv_columns::{ColumnCsv, ExtraColumns};
 use super::error::{FileError, IoErrorKind};
-use super::fields::IncreasingTime;
+use super::fields::{IncreasingTime, RowStream};
 use crate::trajectory::Measurement;
 use coordinet_core::geom::{Pose, quat_to_xyzw};
 use std::io::{Read, Write};
@@ -47,9 +47,8 @@ pub struct MeasurementReader<'p, R: Read> {
     path: &'p Path,
     order: IncreasingTime,
     policy: VariancePolicy,
-    rows: usize,
     line: u64,
-    done: bool,
+    stream: RowStream,
 }
 
 impl<'p, R: Read> MeasurementReader<'p, R> {
@@ -57,7 +56,7 @@ impl<'p, R: Read> MeasurementReader<'p, R> {
     pub fn new(input: R, path: &'p Path, policy: VariancePolicy) -> Result<Self, FileError> {
         let csv = ColumnCsv::open(input, path, &HEADER, ExtraColumns::Reject)?;
         let order = IncreasingTime::default();
-        Ok(MeasurementReader { csv, path, order, policy, rows: 0, line: 1, done: false })
+        Ok(MeasurementReader { csv, path, order, policy, line: 1, stream: RowStream::default() })
     }
 
     /// The line of the row returned last.
@@ -89,24 +88,16 @@ impl<R: Read> Iterator for MeasurementReader<'_, R> {
     type Item = Result<Measurement, FileError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if self.done {
+        if self.stream.is_done() {
             return None;
         }
-        match self.read_row() {
-            Ok(Some((line, m))) => {
-                self.rows += 1;
+        let read = self.read_row().map(|row| {
+            row.map(|(line, m)| {
                 self.line = line;
-                Some(Ok(m))
-            }
-            Ok(None) => {
-                self.done = true;
-                (self.rows == 0).then(|| Err(FileError::file(self.path, IoErrorKind::Empty)))
-            }
-            Err(e) => {
-                self.done = true;
-                Some(Err(e))
-            }
-        }
+                m
+            })
+        });
+        self.stream.step(self.path, read)
     }
 }
 

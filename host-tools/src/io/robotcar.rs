@@ -14,8 +14,8 @@
 //! P. Newman, "1 Year, 1000km: The Oxford RobotCar Dataset", IJRR 2017).
 
 use super::csv_columns::{ColumnCsv, ExtraColumns};
-use super::error::{FileError, IoErrorKind};
-use super::fields::{IncreasingTime, micros_to_seconds};
+use super::error::FileError;
+use super::fields::{IncreasingTime, RowStream, micros_to_seconds};
 use crate::trajectory::StampedPose;
 use coordinet_core::geom::{Pose, quat_from_rpy};
 use nalgebra::Vector3;
@@ -34,15 +34,14 @@ pub struct InsReader<'p, R: Read> {
     csv: ColumnCsv<'p, R>,
     path: &'p Path,
     order: IncreasingTime,
-    rows: usize,
-    done: bool,
+    stream: RowStream,
 }
 
 impl<'p, R: Read> InsReader<'p, R> {
     /// Reads and checks the header of `input`; `path` is only used in error messages.
     pub fn new(input: R, path: &'p Path) -> Result<Self, FileError> {
         let csv = ColumnCsv::open(input, path, &REQUIRED, ExtraColumns::Ignore)?;
-        Ok(InsReader { csv, path, order: IncreasingTime::default(), rows: 0, done: false })
+        Ok(InsReader { csv, path, order: IncreasingTime::default(), stream: RowStream::default() })
     }
 
     fn read_pose(&mut self) -> Result<Option<StampedPose>, FileError> {
@@ -64,23 +63,11 @@ impl<R: Read> Iterator for InsReader<'_, R> {
     type Item = Result<StampedPose, FileError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if self.done {
+        if self.stream.is_done() {
             return None;
         }
-        match self.read_pose() {
-            Ok(Some(p)) => {
-                self.rows += 1;
-                Some(Ok(p))
-            }
-            Ok(None) => {
-                self.done = true;
-                (self.rows == 0).then(|| Err(FileError::file(self.path, IoErrorKind::Empty)))
-            }
-            Err(e) => {
-                self.done = true;
-                Some(Err(e))
-            }
-        }
+        let read = self.read_pose();
+        self.stream.step(self.path, read)
     }
 }
 

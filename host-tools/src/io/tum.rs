@@ -7,7 +7,7 @@
 //! round-trip form, so reading a written file gives back the same `f64` values.
 
 use super::error::{FileError, IoErrorKind};
-use super::fields::{IncreasingTime, Place};
+use super::fields::{IncreasingTime, Place, RowStream};
 use crate::trajectory::StampedPose;
 use coordinet_core::geom::{Pose, quat_to_xyzw};
 use std::io::{BufRead, Write};
@@ -22,14 +22,20 @@ pub struct TumReader<'p, R: BufRead> {
     buf: String,
     line: u64,
     order: IncreasingTime,
-    rows: usize,
-    done: bool,
+    stream: RowStream,
 }
 
 impl<'p, R: BufRead> TumReader<'p, R> {
     /// Reads from `reader`; `path` is only used in error messages.
     pub fn new(reader: R, path: &'p Path) -> Self {
-        TumReader { reader, path, buf: String::new(), line: 0, order: IncreasingTime::default(), rows: 0, done: false }
+        TumReader {
+            reader,
+            path,
+            buf: String::new(),
+            line: 0,
+            order: IncreasingTime::default(),
+            stream: RowStream::default(),
+        }
     }
 
     /// The next pose, `None` at the end.
@@ -76,23 +82,11 @@ impl<R: BufRead> Iterator for TumReader<'_, R> {
     type Item = Result<StampedPose, FileError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if self.done {
+        if self.stream.is_done() {
             return None;
         }
-        match self.read_pose() {
-            Ok(Some(p)) => {
-                self.rows += 1;
-                Some(Ok(p))
-            }
-            Ok(None) => {
-                self.done = true;
-                (self.rows == 0).then(|| Err(FileError::file(self.path, IoErrorKind::Empty)))
-            }
-            Err(e) => {
-                self.done = true;
-                Some(Err(e))
-            }
-        }
+        let read = self.read_pose();
+        self.stream.step(self.path, read)
     }
 }
 
