@@ -8,8 +8,9 @@
 //! runs both blobs over every frame, the EKF with fixed, learned and calibrated covariance, and
 //! prints the paper's metrics for each, with the plots written under `-o DIR`.
 
+use super::synth::{stack_frames, to_local};
 use crate::exit::CliError;
-use crate::io::dataset::{Dataset, Frames};
+use crate::io::dataset::Dataset;
 use crate::io::{camera_times, robotcar};
 use crate::output;
 use crate::replay::{self, Configuration, ReplayOptions, ReplayResult};
@@ -17,7 +18,6 @@ use crate::trajectory::StampedPose;
 use clap::Args;
 use coordinet_core::geom::Pose;
 use coordinet_synth::{Conditions, Intrinsics, World, camera, render_sequence};
-use nalgebra::Vector3;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -148,14 +148,7 @@ fn render_demo(args: &DemoArgs) -> Result<(Dataset, f64), CliError> {
         times.retain(|t| t - t0 <= s);
     }
     let times: Vec<f64> = times.into_iter().step_by(args.stride as usize).collect();
-    let [on, oe] = world.file.origin;
-    let body: Vec<(f64, Pose<f64>)> = ins
-        .iter()
-        .map(|p| {
-            let t = p.pose.translation;
-            (p.t, Pose::new(Vector3::new(t.x - on, t.y - oe, 0.0), p.pose.rotation))
-        })
-        .collect();
+    let body = to_local(&ins, world.file.origin);
     let cameras: Vec<(f64, Pose<f64>)> =
         times.iter().filter_map(|&t| camera::interpolate(&body, t).map(|b| (t, camera::camera_pose(&b)))).collect();
     let (h, w) = blob_input(SAMPLE_F32)?;
@@ -164,11 +157,9 @@ fn render_demo(args: &DemoArgs) -> Result<(Dataset, f64), CliError> {
     let start = std::time::Instant::now();
     let frames = render_sequence(&world, intrinsics, &cameras, &cond).map_err(CliError::runtime)?;
     let seconds = start.elapsed().as_secs_f64();
-    let mut pixels = Vec::with_capacity(frames.len() * h * w * 3);
-    frames.iter().for_each(|f| pixels.extend_from_slice(&f.rgb));
     let dataset = Dataset {
         dir: args.output.clone(),
-        frames: Frames { n: frames.len(), h, w, pixels },
+        frames: stack_frames(&frames, h, w),
         gt: cameras.iter().map(|(t, pose)| StampedPose { t: *t, pose: *pose }).collect(),
         occluded_fraction: frames.iter().map(|f| f64::from(f.occluded_fraction)).collect(),
         occluded: frames.iter().map(|f| f.occluded()).collect(),

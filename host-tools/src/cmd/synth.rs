@@ -161,14 +161,28 @@ pub fn local_body_poses(world: &World, path: &Path) -> Result<Vec<(f64, Pose<f64
             return Err(CliError::input(format!("{}: --traj takes ins.csv or TUM, this is {other}", path.display())));
         }
     };
-    Ok(traj
-        .poses
+    Ok(to_local(&traj.poses, [on, oe]))
+}
+
+/// Vehicle poses shifted by `origin` (`[northing, easting]`, m) into the world's local frame and
+/// put on its flat ground (`z = 0`), orientation kept.
+pub fn to_local(poses: &[StampedPose], origin: [f64; 2]) -> Vec<(f64, Pose<f64>)> {
+    poses
         .iter()
         .map(|p| {
             let t = p.pose.translation;
-            (p.t, Pose::new(Vector3::new(t.x - on, t.y - oe, 0.0), p.pose.rotation))
+            (p.t, Pose::new(Vector3::new(t.x - origin[0], t.y - origin[1], 0.0), p.pose.rotation))
         })
-        .collect())
+        .collect()
+}
+
+/// Rendered frames of `h × w` pixels as one set of frames, in order.
+pub fn stack_frames(frames: &[coordinet_synth::Frame], h: usize, w: usize) -> Frames {
+    let mut pixels = Vec::with_capacity(frames.len() * h * w * 3);
+    for f in frames {
+        pixels.extend_from_slice(&f.rgb);
+    }
+    Frames { n: frames.len(), h, w, pixels }
 }
 
 /// The camera times to render: `--times` (or the trajectory's own), `--window`, `--stride`; each
@@ -227,11 +241,7 @@ fn render(args: &RenderArgs) -> Result<(), CliError> {
     let start = std::time::Instant::now();
     let frames = coordinet_synth::render_sequence(&world, intrinsics, &cameras, &cond).map_err(CliError::input)?;
     let seconds = start.elapsed().as_secs_f64();
-    let mut pixels = Vec::with_capacity(frames.len() * h * w * 3);
-    for f in &frames {
-        pixels.extend_from_slice(&f.rgb);
-    }
-    let set_frames = Frames { n: frames.len(), h, w, pixels };
+    let set_frames = stack_frames(&frames, h, w);
     let poses: Vec<StampedPose> = cameras.iter().map(|(t, pose)| StampedPose { t: *t, pose: *pose }).collect();
     let fractions: Vec<f64> = frames.iter().map(|f| f64::from(f.occluded_fraction)).collect();
     let info = serde_json::json!({
