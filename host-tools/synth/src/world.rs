@@ -148,9 +148,8 @@ impl World {
     /// The world file as JSON (one object per line, so diffs stay readable).
     pub fn to_json(&self) -> String {
         let f = &self.file;
-        let line = |v: &dyn erased::Json| v.json();
-        let roads: Vec<String> = f.roads.iter().map(|r| line(r)).collect();
-        let objects: Vec<String> = f.objects.iter().map(|o| line(o)).collect();
+        let roads: Vec<String> = f.roads.iter().map(line).collect();
+        let objects: Vec<String> = f.objects.iter().map(line).collect();
         format!(
             "{{\"format\":{},\"seed\":{},\"origin\":{},\n\"roads\":[\n{}\n],\n\"objects\":[\n{}\n]}}\n",
             line(&f.format),
@@ -162,16 +161,10 @@ impl World {
     }
 }
 
-mod erased {
-    /// Serialises any `Serialize` value on one line (the values here cannot fail to serialise).
-    pub trait Json {
-        fn json(&self) -> String;
-    }
-    impl<T: serde::Serialize> Json for T {
-        fn json(&self) -> String {
-            serde_json::to_string(self).unwrap_or_default()
-        }
-    }
+/// Serialises a value on one line (the world's values are plain numbers and strings, which
+/// cannot fail to serialise).
+fn line<T: Serialize + ?Sized>(v: &T) -> String {
+    serde_json::to_string(v).unwrap_or_default()
 }
 
 /// One point every [`ROAD_STEP`] m in the local frame, rounded to centimetres; `None` if the drive
@@ -525,6 +518,12 @@ mod tests {
         let a = World::generate(&[square_drive()], 3).unwrap();
         let b = World::from_json(&a.to_json()).unwrap();
         assert_eq!(a.file, b.file);
+    }
+
+    #[test]
+    fn the_committed_world_reads_and_writes_back_byte_for_byte() {
+        let text = include_str!("../../../data/synth/robotcar-loop.world.json");
+        assert_eq!(World::from_json(text).unwrap().to_json(), text);
     }
 
     #[test]
