@@ -18,9 +18,19 @@
 //!
 //! Scripts can rely on these: 2 means "fix the command line or the input", 1 means "the same
 //! command may succeed on another machine or after freeing disk space".
+//!
+//! This module is the one place that decides a class: the codes above, and the conversion of each
+//! library's error type into a [`CliError`] ([`CliError::reading`] / [`CliError::writing`] for
+//! [`FileError`], `From` for [`ConvertError`] and [`EvalError`], [`CliError::replay`] for
+//! [`ReplayError`]). The libraries only say what went wrong (e.g.
+//! [`ConvertError::is_input_error`]); no other module maps an error to a code.
 
+use crate::evaluation::EvalError;
 use crate::io::FileError;
+use crate::replay::ReplayError;
+use coordinet_convert::ConvertError;
 use std::fmt;
+use std::path::Path;
 
 /// Success.
 pub const EXIT_OK: u8 = 0;
@@ -86,6 +96,20 @@ impl CliError {
         CliError::runtime(e)
     }
 
+    /// A replay or calibration failure; `model` names the blob in the messages about it. Missing,
+    /// unreadable or malformed inputs (the set, the blob, a set that does not fit the blob) are
+    /// input errors; the rest (inference, filter, writing) are runtime failures.
+    pub fn replay(e: ReplayError, model: &Path) -> Self {
+        match e {
+            ReplayError::Dataset(d) => CliError::input(d),
+            ReplayError::Model(m) => CliError::input(format!("{}: {m}", model.display())),
+            e @ (ReplayError::InputShape { .. } | ReplayError::Evaluation(_)) => {
+                CliError::input(format!("{}: {e}", model.display()))
+            }
+            other => CliError::runtime(other),
+        }
+    }
+
     /// The process exit code for this error.
     pub fn exit_code(&self) -> u8 {
         match self.kind {
@@ -104,3 +128,22 @@ impl fmt::Display for CliError {
 }
 
 impl std::error::Error for CliError {}
+
+/// A converter failure (`export`, `inspect`, `run`, `verify`, `bench`): an input error when the
+/// converter says the input or the option is at fault, else a runtime failure.
+impl From<ConvertError> for CliError {
+    fn from(e: ConvertError) -> Self {
+        let kind = if e.is_input_error() { FailureKind::Input } else { FailureKind::Runtime };
+        CliError { kind, message: e.to_string() }
+    }
+}
+
+/// An evaluation failure: a bad input row is an input error, the temporary storage a runtime one.
+impl From<EvalError> for CliError {
+    fn from(e: EvalError) -> Self {
+        match e {
+            EvalError::Input(e) => CliError::reading(e),
+            other => CliError::runtime(other),
+        }
+    }
+}

@@ -156,25 +156,15 @@ impl<T: FilterScalar> FilterRunner<T> {
     /// Counts an outcome and names it for the report.
     fn count(&mut self, outcome: UpdateOutcome) -> String {
         let s = &mut self.summary;
-        match outcome {
-            UpdateOutcome::Initialised => {
-                s.initialised += 1;
-                "initialised".into()
-            }
-            UpdateOutcome::Accepted => {
-                s.accepted += 1;
-                "accepted".into()
-            }
-            UpdateOutcome::Rejected => {
-                s.rejected_gate += 1;
-                "rejected-gate".into()
-            }
-            UpdateOutcome::Uninformative => {
-                s.rejected_uninformative += 1;
-                "rejected-uninformative".into()
-            }
-            other => format!("{other:?}").to_lowercase(),
-        }
+        let (counter, name) = match outcome {
+            UpdateOutcome::Initialised => (&mut s.initialised, "initialised"),
+            UpdateOutcome::Accepted => (&mut s.accepted, "accepted"),
+            UpdateOutcome::Rejected => (&mut s.rejected_gate, "rejected-gate"),
+            UpdateOutcome::Uninformative => (&mut s.rejected_uninformative, "rejected-uninformative"),
+            other => return format!("{other:?}").to_lowercase(),
+        };
+        *counter += 1;
+        name.into()
     }
 }
 

@@ -4,8 +4,11 @@
 //! directly as well as run the binary.
 //!
 //! Layers:
-//! - [`cli`]: the clap command line ([`cli::Cli`]); [`cmd`]: one module per subcommand (arguments
-//!   and glue only); [`exit`]: the error type and the exit codes scripts rely on.
+//! - [`cli`]: the clap command line ([`cli::Cli`]) around [`cmd::Command`]; [`cmd`]: the
+//!   subcommands and their dispatch, one module each (arguments and glue only); [`values`]: value
+//!   parsing shared by the commands; [`exit`]: the error type, the exit codes scripts rely on, and
+//!   the one mapping of every library error to them. Dependencies run one way: `main` → `cli` →
+//!   `cmd` → the rest, never back.
 //! - [`io`]: every file format (TUM, measurement CSV, RobotCar `ins.csv` and timestamps, the
 //!   filter's update report), validated on reading, written atomically.
 //! - [`trajectory`]: the in-memory types and the two time operations (interpolation, association).
@@ -30,3 +33,4 @@ pub mod progress;
 pub mod replay;
 pub mod simulation;
 pub mod trajectory;
+pub mod values;

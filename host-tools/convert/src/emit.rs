@@ -61,24 +61,24 @@ fn hwc(chw: [usize; 3]) -> [usize; 3] {
 
 impl Emitter<'_> {
     fn quant(&self, v: ValueId) -> Result<QuantParams> {
-        let plan = self.plan.ok_or_else(|| ConvertError::Quantize("int8 op without a quantisation plan".into()))?;
-        let (lo, hi) = plan
-            .ranges
-            .get(v)
-            .copied()
-            .flatten()
-            .ok_or_else(|| ConvertError::Quantize(format!("no calibration range for value {v}")))?;
-        Ok(quant_for_range(lo, hi))
+        self.range(v, false)
     }
 
     fn pre_quant(&self, v: ValueId) -> Result<QuantParams> {
+        self.range(v, true)
+    }
+
+    /// The quantisation of value `v` from the plan's calibrated range: of the op's output, or
+    /// (`pre_activation`) of its input to the fused activation.
+    fn range(&self, v: ValueId, pre_activation: bool) -> Result<QuantParams> {
         let plan = self.plan.ok_or_else(|| ConvertError::Quantize("int8 op without a quantisation plan".into()))?;
-        let (lo, hi) = plan
-            .pre_ranges
+        let (ranges, what) =
+            if pre_activation { (&plan.pre_ranges, "pre-activation") } else { (&plan.ranges, "calibration") };
+        let (lo, hi) = ranges
             .get(v)
             .copied()
             .flatten()
-            .ok_or_else(|| ConvertError::Quantize(format!("no pre-activation range for value {v}")))?;
+            .ok_or_else(|| ConvertError::Quantize(format!("no {what} range for value {v}")))?;
         Ok(quant_for_range(lo, hi))
     }
 

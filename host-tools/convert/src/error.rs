@@ -112,23 +112,23 @@ impl ConvertError {
         ConvertError::Input { path: path.into(), reason: reason.into() }
     }
 
-    /// Exit code for scripts, as the `coordinet` CLI defines them: 2 for a usage or input
-    /// error (bad option, missing/unreadable/malformed input file, a model that cannot be
-    /// converted, an invalid blob), 1 for a runtime failure (writing failed, the engine or tract
-    /// failed on valid input). (3, a failed check, is `verify`'s `passed == false`, not an error.)
-    pub fn exit_code(&self) -> u8 {
+    /// Whether the user has to fix the input or the command line: a bad option, a missing,
+    /// unreadable or malformed input file, a model that cannot be converted, an invalid blob.
+    /// Otherwise the failure is at run time (writing failed, the engine or tract failed on valid
+    /// input). The `coordinet` CLI turns the first into exit code 2 and the second into 1
+    /// (`host_tools::exit`, the one exit-code policy).
+    pub fn is_input_error(&self) -> bool {
         match self {
-            ConvertError::Io { source, .. } if source.kind() != std::io::ErrorKind::NotFound => 1,
+            ConvertError::Io { source, .. } => source.kind() == std::io::ErrorKind::NotFound,
             ConvertError::Option(_)
-            | ConvertError::Io { .. }
             | ConvertError::Read { .. }
             | ConvertError::BlobFile { .. }
             | ConvertError::Input { .. }
             | ConvertError::Load { .. }
             | ConvertError::Interface(_)
             | ConvertError::Unsupported { .. }
-            | ConvertError::Blob(_) => 2,
-            _ => 1,
+            | ConvertError::Blob(_) => true,
+            _ => false,
         }
     }
 }

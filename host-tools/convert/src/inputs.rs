@@ -207,24 +207,24 @@ pub fn load_samples(paths: &[PathBuf], chw: [usize; 3], mean: &[f32], std: &[f32
 
 /// `[C, H, W]` to `[H, W, C]`.
 pub fn chw_to_hwc(chw: &[f32], c: usize, h: usize, w: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; chw.len()];
-    for ch in 0..c {
-        for y in 0..h {
-            for x in 0..w {
-                out[(y * w + x) * c + ch] = chw[(ch * h + y) * w + x];
-            }
-        }
-    }
-    out
+    relayout(chw, [c, h, w], true)
 }
 
 /// `[H, W, C]` to `[C, H, W]`.
 pub fn hwc_to_chw(hwc: &[f32], c: usize, h: usize, w: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; hwc.len()];
+    relayout(hwc, [c, h, w], false)
+}
+
+/// Moves every value of a `[C, H, W]` image between the channel-major and the channel-last
+/// layout (`to_hwc`: from the first to the second).
+fn relayout(src: &[f32], [c, h, w]: [usize; 3], to_hwc: bool) -> Vec<f32> {
+    let mut out = vec![0.0f32; src.len()];
     for ch in 0..c {
         for y in 0..h {
             for x in 0..w {
-                out[(ch * h + y) * w + x] = hwc[(y * w + x) * c + ch];
+                let (chw, hwc) = ((ch * h + y) * w + x, (y * w + x) * c + ch);
+                let (to, from) = if to_hwc { (hwc, chw) } else { (chw, hwc) };
+                out[to] = src[from];
             }
         }
     }

@@ -14,7 +14,8 @@
 //! 4. [`emit`]: the IR through `coordinet-core`'s `ModelBuilder`, which owns the format, the
 //!    weight packing and quantisation, the requantisation multipliers and the arena plan.
 //! 5. [`commands`]: `export`, `inspect`, `run`, `verify`, `bench` as library functions taking
-//!    option structs and returning serialisable reports (the `coordinet` CLI wires them to clap).
+//!    option structs and returning serialisable reports (the `coordinet` CLI is their command
+//!    line; why two layers: [`commands`]).
 //!
 //! Nothing here defines the blob format or the int8 arithmetic: both come from `coordinet-core`.
 

@@ -1,13 +1,15 @@
-//! Progress bars (indicatif), hidden when stderr is not a terminal or when disabled.
+//! Progress bars (indicatif) on stderr, drawn only when the caller asks for them.
+//!
+//! The library does not look at terminals: whether to draw is the caller's decision (the
+//! `coordinet` CLI passes `host_tools::progress::enabled()`, its one terminal check, as the
+//! commands' `progress` option).
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-/// A bar of `len` steps with `msg`; hidden unless `show` and stderr is a terminal.
+/// A bar of `len` steps with `msg`; hidden unless `show`.
 pub fn bar(len: u64, msg: &str, show: bool) -> ProgressBar {
-    let pb = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
-    if !show || !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
-        pb.set_draw_target(ProgressDrawTarget::hidden());
-    }
+    let target = if show { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() };
+    let pb = ProgressBar::with_draw_target(Some(len), target);
     if let Ok(style) = ProgressStyle::with_template("{msg:>12} [{bar:30}] {pos}/{len} {elapsed}") {
         pb.set_style(style.progress_chars("=> "));
     }

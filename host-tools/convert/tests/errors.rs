@@ -60,23 +60,24 @@ fn not_onnx_at_all() {
 fn missing_file_is_an_io_error() {
     let err = export_fails(Path::new("/nonexistent/model.onnx"), |_| {});
     assert!(matches!(err, ConvertError::Read { .. }), "{err:?}");
-    assert_eq!(err.exit_code(), 2);
+    assert!(err.is_input_error());
 }
 
+/// Each hand-made model with a node the converter cannot lower: the error names the ONNX node and
+/// op, says why, and is an input error.
 #[test]
-fn gather_is_named_in_the_error() {
-    let err = export_fails(&fixture("gather.onnx"), |_| {});
-    let (node, op, _) = unsupported(&err);
-    assert_eq!((node, op), ("/head/Gather", "Gather"));
-    assert_eq!(err.exit_code(), 2);
-}
-
-#[test]
-fn lstm_is_named_in_the_error() {
-    let err = export_fails(&fixture("lstm.onnx"), |_| {});
-    let (node, op, reason) = unsupported(&err);
-    assert_eq!((node, op), ("/enc/LSTM", "LSTM"));
-    assert!(reason.contains("not supported"), "{reason}");
+fn unsupported_nodes_are_named_in_the_error() {
+    for (model, node, op, why) in [
+        ("gather.onnx", "/head/Gather", "Gather", ""),
+        ("lstm.onnx", "/enc/LSTM", "LSTM", "not supported"),
+        ("bad_coords.onnx", "/dec/Concat", "Concat", "linspace"),
+    ] {
+        let err = export_fails(&fixture(model), |_| {});
+        let (n, o, reason) = unsupported(&err);
+        assert_eq!((n, o), (node, op), "{model}");
+        assert!(reason.contains(why), "{model}: {reason}");
+        assert!(err.is_input_error(), "{model}");
+    }
 }
 
 #[test]
@@ -84,14 +85,6 @@ fn unknown_op_is_a_load_error_naming_it() {
     let err = export_fails(&fixture("unknown_op.onnx"), |_| {});
     let msg = err.to_string();
     assert!(msg.contains("FrobnicateV9"), "{msg}");
-}
-
-#[test]
-fn non_linspace_coordinates_are_rejected() {
-    let err = export_fails(&fixture("bad_coords.onnx"), |_| {});
-    let (node, op, reason) = unsupported(&err);
-    assert_eq!((node, op), ("/dec/Concat", "Concat"));
-    assert!(reason.contains("linspace"), "{reason}");
 }
 
 #[test]
@@ -104,7 +97,7 @@ fn model_without_the_coordinet_head_is_rejected() {
 fn int8_without_calibration_is_an_option_error() {
     let err = export_fails(&tiny(), |o| o.precision = ExportPrecision::Int8);
     assert!(matches!(err, ConvertError::Option(_)), "{err:?}");
-    assert_eq!(err.exit_code(), 2);
+    assert!(err.is_input_error());
 }
 
 #[test]

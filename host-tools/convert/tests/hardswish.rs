@@ -167,7 +167,7 @@ fn rejected(fixture: &str, node: &str) -> String {
             }
             other => panic!("{fixture}: expected Unsupported, got {other:?}"),
         }
-        assert_eq!(err.exit_code(), 2);
+        assert!(err.is_input_error());
         if precision == ExportPrecision::Int8 {
             return err.to_string();
         }

@@ -1,6 +1,7 @@
-//! `coordinet bench`: our engine (f32 and int8) vs tract's optimised plan, side by side.
+//! `coordinet bench`: our engine (f32 and int8) vs tract's optimised plan, side by side. The command
+//! line of `coordinet_convert::commands::bench` (why two layers: [`super::onnx_common`]).
 
-use super::onnx_common::{cli_error, print, progress};
+use super::onnx_common::print;
 use crate::exit::CliError;
 use clap::Args;
 use coordinet_convert::commands::BenchOptions;
@@ -43,8 +44,8 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         threads: args.threads,
         runs: args.runs,
         calib: args.calib.clone(),
-        progress: progress(args.json),
+        progress: crate::progress::enabled(),
     };
-    let report = coordinet_convert::commands::bench(&o).map_err(cli_error)?;
+    let report = coordinet_convert::commands::bench(&o)?;
     print(&report, args.json)
 }

@@ -1,10 +1,10 @@
 //! `coordinet calibrate`: per-axis variance factors fitted on a rendered set (closed form under
 //! the Laplace likelihood, [`crate::replay::calibration`]) and written into a copy of the blob.
 
-use super::replay::cli_error;
+use super::replay::SetArgs;
 use crate::exit::CliError;
 use crate::io::clash::{Named, check_outputs};
-use crate::io::{self, atomic::PendingFile, dataset::read_dataset};
+use crate::io::{self, atomic::PendingFile};
 use crate::replay::calibration::{self, AXES, CalibrationReport};
 use clap::Args;
 use std::fmt::Write as _;
@@ -25,15 +25,9 @@ Examples:
 #[derive(Debug, Args)]
 #[command(after_help = EXAMPLES)]
 pub struct CalibrateArgs {
-    /// The model blob (not modified).
-    #[arg(value_name = "MODEL.cnb")]
-    pub model: PathBuf,
-    /// The rendered calibration set directory.
-    #[arg(long, value_name = "DIR")]
-    pub frames: PathBuf,
-    /// Ground truth [default: DIR/poses.tum].
-    #[arg(long, value_name = "GT")]
-    pub gt: Option<PathBuf>,
+    /// The blob and the calibration set.
+    #[command(flatten)]
+    pub set: SetArgs,
     /// The calibrated blob to write (must differ from MODEL).
     #[arg(short, long, value_name = "OUT.cnb")]
     pub output: PathBuf,
@@ -61,21 +55,21 @@ fn text(report: &CalibrationReport, output: &Path) -> String {
 /// Runs `coordinet calibrate`.
 pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
     // The output must not be the input blob (nor, through a link, any spelling of it).
-    let inputs = [Named::new("MODEL.cnb", &args.model), Named::new("--frames", &args.frames)];
+    let set = &args.set;
+    let inputs = [Named::new("MODEL.cnb", &set.model), Named::new("--frames", &set.frames)];
     check_outputs(&inputs, &[Named::new("-o", &args.output)]).map_err(CliError::input)?;
-    let blob = io::read_bytes(&args.model).map_err(CliError::reading)?;
+    let blob = io::read_bytes(&set.model).map_err(CliError::reading)?;
     calibration::blob_calibration(&blob)
-        .map_err(|e| CliError::input(format!("{}: not a valid blob: {e:?}", args.model.display())))?;
-    let dataset = read_dataset(&args.frames, args.gt.as_deref()).map_err(|e| cli_error(e.into(), &args.model))?;
+        .map_err(|e| CliError::input(format!("{}: not a valid blob: {e:?}", set.model.display())))?;
+    let dataset = set.read_dataset()?;
     let bar = crate::progress::bar(dataset.frames.n, "frames");
-    let (out, report) =
-        calibration::calibrate(&blob, &dataset, &|| bar.inc(1)).map_err(|e| cli_error(e, &args.model))?;
+    let (out, report) = calibration::calibrate(&blob, &dataset, &|| bar.inc(1)).map_err(|e| set.error(e))?;
     bar.finish_and_clear();
     let mut file = PendingFile::create(&args.output).map_err(CliError::writing)?;
     file.writer().write_all(&out).map_err(|e| CliError::writing(file.wrap(e)))?;
     io::atomic::commit_all(vec![file]).map_err(CliError::writing)?;
     if args.json {
-        let doc = serde_json::json!({ "model": args.model, "output": args.output, "frames_dir": args.frames, "report": report });
+        let doc = serde_json::json!({ "model": set.model, "output": args.output, "frames_dir": set.frames, "report": report });
         crate::output::stdout(&(serde_json::to_string_pretty(&doc).map_err(CliError::runtime)? + "\n"))
     } else {
         crate::output::stdout(&text(&report, &args.output))

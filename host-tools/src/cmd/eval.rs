@@ -1,7 +1,7 @@
 //! `coordinet eval`: the paper's metrics for one or more trajectories against ground truth (see
 //! [`crate::evaluation`]), as a table, a markdown table (with raw/estimate ratios) or JSON.
 
-use crate::evaluation::{EstimateRow, EvalError, EvalOptions, Evaluation, evaluate_stream};
+use crate::evaluation::{EstimateRow, EvalOptions, Evaluation, evaluate_stream};
 use crate::exit::CliError;
 use crate::io::{self, FileError, TrajectoryFormat};
 use crate::output;
@@ -117,13 +117,6 @@ fn check_options(args: &EvalArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-fn eval_error(e: EvalError) -> CliError {
-    match e {
-        EvalError::Input(e) => CliError::reading(e),
-        other => CliError::runtime(other),
-    }
-}
-
 /// Streams one EST file against the ground truth; the row and the ground truth's format and size.
 fn evaluate_file(args: &EvalArgs, k: usize, options: &EvalOptions) -> Result<(Row, TrajectoryFormat, usize), CliError> {
     let path = &args.estimates[k];
@@ -137,8 +130,7 @@ fn evaluate_file(args: &EvalArgs, k: usize, options: &EvalOptions) -> Result<(Ro
             evaluate_stream(OnlyAccepted { estimates: est, accepted }, gt, options)
         }
         None => evaluate_stream(est, gt, options),
-    }
-    .map_err(eval_error)?;
+    }?;
     let evaluation = evaluation.ok_or_else(|| {
         CliError::input(format!(
             "{}: no estimate is within {} s of a ground-truth sample of {}{}",
@@ -202,6 +194,12 @@ fn ratio(baseline: f64, value: f64) -> Option<f64> {
     (value > 0.0).then(|| baseline / value)
 }
 
+/// Median, mean and max of the translation (m) and of the rotation (degrees) errors.
+fn errors(e: &Evaluation) -> [f64; 6] {
+    let (t, r) = (&e.translation_m, &e.rotation_deg);
+    [t.median, t.mean, t.max, r.median, r.mean, r.max]
+}
+
 fn table(rows: &[Row], gt: &Path, gt_format: TrajectoryFormat) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "ground truth: {} ({gt_format})", gt.display());
@@ -214,19 +212,10 @@ fn table(rows: &[Row], gt: &Path, gt_format: TrajectoryFormat) -> String {
     let _ = writeln!(s, "{:<width$}  {:>7}  {:>26}  {:>26}", "", "", "translation (m)", "rotation (deg)");
     for r in rows {
         let e = &r.evaluation;
-        let _ = writeln!(
-            s,
-            "{:<width$}  {:>7}  {:>8.3} {:>8.3} {:>8.3}  {:>8.3} {:>8.3} {:>8.3}  {:>7}",
-            r.label,
-            e.associated,
-            e.translation_m.median,
-            e.translation_m.mean,
-            e.translation_m.max,
-            e.rotation_deg.median,
-            e.rotation_deg.mean,
-            e.rotation_deg.max,
-            fmt_opt(e.smoothness, 4)
-        );
+        let [tm, ta, tx, rm, ra, rx] = errors(e).map(|v| format!("{v:>8.3}"));
+        let smoothness = fmt_opt(e.smoothness, 4);
+        let _ =
+            writeln!(s, "{:<width$}  {:>7}  {tm} {ta} {tx}  {rm} {ra} {rx}  {smoothness:>7}", r.label, e.associated);
     }
     for r in rows {
         let e = &r.evaluation;
@@ -261,19 +250,8 @@ fn markdown(rows: &[Row]) -> String {
     let base = &rows[0].evaluation;
     for r in rows {
         let e = &r.evaluation;
-        let _ = write!(
-            s,
-            "| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
-            r.label,
-            e.associated,
-            e.translation_m.median,
-            e.translation_m.mean,
-            e.translation_m.max,
-            e.rotation_deg.median,
-            e.rotation_deg.mean,
-            e.rotation_deg.max,
-            fmt_opt(e.smoothness, 3)
-        );
+        let cells = errors(e).map(|v| format!("{v:.2}")).join(" | ");
+        let _ = write!(s, "| {} | {} | {cells} | {} |", r.label, e.associated, fmt_opt(e.smoothness, 3));
         if ratios {
             let s_ratio = base.smoothness.zip(e.smoothness).and_then(|(b, v)| ratio(b, v));
             let _ = write!(

@@ -1,10 +1,11 @@
-//! `coordinet export`: ONNX CoordiNet → model blob (see `coordinet_convert::commands::export`).
+//! `coordinet export`: ONNX CoordiNet → model blob. The command line of
+//! `coordinet_convert::commands::export`, which does the work (why two layers: [`super::onnx_common`]).
 
-use super::onnx_common::{cli_error, print, progress};
-use crate::cli::parse_numbers;
+use super::onnx_common::print;
 use crate::exit::CliError;
 use crate::io::clash::{Named, check_outputs};
-use clap::{Args, ValueEnum};
+use crate::values::{BlobPrecision, parse_numbers};
+use clap::Args;
 use coordinet_convert::commands::{ExportOptions, ExportPrecision, export};
 use std::path::PathBuf;
 
@@ -21,15 +22,6 @@ Examples:
   # raw [0,1] RGB pixels on the device, normalised by the blob:
   coordinet export resnet18.onnx -o r18.cnb --mean 0.485,0.456,0.406 --std 0.229,0.224,0.225";
 
-/// Blob precision.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum PrecisionArg {
-    /// f32 weights and activations.
-    F32,
-    /// int8, post-training static quantisation (needs --calib).
-    Int8,
-}
-
 /// Arguments of `coordinet export`.
 #[derive(Debug, Args)]
 #[command(after_help = EXAMPLES)]
@@ -40,9 +32,9 @@ pub struct ExportArgs {
     /// The blob to write (atomically: temporary file + rename).
     #[arg(short, long, value_name = "MODEL.cnb")]
     pub output: PathBuf,
-    /// Precision of the blob.
-    #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
-    pub precision: PrecisionArg,
+    /// Precision of the blob (int8 needs --calib).
+    #[arg(long, value_enum, default_value_t = BlobPrecision::F32)]
+    pub precision: BlobPrecision,
     /// Calibration inputs: directories or files (.npy [N,C,H,W] normalised tensors, PNG/JPEG images).
     #[arg(long, value_name = "DIR|NPY", num_args = 1..)]
     pub calib: Vec<PathBuf>,
@@ -72,15 +64,15 @@ pub fn run(args: &ExportArgs) -> Result<(), CliError> {
     check_outputs(&inputs, &[Named::new("-o", &args.output)]).map_err(CliError::input)?;
     let mut o = ExportOptions::new(&args.model, &args.output);
     o.precision = match args.precision {
-        PrecisionArg::F32 => ExportPrecision::F32,
-        PrecisionArg::Int8 => ExportPrecision::Int8,
+        BlobPrecision::F32 => ExportPrecision::F32,
+        BlobPrecision::Int8 => ExportPrecision::Int8,
     };
     o.calib = args.calib.clone();
     o.mean = args.mean.map(|m| m.iter().map(|&v| v as f32).collect());
     o.std = args.std.map(|m| m.iter().map(|&v| v as f32).collect());
     o.t_scale = args.t_scale.map(|v| v.map(|x| x as f32));
     o.t_offset = args.t_offset.map(|v| v.map(|x| x as f32));
-    o.progress = progress(args.json);
-    let report = export(&o).map_err(cli_error)?;
+    o.progress = crate::progress::enabled();
+    let report = export(&o)?;
     print(&report, args.json)
 }

@@ -1,7 +1,6 @@
 //! `coordinet filter`: the EKF over a measurement CSV (see [`crate::filtering`]), writing the
 //! filtered trajectory (TUM) and the per-update report (CSV, [`crate::io::update_report`]).
 
-use crate::cli::parse_numbers;
 use crate::exit::CliError;
 use crate::filtering::{FilterRunner, FilterScalar, FilterSummary};
 use crate::io::clash::{Named, check_outputs};
@@ -10,6 +9,7 @@ use crate::io::update_report::UpdateRow;
 use crate::io::{self, atomic::PendingFile};
 use crate::output;
 use crate::trajectory::{Measurement, StampedPose};
+use crate::values::parse_numbers;
 use clap::{Args, ValueEnum};
 use coordinet_ekf::{CovarianceMode, FilterConfig, Gate, RotationCovariance};
 use nalgebra::RealField;

@@ -1,6 +1,7 @@
-//! `coordinet inspect`: header, version, CRC status, ops, tensors, memory plan of a blob.
+//! `coordinet inspect`: header, version, CRC status, ops, tensors, memory plan of a blob. The command
+//! line of `coordinet_convert::commands::inspect` (why two layers: [`super::onnx_common`]).
 
-use super::onnx_common::{cli_error, print};
+use super::onnx_common::print;
 use crate::exit::CliError;
 use clap::Args;
 use std::path::PathBuf;
@@ -27,6 +28,6 @@ pub struct InspectArgs {
 
 /// Runs `coordinet inspect`.
 pub fn run(args: &InspectArgs) -> Result<(), CliError> {
-    let report = coordinet_convert::commands::inspect(&args.model).map_err(cli_error)?;
+    let report = coordinet_convert::commands::inspect(&args.model)?;
     print(&report, args.json)
 }

@@ -2,10 +2,14 @@
 //! paper's metrics, coverage and plots (the work is [`crate::replay`]).
 
 use crate::exit::CliError;
-use crate::io::{self, dataset::read_dataset};
+use crate::io::{
+    self,
+    dataset::{Dataset, read_dataset},
+};
 use crate::replay::{self, Configuration, Precision, ReplayError, ReplayOptions, calibration, output};
+use crate::values::BlobPrecision;
 use clap::{Args, ValueEnum};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 const EXAMPLES: &str = "\
 DIR is a set rendered by `coordinet synth render` (frames.npy, frames.csv, poses.tum; docs/synth.md).
@@ -34,20 +38,10 @@ pub enum EkfArg {
     All,
 }
 
-/// The blob precision `--precision` expects.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum PrecisionArg {
-    /// f32 blob.
-    F32,
-    /// int8 blob.
-    Int8,
-}
-
-/// Arguments of `coordinet replay`.
+/// A model blob over a rendered set: the arguments `replay` and `calibrate` share.
 #[derive(Debug, Args)]
-#[command(after_help = EXAMPLES)]
-pub struct ReplayArgs {
-    /// The model blob.
+pub struct SetArgs {
+    /// The model blob (not modified).
     #[arg(value_name = "MODEL.cnb")]
     pub model: PathBuf,
     /// The rendered set directory.
@@ -56,6 +50,27 @@ pub struct ReplayArgs {
     /// Ground truth (TUM or any trajectory `eval` reads) [default: DIR/poses.tum].
     #[arg(long, value_name = "GT")]
     pub gt: Option<PathBuf>,
+}
+
+impl SetArgs {
+    /// Reads the set and its ground truth.
+    pub fn read_dataset(&self) -> Result<Dataset, CliError> {
+        read_dataset(&self.frames, self.gt.as_deref()).map_err(|e| self.error(e.into()))
+    }
+
+    /// A replay failure, naming the blob.
+    pub fn error(&self, e: ReplayError) -> CliError {
+        CliError::replay(e, &self.model)
+    }
+}
+
+/// Arguments of `coordinet replay`.
+#[derive(Debug, Args)]
+#[command(after_help = EXAMPLES)]
+pub struct ReplayArgs {
+    /// The blob and the set.
+    #[command(flatten)]
+    pub set: SetArgs,
     /// EKF configurations (the raw network is always evaluated).
     #[arg(long, value_enum, default_value_t = EkfArg::All)]
     pub ekf: EkfArg,
@@ -64,7 +79,7 @@ pub struct ReplayArgs {
     pub road_vehicle: bool,
     /// Fail (exit 2) unless the blob has this precision.
     #[arg(long, value_enum)]
-    pub precision: Option<PrecisionArg>,
+    pub precision: Option<BlobPrecision>,
     /// Take the `calibrated` factors from this blob (e.g. `coordinet calibrate`'s output).
     #[arg(long, value_name = "CAL.cnb")]
     pub calib_blob: Option<PathBuf>,
@@ -74,19 +89,6 @@ pub struct ReplayArgs {
     /// Print metrics.json on stdout (the table goes to stderr otherwise).
     #[arg(long)]
     pub json: bool,
-}
-
-/// Maps a replay failure to an exit class; `model` names the blob in model errors.
-pub(crate) fn cli_error(e: ReplayError, model: &Path) -> CliError {
-    match e {
-        // Missing, unreadable or malformed inputs are all exit 2 (crate::exit's policy).
-        ReplayError::Dataset(d) => CliError::input(d),
-        ReplayError::Model(m) => CliError::input(format!("{}: {m}", model.display())),
-        e @ (ReplayError::InputShape { .. } | ReplayError::Evaluation(_)) => {
-            CliError::input(format!("{}: {e}", model.display()))
-        }
-        other => CliError::runtime(other),
-    }
 }
 
 fn options(args: &ReplayArgs) -> Result<ReplayOptions, CliError> {
@@ -112,27 +114,27 @@ fn options(args: &ReplayArgs) -> Result<ReplayOptions, CliError> {
 
 /// Runs `coordinet replay`.
 pub fn run(args: &ReplayArgs) -> Result<(), CliError> {
-    let blob = io::read_bytes(&args.model).map_err(CliError::reading)?;
-    let (precision, _, _) = replay::network::blob_info(&blob).map_err(|e| cli_error(e, &args.model))?;
+    let set = &args.set;
+    let blob = io::read_bytes(&set.model).map_err(CliError::reading)?;
+    let (precision, _, _) = replay::network::blob_info(&blob).map_err(|e| set.error(e))?;
     let wanted = args.precision.map(|p| match p {
-        PrecisionArg::F32 => Precision::F32,
-        PrecisionArg::Int8 => Precision::Int8,
+        BlobPrecision::F32 => Precision::F32,
+        BlobPrecision::Int8 => Precision::Int8,
     });
     if let Some(w) = wanted.filter(|w| *w != precision) {
         return Err(CliError::input(format!(
             "{}: the blob is {precision}, --precision asked for {w}",
-            args.model.display()
+            set.model.display()
         )));
     }
     let options = options(args)?;
-    let dataset = read_dataset(&args.frames, args.gt.as_deref()).map_err(|e| cli_error(e.into(), &args.model))?;
+    let dataset = set.read_dataset()?;
     let bar = crate::progress::bar(dataset.frames.n, "frames");
-    let result = replay::replay(&blob, &dataset, &options, &|| bar.inc(1)).map_err(|e| cli_error(e, &args.model))?;
+    let result = replay::replay(&blob, &dataset, &options, &|| bar.inc(1)).map_err(|e| set.error(e))?;
     bar.finish_and_clear();
-    let files = output::write_outputs(&result, &dataset, Some(&args.model), &args.output)
-        .map_err(|e| cli_error(e, &args.model))?;
+    let files = output::write_outputs(&result, &dataset, Some(&set.model), &args.output).map_err(|e| set.error(e))?;
     if args.json {
-        let json = output::metrics_json(&result, &dataset, Some(&args.model));
+        let json = output::metrics_json(&result, &dataset, Some(&set.model));
         crate::output::stdout(&(serde_json::to_string_pretty(&json).map_err(CliError::runtime)? + "\n"))?;
     } else {
         let mut text = output::table(&result);

@@ -1,6 +1,7 @@
-//! `coordinet run`: t, q and sigma^2 of one input through a blob.
+//! `coordinet run`: t, q and sigma^2 of one input through a blob. The command line of
+//! `coordinet_convert::commands::run` (why two layers: [`super::onnx_common`]).
 
-use super::onnx_common::{cli_error, print};
+use super::onnx_common::print;
 use crate::exit::CliError;
 use clap::Args;
 use coordinet_convert::commands::RunOptions;
@@ -32,6 +33,6 @@ pub struct RunArgs {
 /// Runs `coordinet run`.
 pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let o = RunOptions { model: args.model.clone(), input: args.input.clone() };
-    let report = coordinet_convert::commands::run(&o).map_err(cli_error)?;
+    let report = coordinet_convert::commands::run(&o)?;
     print(&report, args.json)
 }

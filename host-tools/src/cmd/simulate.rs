@@ -1,11 +1,11 @@
 //! `coordinet simulate`: ground truth → CoordiNet-like measurements (see [`crate::simulation`]).
 
-use crate::cli::parse_numbers;
 use crate::exit::CliError;
 use crate::io::clash::{Named, check_outputs};
 use crate::io::{self, atomic::PendingFile};
 use crate::output;
 use crate::simulation::{NoiseModel, simulate};
+use crate::values::parse_numbers;
 use clap::Args;
 use std::path::PathBuf;
 

@@ -3,13 +3,13 @@
 //! The work is `coordinet_synth`'s; this module reads the drives (RobotCar `ins.csv` or TUM), turns
 //! them into local body poses, and writes the world file and the rendered sets.
 
-use crate::cli::parse_numbers;
 use crate::exit::CliError;
 use crate::io::dataset::Frames;
 use crate::io::render_set::{RenderSet, RenderSetError, write_render_set};
 use crate::io::{self, TrajectoryFormat, atomic::PendingFile};
 use crate::output;
 use crate::trajectory::StampedPose;
+use crate::values::parse_numbers;
 use clap::{Args, Subcommand};
 use coordinet_core::geom::Pose;
 use coordinet_synth::{Conditions, Intrinsics, World, camera};

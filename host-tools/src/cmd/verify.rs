@@ -1,6 +1,7 @@
-//! `coordinet verify`: tract float reference vs the blob on the same inputs.
+//! `coordinet verify`: tract float reference vs the blob on the same inputs. The command line of
+//! `coordinet_convert::commands::verify` (why two layers: [`super::onnx_common`]).
 
-use super::onnx_common::{cli_error, print, progress};
+use super::onnx_common::print;
 use crate::exit::CliError;
 use clap::Args;
 use coordinet_convert::commands::{Thresholds, VerifyOptions};
@@ -51,24 +52,22 @@ pub fn run(args: &VerifyArgs) -> Result<(), CliError> {
             return Err(CliError::input(format!("{name} must be a finite number >= 0, got {v}")));
         }
     }
-    let mut o = VerifyOptions {
+    let o = VerifyOptions {
         onnx: args.onnx.clone(),
         blob: args.blob.clone(),
         inputs: args.inputs.clone(),
         thresholds: None,
-        progress: progress(args.json),
+        progress: crate::progress::enabled(),
     };
-    let mut report = coordinet_convert::commands::verify(&o).map_err(cli_error)?;
+    let mut report = coordinet_convert::commands::verify(&o)?;
+    // Each --max-* given replaces the default of the blob's precision for its difference only.
     if args.max_t.is_some() || args.max_q.is_some() || args.max_s.is_some() {
         let d = report.thresholds;
-        let t = Thresholds {
+        report = report.with_thresholds(Thresholds {
             t_m: args.max_t.unwrap_or(d.t_m),
             q_deg: args.max_q.unwrap_or(d.q_deg),
             s: args.max_s.unwrap_or(d.s),
-        };
-        o.thresholds = Some(t);
-        report.thresholds = t;
-        report.passed = report.t_m.max <= t.t_m && report.q_deg.max <= t.q_deg && report.s.max <= t.s;
+        });
     }
     print(&report, args.json)?;
     if report.passed { Ok(()) } else { Err(CliError::check_failed("verify: differences beyond the thresholds")) }

@@ -88,10 +88,7 @@ impl<R: Read> Iterator for MeasurementReader<'_, R> {
     type Item = Result<Measurement, FileError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if self.stream.is_done() {
-            return None;
-        }
-        let read = self.read_row().map(|row| {
+        let read = (!self.stream.is_done()).then(|| self.read_row())?.map(|row| {
             row.map(|(line, m)| {
                 self.line = line;
                 m
@@ -180,35 +177,31 @@ mod tests {
         }
     }
 
+    /// Each bad file and the start of its error: the file, the line and what is wrong.
     #[test]
-    fn header_errors() {
-        let e = parse("t,x,y,z,qx,qy,qz,qw,var_tx,var_ty,var_tz,var_r,extra\n").unwrap_err();
-        assert!(e.to_string().starts_with("meas.csv:1: unknown column `extra`"), "{e}");
-        let e = parse("t,x,y,z,qx,qy,qz,qw,var_tx,var_ty,var_tz\n").unwrap_err();
-        assert_eq!(e.to_string(), "meas.csv:1: missing column `var_r`");
-        let e = parse("t,x,x,z,qx,qy,qz,qw,var_tx,var_ty,var_tz,var_r\n").unwrap_err();
-        assert_eq!(e.to_string(), "meas.csv:1: duplicate column `x`");
-        let e = parse(HEAD).unwrap_err();
-        assert_eq!(e.to_string(), "meas.csv: no data rows");
+    fn errors_name_the_line() {
+        let ok = "0,1,2,3,0,0,0,1,4,4,1,0.0001\n";
+        let cases = [
+            ("t,x,y,z,qx,qy,qz,qw,var_tx,var_ty,var_tz,var_r,extra\n".to_string(), "1: unknown column `extra`"),
+            ("t,x,y,z,qx,qy,qz,qw,var_tx,var_ty,var_tz\n".into(), "1: missing column `var_r`"),
+            ("t,x,x,z,qx,qy,qz,qw,var_tx,var_ty,var_tz,var_r\n".into(), "1: duplicate column `x`"),
+            (HEAD.into(), " no data rows"),
+            (format!("{HEAD}{ok}1,1,2,3,0,0,0,1,4,4,1\n"), "3: expected 12 fields, found 11"),
+            (format!("{HEAD}{ok}1,1,2,3,0,0,0,1,4,NaN,1,0.1\n"), "3: column `var_ty`: value is not finite"),
+            (format!("{HEAD}{ok}{ok}"), "3: timestamp 0 is not after"),
+            (format!("{HEAD}1,1,2,3,0,0,0,1,4,4,1,abc\n"), "2: column `var_r`: `abc` is not a valid number"),
+            (format!("{HEAD}1,1,2,3,0,0,0,0,4,4,1,0.1\n"), "2: quaternion has zero norm"),
+            (format!("{HEAD}{ok}1,1,2,3,0,0,0,1,4,-4,1,0.1\n"), "3: column `var_ty`: variance -4 is not positive"),
+            (format!("{HEAD}1,1,2,3,0,0,0,1,4,4,1,0\n"), "2: column `var_r`: variance 0 is not positive"),
+        ];
+        for (text, expected) in cases {
+            let e = parse(&text).unwrap_err().to_string();
+            assert!(e.starts_with(&format!("meas.csv:{expected}")), "{e}");
+        }
     }
 
     #[test]
-    fn row_errors_name_the_line() {
-        let ok = "0,1,2,3,0,0,0,1,4,4,1,0.0001\n";
-        let e = parse(&format!("{HEAD}{ok}1,1,2,3,0,0,0,1,4,4,1\n")).unwrap_err();
-        assert_eq!(e.to_string(), "meas.csv:3: expected 12 fields, found 11");
-        let e = parse(&format!("{HEAD}{ok}1,1,2,3,0,0,0,1,4,NaN,1,0.1\n")).unwrap_err();
-        assert_eq!(e.to_string(), "meas.csv:3: column `var_ty`: value is not finite");
-        let e = parse(&format!("{HEAD}{ok}{ok}")).unwrap_err();
-        assert!(e.to_string().starts_with("meas.csv:3: timestamp 0 is not after"), "{e}");
-        let e = parse(&format!("{HEAD}1,1,2,3,0,0,0,1,4,4,1,abc\n")).unwrap_err();
-        assert_eq!(e.to_string(), "meas.csv:2: column `var_r`: `abc` is not a valid number");
-        let e = parse(&format!("{HEAD}1,1,2,3,0,0,0,0,4,4,1,0.1\n")).unwrap_err();
-        assert_eq!(e.to_string(), "meas.csv:2: quaternion has zero norm");
-        let e = parse(&format!("{HEAD}{ok}1,1,2,3,0,0,0,1,4,-4,1,0.1\n")).unwrap_err();
-        assert!(e.to_string().starts_with("meas.csv:3: column `var_ty`: variance -4 is not positive"), "{e}");
-        let e = parse(&format!("{HEAD}1,1,2,3,0,0,0,1,4,4,1,0\n")).unwrap_err();
-        assert!(e.to_string().starts_with("meas.csv:2: column `var_r`: variance 0 is not positive"), "{e}");
+    fn variances_pass_to_the_filter_on_request() {
         let text = format!("{HEAD}1,1,2,3,0,0,0,1,-4,4,1,0\n");
         let rows = parse_measurements_with(text.as_bytes(), Path::new("m"), VariancePolicy::PassToFilter).unwrap();
         assert_eq!((rows[0].var_t[0], rows[0].var_r), (-4.0, 0.0));

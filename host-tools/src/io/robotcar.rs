@@ -63,10 +63,7 @@ impl<R: Read> Iterator for InsReader<'_, R> {
     type Item = Result<StampedPose, FileError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if self.stream.is_done() {
-            return None;
-        }
-        let read = self.read_pose();
+        let read = (!self.stream.is_done()).then(|| self.read_pose())?;
         self.stream.step(self.path, read)
     }
 }

@@ -82,10 +82,7 @@ impl<R: BufRead> Iterator for TumReader<'_, R> {
     type Item = Result<StampedPose, FileError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if self.stream.is_done() {
-            return None;
-        }
-        let read = self.read_pose();
+        let read = (!self.stream.is_done()).then(|| self.read_pose())?;
         self.stream.step(self.path, read)
     }
 }
@@ -167,19 +164,19 @@ mod tests {
         }
     }
 
+    /// Each bad file and the start of its error: the file, the line and what is wrong.
     #[test]
     fn errors_name_the_line() {
-        let e = parse("1 0 0 0 0 0 0 1\n2 0 0 0 0 0 1\n").unwrap_err();
-        assert_eq!(e.to_string(), "est.tum:2: expected 8 fields, found 7");
-        let e = parse("1 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n").unwrap_err();
-        assert!(e.to_string().starts_with("est.tum:2: timestamp 1 is not after"), "{e}");
-        let e = parse("1 0 nan 0 0 0 0 1\n").unwrap_err();
-        assert_eq!(e.to_string(), "est.tum:1: column `ty`: value is not finite");
-        let e = parse("1 0 x 0 0 0 0 1\n").unwrap_err();
-        assert_eq!(e.to_string(), "est.tum:1: column `ty`: `x` is not a valid number");
-        let e = parse("1 0 0 0 0 0 0 0\n").unwrap_err();
-        assert_eq!(e.to_string(), "est.tum:1: quaternion has zero norm");
-        let e = parse("# only a comment\n").unwrap_err();
-        assert_eq!(e.to_string(), "est.tum: no data rows");
+        for (text, expected) in [
+            ("1 0 0 0 0 0 0 1\n2 0 0 0 0 0 1\n", "2: expected 8 fields, found 7"),
+            ("1 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", "2: timestamp 1 is not after"),
+            ("1 0 nan 0 0 0 0 1\n", "1: column `ty`: value is not finite"),
+            ("1 0 x 0 0 0 0 1\n", "1: column `ty`: `x` is not a valid number"),
+            ("1 0 0 0 0 0 0 0\n", "1: quaternion has zero norm"),
+            ("# only a comment\n", " no data rows"),
+        ] {
+            let e = parse(text).unwrap_err().to_string();
+            assert!(e.starts_with(&format!("est.tum:{expected}")), "{e}");
+        }
     }
 }

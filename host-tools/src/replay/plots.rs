@@ -18,11 +18,14 @@ use crate::io::dataset::Dataset;
 use crate::trajectory::{StampedPose, nearest};
 use coordinet_core::metrics::{rotation_error_deg, translation_error};
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 type DrawResult<T> = Result<T, Box<dyn std::error::Error + Send + Sync>>;
 /// A plot's drawing function.
+/// Every chart here: f64 by f64 on a bitmap.
+type Chart<'a, 'b> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 type Draw<'r> = &'r dyn Fn(&Area<'_>) -> DrawResult<()>;
 
 const FONT: &str = "sans-serif";
@@ -154,17 +157,7 @@ impl View {
     }
 }
 
-fn build_top_down<'a, 'b>(
-    area: &'a Area<'b>,
-    title: &str,
-    view: View,
-) -> DrawResult<
-    ChartContext<
-        'a,
-        BitMapBackend<'b>,
-        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
-    >,
-> {
+fn build_top_down<'a, 'b>(area: &'a Area<'b>, title: &str, view: View) -> DrawResult<Chart<'a, 'b>> {
     let chart = ChartBuilder::on(area)
         .caption(title, (FONT, 24))
         .margin(12)
@@ -237,13 +230,7 @@ fn top_down(
         }))?
         .label(format!("1σ ellipse (x/y), every {every} poses"))
         .legend(|(x, y)| Circle::new((x + 10, y), 6, ELLIPSE.stroke_width(1)));
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 16))
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
+    legend(&mut chart, 16, SeriesLabelPosition::UpperLeft)?;
     Ok(())
 }
 
@@ -345,15 +332,21 @@ fn errors(root: &Area<'_>, result: &ReplayResult, dataset: &Dataset) -> DrawResu
                 let name = if axis < 3 { "error".to_string() } else { format!("φ{}", ["x", "y", "z"][j]) };
                 chart.draw_series(pts)?.label(name).legend(move |(x, y)| Circle::new((x + 10, y), 3, colour.filled()));
             }
-            chart
-                .configure_series_labels()
-                .label_font((FONT, 13))
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()?;
+            legend(&mut chart, 13, SeriesLabelPosition::UpperRight)?;
         }
     }
+    Ok(())
+}
+
+/// The legend of every chart: `size` px labels at `position`, on a translucent white box.
+fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>, size: u32, position: SeriesLabelPosition) -> DrawResult<()> {
+    chart
+        .configure_series_labels()
+        .label_font((FONT, size))
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
     Ok(())
 }
 
@@ -390,13 +383,7 @@ fn cdf(root: &Area<'_>, result: &ReplayResult, dataset: &Dataset) -> DrawResult<
                 .label(name)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .label_font((FONT, 16))
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()?;
+        legend(&mut chart, 16, SeriesLabelPosition::LowerRight)?;
     }
     Ok(())
 }

@@ -72,6 +72,15 @@ pub struct VerifyReport {
     pub passed: bool,
 }
 
+impl VerifyReport {
+    /// The same comparison judged against `thresholds`: `passed` when every max difference is
+    /// within its threshold.
+    pub fn with_thresholds(self, thresholds: Thresholds) -> Self {
+        let passed = self.t_m.max <= thresholds.t_m && self.q_deg.max <= thresholds.q_deg && self.s.max <= thresholds.s;
+        VerifyReport { thresholds, passed, ..self }
+    }
+}
+
 impl std::fmt::Display for VerifyReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(f, "verify: {} inputs, {} blob vs tract float reference", self.inputs, self.precision)?;
@@ -134,14 +143,14 @@ pub fn verify(opts: &VerifyOptions) -> Result<VerifyReport> {
         pb.inc(1);
     }
     pb.finish_and_clear();
-    let passed = t.max <= thresholds.t_m && q.max <= thresholds.q_deg && s.max <= thresholds.s;
-    Ok(VerifyReport {
+    let report = VerifyReport {
         inputs: samples.len(),
         precision: if int8 { "int8" } else { "f32" }.into(),
         t_m: t,
         q_deg: q,
         s,
         thresholds,
-        passed,
-    })
+        passed: false,
+    };
+    Ok(report.with_thresholds(thresholds))
 }
