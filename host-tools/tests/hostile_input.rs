@@ -6,43 +6,25 @@
 
 mod common;
 
+use common::{MEASUREMENT_HEADER as HEADER, fixture as repo_fixture};
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::sync::OnceLock;
-
-const HEADER: &str = "t,x,y,z,qx,qy,qz,qw,var_tx,var_ty,var_tz,var_r";
 
 fn bin() -> PathBuf {
     assert_cmd::cargo::cargo_bin("coordinet")
 }
 
-fn repo_fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
-}
-
 /// A measurement CSV of `rows` valid rows (16 Hz from 0.1 s into the generated ground truth)
 /// plus `extra` verbatim.
 fn measurements(rows: usize, extra: &str) -> String {
-    let mut s = format!("{HEADER}\n");
-    for k in 0..rows {
-        let t = common::T0 + 0.1 + k as f64 * 0.0625;
-        s.push_str(&format!("{t},{},0,0,0,0,0,1,4,4,1,0.0001\n", k as f64 * 0.5));
-    }
-    s + extra
+    common::measurement_csv(HEADER, common::T0 + 0.1, rows, extra)
 }
 
 /// A blob exported once per test process from the committed tiny CoordiNet.
-fn tiny_blob() -> &'static [u8] {
-    static BLOB: OnceLock<Vec<u8>> = OnceLock::new();
-    BLOB.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let out = dir.path().join("tiny.cnb");
-        let o = coordinet_convert::commands::ExportOptions::new(repo_fixture("tiny_coordinet.onnx"), &out);
-        coordinet_convert::commands::export(&o).unwrap();
-        fs::read(out).unwrap()
-    })
+fn tiny_blob() -> Vec<u8> {
+    fs::read(common::tiny_blob(false)).unwrap()
 }
 
 /// The working directory of one case: every standard input, generated.
@@ -114,6 +96,11 @@ struct Case {
 }
 
 fn nothing(_: &Path) {}
+
+/// The usual row: refused with exit 2 and `stderr`, stdout a pipe, nothing written.
+const fn refused(name: &'static str, setup: fn(&Path), args: &'static [&'static str], stderr: &'static str) -> Case {
+    Case { name, setup, args, stdout: Stdout::Pipe, code: 2, stderr, writes: &[] }
+}
 
 fn run_case(c: &Case) {
     let dir = workspace();
@@ -205,137 +192,95 @@ const CASES: &[Case] = &[
         writes: &[],
     },
     // 2. Allocations bounded before they happen.
-    Case {
-        name: "bench --runs 4000000000",
-        setup: nothing,
-        args: &["bench", "tiny.onnx", "--runs", "4000000000"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "--runs must be in 1..=10000",
-        writes: &[],
-    },
-    Case {
-        name: "bench --runs 0 is refused, not turned into 1",
-        setup: nothing,
-        args: &["bench", "tiny.onnx", "--runs", "0"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "--runs must be in",
-        writes: &[],
-    },
-    Case {
-        name: "bench of a 1x3x100000x100000 input",
-        setup: |d| {
+    refused(
+        "bench --runs 4000000000",
+        nothing,
+        &["bench", "tiny.onnx", "--runs", "4000000000"],
+        "--runs must be in 1..=10000",
+    ),
+    refused(
+        "bench --runs 0 is refused, not turned into 1",
+        nothing,
+        &["bench", "tiny.onnx", "--runs", "0"],
+        "--runs must be in",
+    ),
+    refused(
+        "bench of a 1x3x100000x100000 input",
+        |d| {
             fs::copy(repo_fixture("hostile/huge_input.onnx"), d.join("huge.onnx")).unwrap();
         },
-        args: &["bench", "huge.onnx"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "huge.onnx: input [1, 3, 100000, 100000] is larger than bench supports",
-        writes: &[],
-    },
+        &["bench", "huge.onnx"],
+        "huge.onnx: input [1, 3, 100000, 100000] is larger than bench supports",
+    ),
     // 3. No input is ever clobbered.
-    Case {
-        name: "filter a.csv -o a.csv",
-        setup: nothing,
-        args: &["filter", "meas.csv", "-o", "meas.csv"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "output -o meas.csv is the same file as input MEAS.csv meas.csv",
-        writes: &[],
-    },
-    Case {
-        name: "filter --report onto the input",
-        setup: nothing,
-        args: &["filter", "meas.csv", "-o", "r.tum", "--report", "meas.csv"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "output --report meas.csv is the same file as input MEAS.csv meas.csv",
-        writes: &[],
-    },
-    Case {
-        name: "export m.onnx -o m.onnx",
-        setup: nothing,
-        args: &["export", "tiny.onnx", "-o", "tiny.onnx"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "is the same file as input MODEL.onnx tiny.onnx",
-        writes: &[],
-    },
-    Case {
-        name: "export -o into a calibration directory file",
-        setup: nothing,
-        args: &["export", "tiny.onnx", "-o", "frames/input_1.npy", "--precision", "int8", "--calib", "frames"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "is the same file as input --calib frames/input_1.npy",
-        writes: &[],
-    },
-    Case {
-        name: "simulate --gt g -o g",
-        setup: nothing,
-        args: &["simulate", "--gt", "gt.tum", "--times", "cam.timestamps", "-o", "gt.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "output -o gt.tum is the same file as input --gt gt.tum",
-        writes: &[],
-    },
-    Case {
-        name: "output through a symbolic link to the input",
-        setup: |d| std::os::unix::fs::symlink("meas.csv", d.join("link.tum")).unwrap(),
-        args: &["filter", "meas.csv", "-o", "link.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "output -o link.tum is the same file as input MEAS.csv meas.csv",
-        writes: &[],
-    },
-    Case {
-        name: "output as a hard link of the input",
-        setup: |d| fs::hard_link(d.join("meas.csv"), d.join("hard.tum")).unwrap(),
-        args: &["filter", "meas.csv", "-o", "hard.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "is the same file as input MEAS.csv meas.csv",
-        writes: &[],
-    },
+    refused(
+        "filter a.csv -o a.csv",
+        nothing,
+        &["filter", "meas.csv", "-o", "meas.csv"],
+        "output -o meas.csv is the same file as input MEAS.csv meas.csv",
+    ),
+    refused(
+        "filter --report onto the input",
+        nothing,
+        &["filter", "meas.csv", "-o", "r.tum", "--report", "meas.csv"],
+        "output --report meas.csv is the same file as input MEAS.csv meas.csv",
+    ),
+    refused(
+        "export m.onnx -o m.onnx",
+        nothing,
+        &["export", "tiny.onnx", "-o", "tiny.onnx"],
+        "is the same file as input MODEL.onnx tiny.onnx",
+    ),
+    refused(
+        "export -o into a calibration directory file",
+        nothing,
+        &["export", "tiny.onnx", "-o", "frames/input_1.npy", "--precision", "int8", "--calib", "frames"],
+        "is the same file as input --calib frames/input_1.npy",
+    ),
+    refused(
+        "simulate --gt g -o g",
+        nothing,
+        &["simulate", "--gt", "gt.tum", "--times", "cam.timestamps", "-o", "gt.tum"],
+        "output -o gt.tum is the same file as input --gt gt.tum",
+    ),
+    refused(
+        "output through a symbolic link to the input",
+        |d| std::os::unix::fs::symlink("meas.csv", d.join("link.tum")).unwrap(),
+        &["filter", "meas.csv", "-o", "link.tum"],
+        "output -o link.tum is the same file as input MEAS.csv meas.csv",
+    ),
+    refused(
+        "output as a hard link of the input",
+        |d| fs::hard_link(d.join("meas.csv"), d.join("hard.tum")).unwrap(),
+        &["filter", "meas.csv", "-o", "hard.tum"],
+        "is the same file as input MEAS.csv meas.csv",
+    ),
     // 3b. The same file under another spelling.
-    Case {
-        name: "filter -o x.tum --report ./x.tum",
-        setup: nothing,
-        args: &["filter", "meas.csv", "-o", "x.tum", "--report", "./x.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "outputs -o x.tum and --report ./x.tum are the same file",
-        writes: &[],
-    },
-    Case {
-        name: "existing output under two spellings",
-        setup: nothing,
-        args: &["filter", "meas.csv", "-o", "old.tum", "--report", "adir/../old.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "are the same file",
-        writes: &[],
-    },
+    refused(
+        "filter -o x.tum --report ./x.tum",
+        nothing,
+        &["filter", "meas.csv", "-o", "x.tum", "--report", "./x.tum"],
+        "outputs -o x.tum and --report ./x.tum are the same file",
+    ),
+    refused(
+        "existing output under two spellings",
+        nothing,
+        &["filter", "meas.csv", "-o", "old.tum", "--report", "adir/../old.tum"],
+        "are the same file",
+    ),
     // 4. Garbage refused, not repaired.
-    Case {
-        name: "a negative variance",
-        setup: |d| write(d, "bad.csv", measurements(3, "1403772999,0,0,0,0,0,0,1,-1,4,1,0.0001\n").as_bytes()),
-        args: &["filter", "bad.csv", "-o", "old.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "bad.csv:5: column `var_tx`: variance -1 is not positive",
-        writes: &[],
-    },
-    Case {
-        name: "a zero variance, in eval too",
-        setup: |d| write(d, "bad.csv", measurements(3, "1403772999,0,0,0,0,0,0,1,4,4,1,0\n").as_bytes()),
-        args: &["eval", "bad.csv", "--gt", "gt.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "bad.csv:5: column `var_r`: variance 0 is not positive",
-        writes: &[],
-    },
+    refused(
+        "a negative variance",
+        |d| write(d, "bad.csv", measurements(3, "1403772999,0,0,0,0,0,0,1,-1,4,1,0.0001\n").as_bytes()),
+        &["filter", "bad.csv", "-o", "old.tum"],
+        "bad.csv:5: column `var_tx`: variance -1 is not positive",
+    ),
+    refused(
+        "a zero variance, in eval too",
+        |d| write(d, "bad.csv", measurements(3, "1403772999,0,0,0,0,0,0,1,4,4,1,0\n").as_bytes()),
+        &["eval", "bad.csv", "--gt", "gt.tum"],
+        "bad.csv:5: column `var_r`: variance 0 is not positive",
+    ),
     Case {
         name: "--floor-variances repairs on request, reported per row",
         setup: |d| write(d, "bad.csv", measurements(3, "1403772999,0,0,0,0,0,0,1,-1,4,1,0.0001\n").as_bytes()),
@@ -345,265 +290,182 @@ const CASES: &[Case] = &[
         stderr: "bad.csv:5: var_tx is not positive; floored by the filter (--floor-variances)",
         writes: &["f.tum", "f.updates.csv"],
     },
-    Case {
-        name: "an ONNX with a NaN weight",
-        setup: |d| {
+    refused(
+        "an ONNX with a NaN weight",
+        |d| {
             fs::copy(repo_fixture("hostile/nan_weight.onnx"), d.join("nan.onnx")).unwrap();
         },
-        args: &["export", "nan.onnx", "-o", "tiny.cnb"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "node 'conv1' (op Conv): weight 48 is NaN",
-        writes: &[],
-    },
-    Case {
-        name: "an ONNX with an infinite bias",
-        setup: |d| {
+        &["export", "nan.onnx", "-o", "tiny.cnb"],
+        "node 'conv1' (op Conv): weight 48 is NaN",
+    ),
+    refused(
+        "an ONNX with an infinite bias",
+        |d| {
             fs::copy(repo_fixture("hostile/inf_bias.onnx"), d.join("inf.onnx")).unwrap();
         },
-        args: &["export", "inf.onnx", "-o", "x.cnb"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "node 'conv1' (op Conv): bias 3 is inf",
-        writes: &[],
-    },
-    Case {
-        name: "export --std 1e-30,1,1",
-        setup: nothing,
-        args: &["export", "tiny.onnx", "-o", "tiny.cnb", "--std", "1e-30,1,1"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "--std value 1e-30 (channel 0) is outside",
-        writes: &[],
-    },
-    Case {
-        name: "export --mean 1e300",
-        setup: nothing,
-        args: &["export", "tiny.onnx", "-o", "tiny.cnb", "--mean", "1e300"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "--mean value inf (channel 0) is not a finite number",
-        writes: &[],
-    },
-    Case {
-        name: "a truncated JPEG",
-        setup: |d| write(d, "cut.jpg", &[0xff, 0xd8, 0xff, 0xe0, 0, 16, b'J', b'F', b'I', b'F', 0, 1, 1, 0, 0x12]),
-        args: &["run", "tiny.cnb", "--input", "cut.jpg"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "cut.jpg: truncated image (no end marker)",
-        writes: &[],
-    },
-    Case {
-        name: "a truncated PNG",
-        setup: |d| write(d, "cut.png", b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR\0\0\0\x08\0\0\0\x08\x08\x02\0\0\0"),
-        args: &["run", "tiny.cnb", "--input", "cut.png"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "cut.png: truncated image (no end marker)",
-        writes: &[],
-    },
-    Case {
-        name: "a text file named .png",
-        setup: |d| write(d, "fake.png", b"hello\n"),
-        args: &["run", "tiny.cnb", "--input", "fake.png"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "fake.png: not a PNG or JPEG file",
-        writes: &[],
-    },
+        &["export", "inf.onnx", "-o", "x.cnb"],
+        "node 'conv1' (op Conv): bias 3 is inf",
+    ),
+    refused(
+        "export --std 1e-30,1,1",
+        nothing,
+        &["export", "tiny.onnx", "-o", "tiny.cnb", "--std", "1e-30,1,1"],
+        "--std value 1e-30 (channel 0) is outside",
+    ),
+    refused(
+        "export --mean 1e300",
+        nothing,
+        &["export", "tiny.onnx", "-o", "tiny.cnb", "--mean", "1e300"],
+        "--mean value inf (channel 0) is not a finite number",
+    ),
+    refused(
+        "a truncated JPEG",
+        |d| write(d, "cut.jpg", &[0xff, 0xd8, 0xff, 0xe0, 0, 16, b'J', b'F', b'I', b'F', 0, 1, 1, 0, 0x12]),
+        &["run", "tiny.cnb", "--input", "cut.jpg"],
+        "cut.jpg: truncated image (no end marker)",
+    ),
+    refused(
+        "a truncated PNG",
+        |d| write(d, "cut.png", b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR\0\0\0\x08\0\0\0\x08\x08\x02\0\0\0"),
+        &["run", "tiny.cnb", "--input", "cut.png"],
+        "cut.png: truncated image (no end marker)",
+    ),
+    refused(
+        "a text file named .png",
+        |d| write(d, "fake.png", b"hello\n"),
+        &["run", "tiny.cnb", "--input", "fake.png"],
+        "fake.png: not a PNG or JPEG file",
+    ),
     // 4b. Nothing silently skipped.
-    Case {
-        name: "a wrong-shape .npy inside --inputs DIR",
-        setup: |d| {
+    refused(
+        "a wrong-shape .npy inside --inputs DIR",
+        |d| {
             fs::copy(repo_fixture("reference_outputs.npy"), d.join("frames/reference_outputs.npy")).unwrap();
         },
-        args: &["verify", "tiny.onnx", "tiny.cnb", "--inputs", "frames"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "frames/reference_outputs.npy: shape",
-        writes: &[],
-    },
-    Case {
-        name: "a wrong-shape .npy inside --calib DIR",
-        setup: |d| {
+        &["verify", "tiny.onnx", "tiny.cnb", "--inputs", "frames"],
+        "frames/reference_outputs.npy: shape",
+    ),
+    refused(
+        "a wrong-shape .npy inside --calib DIR",
+        |d| {
             fs::copy(repo_fixture("reference_outputs.npy"), d.join("frames/reference_outputs.npy")).unwrap();
         },
-        args: &["export", "tiny.onnx", "-o", "tiny.cnb", "--precision", "int8", "--calib", "frames"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "frames/reference_outputs.npy: shape",
-        writes: &[],
-    },
+        &["export", "tiny.onnx", "-o", "tiny.cnb", "--precision", "int8", "--calib", "frames"],
+        "frames/reference_outputs.npy: shape",
+    ),
     // 5. One exit-code policy.
-    Case {
-        name: "a directory as filter input",
-        setup: nothing,
-        args: &["filter", "adir", "-o", "x.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "adir: is a directory, expected a file",
-        writes: &[],
-    },
-    Case {
-        name: "a directory as eval --gt",
-        setup: nothing,
-        args: &["eval", "meas.csv", "--gt", "adir"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "adir: is a directory, expected a file",
-        writes: &[],
-    },
-    Case {
-        name: "a directory as inspect input",
-        setup: nothing,
-        args: &["inspect", "adir"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "adir: is a directory",
-        writes: &[],
-    },
-    Case {
-        name: "a binary file as --gt",
-        setup: |d| write(d, "bin.tum", b"1 0 0 0 0 0 0 1\n\x00\x01\x02\xff\xfe"),
-        args: &["eval", "meas.csv", "--gt", "bin.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "bin.tum:2: not a text file (NUL byte)",
-        writes: &[],
-    },
-    Case {
-        name: "invalid UTF-8 in a measurement CSV",
-        setup: |d| {
+    refused(
+        "a directory as filter input",
+        nothing,
+        &["filter", "adir", "-o", "x.tum"],
+        "adir: is a directory, expected a file",
+    ),
+    refused(
+        "a directory as eval --gt",
+        nothing,
+        &["eval", "meas.csv", "--gt", "adir"],
+        "adir: is a directory, expected a file",
+    ),
+    refused("a directory as inspect input", nothing, &["inspect", "adir"], "adir: is a directory"),
+    refused(
+        "a binary file as --gt",
+        |d| write(d, "bin.tum", b"1 0 0 0 0 0 0 1\n\x00\x01\x02\xff\xfe"),
+        &["eval", "meas.csv", "--gt", "bin.tum"],
+        "bin.tum:2: not a text file (NUL byte)",
+    ),
+    refused(
+        "invalid UTF-8 in a measurement CSV",
+        |d| {
             write(
                 d,
                 "bad.csv",
                 &[measurements(2, "").as_bytes(), b"1403772999,0,0,0,0,0,0,1,4,4,1,0.0\xff1\n"].concat(),
             )
         },
-        args: &["filter", "bad.csv", "-o", "x.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "bad.csv:4: not a text file (invalid UTF-8)",
-        writes: &[],
-    },
-    Case {
-        name: "export -o missing_dir/x.cnb",
-        setup: nothing,
-        args: &["export", "tiny.onnx", "-o", "missing_dir/x.cnb"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "output -o missing_dir/x.cnb: directory missing_dir does not exist",
-        writes: &[],
-    },
-    Case {
-        name: "filter -o missing_dir/x.tum",
-        setup: nothing,
-        args: &["filter", "meas.csv", "-o", "missing_dir/x.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "output -o missing_dir/x.tum: directory missing_dir does not exist",
-        writes: &[],
-    },
-    Case {
-        name: "an output that is a directory",
-        setup: nothing,
-        args: &["filter", "meas.csv", "-o", "adir"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "output -o adir: is a directory",
-        writes: &[],
-    },
+        &["filter", "bad.csv", "-o", "x.tum"],
+        "bad.csv:4: not a text file (invalid UTF-8)",
+    ),
+    refused(
+        "export -o missing_dir/x.cnb",
+        nothing,
+        &["export", "tiny.onnx", "-o", "missing_dir/x.cnb"],
+        "output -o missing_dir/x.cnb: directory missing_dir does not exist",
+    ),
+    refused(
+        "filter -o missing_dir/x.tum",
+        nothing,
+        &["filter", "meas.csv", "-o", "missing_dir/x.tum"],
+        "output -o missing_dir/x.tum: directory missing_dir does not exist",
+    ),
+    refused(
+        "an output that is a directory",
+        nothing,
+        &["filter", "meas.csv", "-o", "adir"],
+        "output -o adir: is a directory",
+    ),
     // A named pipe in the workspace, never a real device: a binary without the check would
     // replace the node it is given by a regular file (it did so to /dev/null once).
-    Case {
-        name: "an output that is a named pipe (device nodes likewise)",
-        setup: |d| assert!(Command::new("mkfifo").arg(d.join("pipe.tum")).status().unwrap().success()),
-        args: &["filter", "meas.csv", "-o", "pipe.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "output -o pipe.tum: is not a regular file",
-        writes: &[],
-    },
-    Case {
-        name: "an output that is a symbolic link (/dev/stdout would lose its link)",
-        setup: |d| std::os::unix::fs::symlink("old.tum", d.join("alias.tum")).unwrap(),
-        args: &["filter", "meas.csv", "-o", "alias.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "output -o alias.tum: is a symbolic link",
-        writes: &[],
-    },
-    Case {
-        name: "simulate --var-scale 1e308",
-        setup: nothing,
-        args: &["simulate", "--gt", "gt.tum", "--times", "cam.timestamps", "-o", "s.csv", "--var-scale", "1e308"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "reported variance scale must be in [1e-6, 1e6]",
-        writes: &[],
-    },
-    Case {
-        name: "verify --max-t=-1",
-        setup: nothing,
-        args: &["verify", "tiny.onnx", "tiny.cnb", "--inputs", "frames", "--max-t=-1"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "--max-t must be a finite number >= 0, got -1",
-        writes: &[],
-    },
+    refused(
+        "an output that is a named pipe (device nodes likewise)",
+        |d| assert!(Command::new("mkfifo").arg(d.join("pipe.tum")).status().unwrap().success()),
+        &["filter", "meas.csv", "-o", "pipe.tum"],
+        "output -o pipe.tum: is not a regular file",
+    ),
+    refused(
+        "an output that is a symbolic link (/dev/stdout would lose its link)",
+        |d| std::os::unix::fs::symlink("old.tum", d.join("alias.tum")).unwrap(),
+        &["filter", "meas.csv", "-o", "alias.tum"],
+        "output -o alias.tum: is a symbolic link",
+    ),
+    refused(
+        "simulate --var-scale 1e308",
+        nothing,
+        &["simulate", "--gt", "gt.tum", "--times", "cam.timestamps", "-o", "s.csv", "--var-scale", "1e308"],
+        "reported variance scale must be in [1e-6, 1e6]",
+    ),
+    refused(
+        "verify --max-t=-1",
+        nothing,
+        &["verify", "tiny.onnx", "tiny.cnb", "--inputs", "frames", "--max-t=-1"],
+        "--max-t must be a finite number >= 0, got -1",
+    ),
     // 5b. Blob errors carry the path.
-    Case {
-        name: "a corrupted blob to inspect",
-        setup: corrupt_blob,
-        args: &["inspect", "bad.cnb"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "bad.cnb: invalid blob: CRC mismatch",
-        writes: &[],
-    },
-    Case {
-        name: "a corrupted blob to run",
-        setup: corrupt_blob,
-        args: &["run", "bad.cnb", "--input", "frames/input_0.npy"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "bad.cnb: invalid blob: CRC mismatch",
-        writes: &[],
-    },
-    Case {
-        name: "a corrupted blob to verify",
-        setup: corrupt_blob,
-        args: &["verify", "tiny.onnx", "bad.cnb", "--inputs", "frames"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "bad.cnb: invalid blob: CRC mismatch",
-        writes: &[],
-    },
+    refused(
+        "a corrupted blob to inspect",
+        corrupt_blob,
+        &["inspect", "bad.cnb"],
+        "bad.cnb: invalid blob: CRC mismatch",
+    ),
+    refused(
+        "a corrupted blob to run",
+        corrupt_blob,
+        &["run", "bad.cnb", "--input", "frames/input_0.npy"],
+        "bad.cnb: invalid blob: CRC mismatch",
+    ),
+    refused(
+        "a corrupted blob to verify",
+        corrupt_blob,
+        &["verify", "tiny.onnx", "bad.cnb", "--inputs", "frames"],
+        "bad.cnb: invalid blob: CRC mismatch",
+    ),
     // 6. Unbounded inputs.
-    Case {
-        name: "filter /dev/zero",
-        setup: nothing,
-        args: &["filter", "/dev/zero", "-o", "z.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "/dev/zero:1: not a text file (NUL byte)",
-        writes: &[],
-    },
-    Case {
-        name: "a line longer than 64 KiB",
-        setup: |d| write(d, "long.tum", &vec![b'1'; 70_000]),
-        args: &["eval", "long.tum", "--gt", "gt.tum"],
-        stdout: Stdout::Pipe,
-        code: 2,
-        stderr: "long.tum:1: line longer than 65536 bytes",
-        writes: &[],
-    },
+    refused(
+        "filter /dev/zero",
+        nothing,
+        &["filter", "/dev/zero", "-o", "z.tum"],
+        "/dev/zero:1: not a text file (NUL byte)",
+    ),
+    refused(
+        "a line longer than 64 KiB",
+        |d| write(d, "long.tum", &vec![b'1'; 70_000]),
+        &["eval", "long.tum", "--gt", "gt.tum"],
+        "long.tum:1: line longer than 65536 bytes",
+    ),
 ];
 
 /// Flips a byte in the middle of the blob.
 fn corrupt_blob(d: &Path) {
-    let mut b = tiny_blob().to_vec();
+    let mut b = tiny_blob();
     let i = b.len() / 2;
     b[i] ^= 0x5a;
     write(d, "bad.cnb", &b);

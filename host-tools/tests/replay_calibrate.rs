@@ -3,40 +3,44 @@
 //! written, JSON that parses, a blob that still parses with the new factors, and bad inputs that are
 //! exit 2 naming the file, with nothing written.
 
-use assert_cmd::Command;
+mod common;
+
+use common::{coordinet, files, json_stdout};
 use coordinet_core::geom::{Pose, quat_from_rpy};
 use host_tools::io::dataset::{Frames, read_dataset, write_dataset};
 use host_tools::trajectory::StampedPose;
 use nalgebra::Vector3;
 use predicates::prelude::*;
-use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
+use std::path::Path;
 
 const N: usize = 24;
 const H: usize = 64;
 const W: usize = 112;
 
-fn coordinet() -> Command {
-    Command::cargo_bin("coordinet").unwrap()
-}
-
-fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
-}
-
 /// The tiny CoordiNet (64×112) as an f32 blob with ImageNet normalisation, exported once.
 fn blob() -> &'static Path {
-    static BLOB: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
-    let (_, path) = BLOB.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let out = dir.path().join("tiny.cnb");
-        let mut o = coordinet_convert::commands::ExportOptions::new(fixtures().join("tiny_coordinet.onnx"), &out);
-        o.mean = Some(vec![0.485, 0.456, 0.406]);
-        o.std = Some(vec![0.229, 0.224, 0.225]);
-        coordinet_convert::commands::export(&o).unwrap();
-        (dir, out)
-    });
-    path
+    common::tiny_blob(true)
+}
+
+/// [`blob`] as a command-line argument.
+fn blob_arg() -> &'static str {
+    blob().to_str().expect("a UTF-8 temporary path")
+}
+
+/// `coordinet ARGS` run in `dir` (file names relative to it).
+fn coordinet_in(dir: &Path, args: &[&str]) -> assert_cmd::Command {
+    let mut cmd = coordinet();
+    cmd.current_dir(dir).args(args);
+    cmd
+}
+
+/// A temporary directory holding the set of [`make_set`] as `set/`; the directory and the set.
+fn temp_set() -> (tempfile::TempDir, std::path::PathBuf) {
+    let tmp = tempfile::tempdir().unwrap();
+    let set = tmp.path().join("set");
+    std::fs::create_dir(&set).unwrap();
+    make_set(&set);
+    (tmp, set)
 }
 
 /// A set of `N` frames: moving stripes and gradients, different per frame; a gentle left curve.
@@ -65,34 +69,12 @@ fn make_set(dir: &Path) {
     write_dataset(dir, &Frames { n: N, h: H, w: W, pixels }, &gt, &occluded).unwrap();
 }
 
-fn files(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> =
-        std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into()).collect();
-    v.sort();
-    v
-}
-
 #[test]
 fn calibrate_then_replay() {
-    let tmp = tempfile::tempdir().unwrap();
-    let set = tmp.path().join("set");
-    std::fs::create_dir(&set).unwrap();
-    make_set(&set);
+    let (tmp, _set) = temp_set();
     let cal = tmp.path().join("tiny.cal.cnb");
-    let out = coordinet()
-        .arg("calibrate")
-        .arg(blob())
-        .arg("--frames")
-        .arg(&set)
-        .arg("-o")
-        .arg(&cal)
-        .arg("--json")
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let doc: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    let calibrate = ["calibrate", blob_arg(), "--frames", "set", "-o", "tiny.cal.cnb", "--json"];
+    let doc = json_stdout(&mut coordinet_in(tmp.path(), &calibrate));
     assert_eq!(doc["report"]["frames"], N);
     let new: Vec<f64> =
         doc["report"]["new_calibration"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
@@ -105,21 +87,11 @@ fn calibrate_then_replay() {
     assert_eq!(bytes.len(), std::fs::read(blob()).unwrap().len());
 
     let replay_dir = tmp.path().join("replay");
-    let out = coordinet()
-        .arg("replay")
-        .arg(blob())
-        .arg("--frames")
-        .arg(&set)
-        .arg("--calib-blob")
-        .arg(&cal)
-        .args(["--precision", "f32", "--json", "-o"])
-        .arg(&replay_dir)
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let doc: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    let replay = ["replay", blob_arg(), "--frames", "set", "--calib-blob", "tiny.cal.cnb"];
+    let doc = json_stdout(&mut coordinet_in(
+        tmp.path(),
+        &[&replay[..], &["--precision", "f32", "--json", "-o", "replay"]].concat(),
+    ));
     let written: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(replay_dir.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(doc, written);
@@ -154,13 +126,7 @@ fn calibrate_then_replay() {
     assert_eq!(raw.poses.len(), N);
     assert_eq!(host_tools::io::read_measurements(&replay_dir.join("measurements.csv")).unwrap().len(), N);
     // A text table without --json.
-    coordinet()
-        .arg("replay")
-        .arg(blob())
-        .arg("--frames")
-        .arg(&set)
-        .args(["--ekf", "off", "-o"])
-        .arg(tmp.path().join("replay2"))
+    coordinet_in(tmp.path(), &["replay", blob_arg(), "--frames", "set", "--ekf", "off", "-o", "replay2"])
         .assert()
         .success()
         .stdout(predicate::str::contains("raw").and(predicate::str::contains("coverage")));
@@ -189,70 +155,47 @@ fn library_replay_matches_the_set() {
 
 #[test]
 fn bad_inputs_are_exit_2_naming_the_file() {
-    let tmp = tempfile::tempdir().unwrap();
-    let set = tmp.path().join("set");
-    std::fs::create_dir(&set).unwrap();
-    make_set(&set);
-    let run = |args: &[&std::ffi::OsStr], needle: &str| {
-        coordinet().args(args).assert().code(2).stderr(predicate::str::contains(needle));
+    let (tmp, set) = temp_set();
+    let run = |args: &[&str], needle: &str| {
+        coordinet_in(tmp.path(), args).assert().code(2).stderr(predicate::str::contains(needle));
     };
-    let os = |s: &str| std::ffi::OsString::from(s);
-    let blob = blob().as_os_str().to_os_string();
-    let out = tmp.path().join("out");
-    let out_blob = tmp.path().join("out.cnb");
+    let blob = blob_arg();
+    let (out, out_blob) = (tmp.path().join("out"), tmp.path().join("out.cnb"));
+    let replay = ["replay", blob, "--frames", "set", "-o", "out"];
+    let calibrate = ["calibrate", blob, "--frames", "set", "-o", "out.cnb"];
 
     // The output blob is the input blob (spelled differently).
     let copy = tmp.path().join("copy.cnb");
-    std::fs::copy(blob.clone(), &copy).unwrap();
-    let dotted = tmp.path().join(".").join("copy.cnb");
-    run(
-        &[&os("calibrate"), copy.as_os_str(), &os("--frames"), set.as_os_str(), &os("-o"), dotted.as_os_str()],
-        "copy.cnb",
-    );
-    assert_eq!(std::fs::read(&copy).unwrap(), std::fs::read(blob.clone()).unwrap());
+    std::fs::copy(blob, &copy).unwrap();
+    run(&["calibrate", "copy.cnb", "--frames", "set", "-o", "./copy.cnb"], "copy.cnb");
+    assert_eq!(std::fs::read(&copy).unwrap(), std::fs::read(blob).unwrap());
 
     // The blob is of another precision than asked.
-    run(
-        &[
-            &os("replay"),
-            &blob,
-            &os("--frames"),
-            set.as_os_str(),
-            &os("--precision"),
-            &os("int8"),
-            &os("-o"),
-            out.as_os_str(),
-        ],
-        "the blob is f32",
-    );
+    run(&[&replay[..], &["--precision", "int8"]].concat(), "the blob is f32");
 
     // frames.csv with one row fewer than frames.npy.
     let csv = std::fs::read_to_string(set.join("frames.csv")).unwrap();
     let short: String = csv.lines().take(N).map(|l| format!("{l}\n")).collect();
     std::fs::write(set.join("frames.csv"), short).unwrap();
-    run(&[&os("replay"), &blob, &os("--frames"), set.as_os_str(), &os("-o"), out.as_os_str()], "frames.csv");
-    run(&[&os("calibrate"), &blob, &os("--frames"), set.as_os_str(), &os("-o"), out_blob.as_os_str()], "frames.csv");
+    run(&replay, "frames.csv");
+    run(&calibrate, "frames.csv");
     std::fs::write(set.join("frames.csv"), csv).unwrap();
 
     // No frames.npy.
     std::fs::remove_file(set.join("frames.npy")).unwrap();
-    run(&[&os("replay"), &blob, &os("--frames"), set.as_os_str(), &os("-o"), out.as_os_str()], "frames.npy");
-    run(&[&os("calibrate"), &blob, &os("--frames"), set.as_os_str(), &os("-o"), out_blob.as_os_str()], "frames.npy");
+    run(&replay, "frames.npy");
+    run(&calibrate, "frames.npy");
 
     // A blob that is not one.
-    let junk = tmp.path().join("junk.cnb");
-    std::fs::write(&junk, b"not a blob").unwrap();
-    run(&[&os("replay"), junk.as_os_str(), &os("--frames"), set.as_os_str(), &os("-o"), out.as_os_str()], "junk.cnb");
+    std::fs::write(tmp.path().join("junk.cnb"), b"not a blob").unwrap();
+    run(&["replay", "junk.cnb", "--frames", "set", "-o", "out"], "junk.cnb");
 
     // Frames of another size than the blob's input.
     let small = tmp.path().join("small");
     std::fs::create_dir(&small).unwrap();
     let gt = [StampedPose { t: 1.0, pose: Pose::identity() }];
     write_dataset(&small, &Frames { n: 1, h: 4, w: 4, pixels: vec![0; 48] }, &gt, &[0.0]).unwrap();
-    run(
-        &[&os("replay"), &blob, &os("--frames"), small.as_os_str(), &os("-o"), out.as_os_str()],
-        "input is [64, 112, 3]",
-    );
+    run(&["replay", blob, "--frames", "small", "-o", "out"], "input is [64, 112, 3]");
 
     // Nothing was written by any failure.
     assert!(!out.exists() && !out_blob.exists());

@@ -43,13 +43,14 @@ fn simulation_is_deterministic_and_outliers_nest() {
     assert!(s.skipped > 0 && s.measurements.len() + s.skipped == late.len());
 }
 
-#[test]
-fn reported_variances_are_the_ones_used() {
+/// The calibration factors `eval` finds on measurements simulated with `model`, with its reported
+/// variances scaled by 1 and by 0.25: each factor times the scale is within 8 % of 1.
+fn assert_calibration_factors_undo_the_scale(model: NoiseModel, seed: u64) {
     let gt = ground_truth(600.0);
     let times = camera_seconds(600.0);
     for scale in [1.0, 0.25] {
-        let model = NoiseModel { reported_variance_scale: [scale; 4], ..NoiseModel::coordinet_loop() };
-        let sim = simulate(&gt, &times, &model, 3, || {});
+        let model = NoiseModel { reported_variance_scale: [scale; 4], ..model.clone() };
+        let sim = simulate(&gt, &times, &model, seed, || {});
         let poses: Vec<_> = sim.measurements.iter().map(|m| m.stamped()).collect();
         let e = evaluate(&poses, Some(&sim.measurements), &gt, &EVAL).unwrap();
         for f in e.variance_calibration.unwrap() {
@@ -57,6 +58,11 @@ fn reported_variances_are_the_ones_used() {
             assert!((f * scale - 1.0).abs() < 0.08, "scale {scale}: factor {f}");
         }
     }
+}
+
+#[test]
+fn reported_variances_are_the_ones_used() {
+    assert_calibration_factors_undo_the_scale(NoiseModel::coordinet_loop(), 3);
 }
 
 #[test]
@@ -111,18 +117,7 @@ fn scenario_files_are_readable() {
 
 #[test]
 fn calibration_factors_ignore_gross_outliers() {
-    let gt = ground_truth(600.0);
-    let times = camera_seconds(600.0);
-    for scale in [1.0, 0.25] {
-        let model =
-            NoiseModel { outlier_fraction: 0.05, reported_variance_scale: [scale; 4], ..NoiseModel::coordinet_loop() };
-        let sim = simulate(&gt, &times, &model, 4, || {});
-        let poses: Vec<_> = sim.measurements.iter().map(|m| m.stamped()).collect();
-        let e = evaluate(&poses, Some(&sim.measurements), &gt, &EVAL).unwrap();
-        for f in e.variance_calibration.unwrap() {
-            assert!((f * scale - 1.0).abs() < 0.08, "scale {scale}: factor {f}");
-        }
-    }
+    assert_calibration_factors_undo_the_scale(NoiseModel { outlier_fraction: 0.05, ..NoiseModel::coordinet_loop() }, 4);
 }
 
 #[test]

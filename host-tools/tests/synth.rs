@@ -2,15 +2,13 @@
 //! inputs (empty trajectory, a camera time outside it, a size of 0) refused with exit 2 and
 //! nothing written.
 
-use assert_cmd::Command;
+mod common;
+
+use common::coordinet;
 use std::path::{Path, PathBuf};
 
 fn excerpt(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/robotcar-excerpt").join(name)
-}
-
-fn coordinet() -> Command {
-    Command::cargo_bin("coordinet").unwrap()
+    common::fixture("data/robotcar-excerpt").join(name)
 }
 
 fn make_world(dir: &Path) -> PathBuf {
@@ -81,27 +79,26 @@ fn bad_inputs_are_refused_and_nothing_is_written() {
     // A camera time outside the trajectory.
     let late = dir.path().join("late.timestamps");
     std::fs::write(&late, "1403772999000000 1\n").unwrap();
-    coordinet()
-        .args(["synth", "render", "--world"])
-        .arg(&world)
-        .arg("--traj")
-        .arg(excerpt("ins.csv"))
-        .arg("--times")
-        .arg(&late)
-        .arg("-o")
-        .arg(&out)
-        .assert()
-        .code(2)
-        .stderr(predicates::str::contains("outside the trajectory"));
+    let ins = excerpt("ins.csv");
+    let in_dir = |args: &[&str]| coordinet().current_dir(dir.path()).args(args).assert();
+    in_dir(&[
+        "synth",
+        "render",
+        "--world",
+        "world.json",
+        "--traj",
+        ins.to_str().unwrap(),
+        "--times",
+        "late.timestamps",
+        "-o",
+        "out",
+    ])
+    .code(2)
+    .stderr(predicates::str::contains("outside the trajectory"));
     // An empty trajectory.
     let empty = dir.path().join("empty.csv");
     std::fs::write(&empty, "timestamp,ins_status,latitude,longitude,altitude,northing,easting,down,utm_zone,velocity_north,velocity_east,velocity_down,roll,pitch,yaw\n").unwrap();
-    coordinet()
-        .args(["synth", "world", "--roads"])
-        .arg(&empty)
-        .arg("-o")
-        .arg(dir.path().join("w2.json"))
-        .assert()
+    in_dir(&["synth", "world", "--roads", "empty.csv", "-o", "w2.json"])
         .code(2)
         .stderr(predicates::str::contains("empty.csv"));
     // A corrupt world file names itself.

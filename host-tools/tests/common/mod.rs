@@ -1,5 +1,8 @@
-//! Generated test data: a vehicle driving a rounded-rectangle loop, as ground truth (TUM or
-//! RobotCar-style `ins.csv`) and camera timestamps. No real data is needed by the tests.
+//! What the host-tools test suites share: the binary, the committed fixtures and the tiny blob
+//! exported from them, and generated test data — a vehicle driving a rounded-rectangle loop, as
+//! ground truth (TUM or RobotCar-style `ins.csv`), camera timestamps and measurement rows. No real
+//! data is needed by the tests, and nothing here is random (no test RNG: every input is a
+//! closed-form function of its index).
 #![allow(dead_code)]
 
 use coordinet_core::geom::{Pose, quat_from_rpy};
@@ -7,6 +10,63 @@ use host_tools::trajectory::StampedPose;
 use nalgebra::Vector3;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// The `coordinet` binary, ready for arguments.
+pub fn coordinet() -> assert_cmd::Command {
+    assert_cmd::Command::cargo_bin("coordinet").unwrap()
+}
+
+/// A committed file under `tests/fixtures` (or, with a `data/...` name, under `tests`).
+pub fn fixture(name: &str) -> PathBuf {
+    let tests = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests");
+    if name.starts_with("data/") { tests.join(name) } else { tests.join("fixtures").join(name) }
+}
+
+/// Runs `cmd`, asserts success, and parses its stdout as JSON.
+pub fn json_stdout(cmd: &mut assert_cmd::Command) -> serde_json::Value {
+    let out = cmd.assert().success().get_output().stdout.clone();
+    serde_json::from_slice(&out).unwrap()
+}
+
+/// The committed tiny CoordiNet exported once per test process to an f32 blob; with `imagenet`,
+/// the blob records the ImageNet mean and std (raw pixels in, like the device).
+pub fn tiny_blob(imagenet: bool) -> &'static Path {
+    static BLOBS: [OnceLock<(tempfile::TempDir, PathBuf)>; 2] = [OnceLock::new(), OnceLock::new()];
+    let (_, path) = BLOBS[usize::from(imagenet)].get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("tiny.cnb");
+        let mut o = coordinet_convert::commands::ExportOptions::new(fixture("tiny_coordinet.onnx"), &out);
+        if imagenet {
+            o.mean = Some(vec![0.485, 0.456, 0.406]);
+            o.std = Some(vec![0.229, 0.224, 0.225]);
+        }
+        coordinet_convert::commands::export(&o).unwrap();
+        (dir, out)
+    });
+    path
+}
+
+/// The names of the files in `dir`, sorted (to check that failures leave nothing behind).
+pub fn files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> =
+        std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into()).collect();
+    v.sort();
+    v
+}
+
+/// The measurement CSV header.
+pub const MEASUREMENT_HEADER: &str = "t,x,y,z,qx,qy,qz,qw,var_tx,var_ty,var_tz,var_r";
+
+/// A measurement CSV: `header`, then `rows` valid rows at 16 Hz from `t0` (x = 0.5 m per row,
+/// identity rotation, fixed variances), then `extra` verbatim.
+pub fn measurement_csv(header: &str, t0: f64, rows: usize, extra: &str) -> String {
+    let mut s = format!("{header}\n");
+    for k in 0..rows {
+        let _ = writeln!(s, "{},{},0,0,0,0,0,1,4,4,1,0.0001", t0 + k as f64 * 0.0625, k as f64 * 0.5);
+    }
+    s + extra
+}
 
 /// Start time (s), like a RobotCar UNIX timestamp.
 pub const T0: f64 = 1_403_772_868.0;
@@ -122,11 +182,11 @@ impl Scenario {
 
     /// Names of the files in the directory (to check that failures leave nothing behind).
     pub fn files(&self) -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(self.dir.path())
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into())
-            .collect();
-        v.sort();
-        v
+        files(self.dir.path())
+    }
+
+    /// Runs `coordinet` with `args` in the scenario directory (so file names are relative to it).
+    pub fn run(&self, args: &[&str]) -> assert_cmd::assert::Assert {
+        coordinet().current_dir(self.dir.path()).args(args).assert()
     }
 }
