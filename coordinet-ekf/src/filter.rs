@@ -30,11 +30,10 @@
 //! | numerical failure in a prediction | reset (`PredictReport::reset`); the next measurement initialises |
 //!
 //! Every result is checked before it is committed (finite state, finite symmetric covariance that
-//! passes a Cholesky-type factorisation; inside [`CoordinetEkf::update_coordinet`] the prediction
-//! to the measurement time is proved by the check of the corrected covariance computed from it, or
-//! checked itself when nothing corrects it, and any failure re-runs the cycle with every step
-//! checked), so the filter never outputs NaN and `P` is always symmetric
-//! positive definite; the soak test re-checks this after each of 10⁶ adversarial steps.
+//! passes a Cholesky-type factorisation; how [`CoordinetEkf::update_coordinet`] gets away with one
+//! check per cycle is explained there), so the filter never outputs NaN and `P` is always symmetric
+//! positive definite; the conformance suite's soak (`ekf::soak_20k_steps_spd`, on the host and on
+//! every Cortex-M target) re-checks this after each of its adversarial steps.
 //!
 //! [`quat_to_rpy`]: coordinet_core::geom::quat_to_rpy
 
@@ -235,8 +234,9 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
     }
 
     /// [`CoordinetEkf::predict`]; with `defer_check` the invariant check of the last sub-step is
-    /// skipped and the second value tells whether such an unchecked result is now in the filter
-    /// (the caller must check it, or check a result computed from it, before returning).
+    /// deferred, and the second value tells whether a result with its check pending is now in the
+    /// filter (the caller must run [`Ekf::check_omni`] on it, or on a result computed from it,
+    /// before returning).
     fn predict_impl(&mut self, t: f64, defer_check: bool) -> Result<(PredictReport, bool), EkfError> {
         if !t.is_finite() {
             return Err(EkfError::NonFinite(Quantity::Time));
@@ -286,6 +286,11 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
     /// Validates a CoordiNet measurement, predicts to its time, and fuses it (or initialises the
     /// filter with it). See the module docs for the policy on bad input.
     ///
+    /// One invariant check per cycle: the prediction's check is deferred to the check of the
+    /// corrected result computed from it (or run on the prediction itself when nothing corrects
+    /// it), so what is committed is always checked. On any failure the cycle is run again from a
+    /// snapshot with every step checked, and that run's outcome is returned.
+    ///
     /// # Errors
     /// [`EkfError::NonFinite`] / [`EkfError::OutOfRange`] for an unusable measurement,
     /// [`EkfError::TimeWentBackwards`] for a measurement older than the filter time,
@@ -304,10 +309,7 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
         // Only the estimate and the clock change below (not the configuration): restoring those
         // on an error is the whole rollback, at a quarter of the cost of cloning the filter.
         let saved = (self.core.clone(), self.initialised, self.time, self.last_accepted);
-        // Fast path: the prediction's invariant check is deferred to the check of the corrected
-        // result (or run on the predicted one if nothing corrects it), so one factorisation per
-        // cycle proves what is committed. On any failure, start again from the snapshot with
-        // every step checked: the behaviour of the fully checked path, at its cost, only then.
+        // Fast path (deferred check, see above); on any failure, the fully checked path.
         if let Ok(report) = self.update_validated(m.time, &valid, true) {
             return Ok(report);
         }
@@ -318,15 +320,16 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
     }
 
     /// Predicts to `t` and initialises, skips, corrects or rejects with `valid`. With `defer_check`
-    /// the last prediction step is not checked on its own (see [`Ekf::check_omni`]); any error
-    /// leaves the filter in an arbitrary state that the caller must restore.
+    /// the check of the last prediction step is deferred to the check of the corrected result, or
+    /// run here when nothing corrects it; any error leaves the filter in an arbitrary state that
+    /// the caller must restore.
     fn update_validated(
         &mut self,
         t: f64,
         valid: &ValidMeasurement<T>,
         defer_check: bool,
     ) -> Result<UpdateReport<T>, EkfError> {
-        let (predict, unchecked) = self.predict_impl(t, defer_check)?;
+        let (predict, check_pending) = self.predict_impl(t, defer_check)?;
         let mut report = UpdateReport {
             outcome: UpdateOutcome::Initialised,
             mahalanobis_sq: None,
@@ -343,7 +346,7 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
             return Ok(report);
         }
         if self.is_uninformative(valid) {
-            if unchecked {
+            if check_pending {
                 self.core.check_omni()?;
             }
             report.outcome = UpdateOutcome::Uninformative;
@@ -358,7 +361,7 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
             self.last_accepted = t;
             UpdateOutcome::Accepted
         } else {
-            if unchecked {
+            if check_pending {
                 self.core.check_omni()?;
             }
             UpdateOutcome::Rejected
@@ -394,18 +397,17 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
         self.core.update_selected_with(&nu, &CONSTRAINED_STATES, &r, None, post).is_ok()
     }
 
-    /// One prediction step of `dt` seconds.
+    /// One prediction step of `dt` seconds; without `check`, its invariant check is left to the
+    /// caller.
     fn step(&mut self, dt: T, check: bool) -> Result<(), EkfError> {
         let (f, j) = omni::transition_compact(self.core.state(), dt, self.config.pitch_cos_floor);
         let q = SVector::<T, STATE_SIZE>::from_fn(|i, _| self.config.process_noise[i] * dt);
         let config = &self.config;
-        // Same result as `predict_sparse_with(.., &omni::JACOBIAN_PATTERN, ..)` with the full Jacobian
-        // (unit tests), without the index tables.
+        self.core.predict_omni_check_deferred(&f, &j, &q, |x, p| normalise(config, x, p))?;
         if check {
-            self.core.predict_omni_in_place(&f, &j, &q, |x, p| normalise(config, x, p))
-        } else {
-            self.core.predict_omni_in_place_unchecked(&f, &j, &q, |x, p| normalise(config, x, p))
+            self.core.check_omni()?;
         }
+        Ok(())
     }
 
     /// Sets the measured states from the measurement and their covariance block from `R`
@@ -448,7 +450,6 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
             Ok((self.core.update_selected_with(&nu3, &PLANAR_INDICES, &r3, threshold, post)?, threshold))
         } else {
             let threshold = config.gate.threshold(6);
-            // `update_selected_with(.., &POSE_INDICES, ..)`, specialised (same result, unit tests).
             Ok((self.core.update_pose_in_place(&nu, &r, threshold, post)?, threshold))
         }
     }

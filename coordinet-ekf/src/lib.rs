@@ -5,12 +5,16 @@
 //! `ekf` node with default parameters where that filter is right, and fixing what bites on a
 //! vehicle: NaN outputs, covariance blow-up, near-singular matrices, out-of-order data.
 //!
-//! Layers, one file each:
+//! Layers, each using only those above it:
+//! - `numeric` (private): finiteness, symmetrisation, [`is_symmetric_positive_definite`].
 //! - [`kalman`]: the generic core [`Ekf<T, N>`] over const-generic state and measurement sizes
 //!   (nalgebra `SMatrix`, `f32` or `f64`): prediction (dense reference and sparse-Jacobian fast
 //!   path), Joseph-form correction with the innovation covariance factorised by Cholesky, explicit
-//!   symmetrisation, Mahalanobis distance, commit-or-nothing error handling.
-//! - [`omni`]: robot_localization's 15-state omnidirectional motion model and its Jacobian.
+//!   symmetrisation, Mahalanobis distance, commit-or-nothing error handling; its array kernels in
+//!   `kalman::kernels`.
+//! - [`omni`]: robot_localization's 15-state omnidirectional motion model and its Jacobian, and,
+//!   crate-private, the core specialised to it (`omni::in_place`) with its written-out kernels
+//!   (`omni::kernels`) and one-pass invariant check (`omni::spd_check`).
 //! - [`measurement`]: the CoordiNet measurement, covariance modes (fixed, learned, calibrated), and
 //!   the two rotation-covariance mappings (paper diagonal, tangent-space isotropic).
 //! - [`gate`]: χ² gating thresholds.
@@ -72,19 +76,17 @@
 //! # Cost
 //! One predict + gated 6-DoF update of the 15-state filter is ~2,800 multiply-adds for the Joseph
 //! update (~3,100 for a dense `R`; the pose noise's block structure is used in `K·R`), ~950 for
-//! the sparse prediction and ~560 for each positive-definiteness check.
-//! [`CoordinetEkf`] runs them through the private `omni_kernels` module, which hard-codes the
-//! model's structure (compact Jacobian, `H = [I₆ | 0]`, length-6 inner products written out) and
-//! performs the same floating-point operations in the same order as the generic `kernels` (the
-//! unit and property tests require bit-for-bit equality), which are in turn held equal to the dense
-//! nalgebra reference paths ([`Ekf::predict`], [`Ekf::update`]) to rounding. Measured on the
-//! Cortex-M7 under QEMU (firmware profile `opt-level = "s"`, f32): ~22,800 executed instructions
-//! per [`CoordinetEkf::update_coordinet`] cycle (prediction + accepted update, one ~2,800-instruction
-//! 15×15 commit check: the prediction's check is deferred to the check of the corrected result);
-//! a [`CoordinetEkf::predict`] call alone ~10,300 and an update at an unchanged time ~16,300, each
-//! with its own check. It was ~95,000 before `omni_kernels` and ~55,000 before the in-place
-//! kernels. See the benchmark `benches/predict_update.rs` and the firmware
-//! `coordinet-fw/src/bin/ekf_bench.rs`.
+//! the sparse prediction and ~560 for each positive-definiteness check. [`CoordinetEkf`] runs them
+//! through `omni::kernels`, which hard-code the model's structure (compact Jacobian, `H = [I₆ | 0]`,
+//! length-6 inner products written out) and perform the same floating-point operations in the same
+//! order as the generic `kalman::kernels` (the unit and property tests require bit-for-bit
+//! equality), which are in turn held equal to the dense nalgebra reference paths
+//! ([`Ekf::predict`], [`Ekf::update`]) to rounding. A [`CoordinetEkf::update_coordinet`] cycle
+//! runs one 15×15 invariant check, on the corrected result (the prediction's check is deferred to
+//! it); a [`CoordinetEkf::predict`] alone and an update at an unchanged time each run their own.
+//! Measured costs: the host benchmark `benches/predict_update.rs`, and the executed-instruction
+//! count on the Cortex-M7 under QEMU from the firmware's `coordinet-fw/src/bin/ekf_bench.rs` (the
+//! current figures are in the README's performance table).
 //!
 //! # Conventions
 //! State order `x y z roll pitch yaw vx vy vz vroll vpitch vyaw ax ay az` ([`omni::state`]);
@@ -102,21 +104,17 @@ pub mod filter;
 pub mod gate;
 pub mod ground_vehicle;
 pub mod kalman;
-mod kernels;
 pub mod measurement;
+mod numeric;
 pub mod omni;
-mod omni_kernels;
-mod spd_check;
 mod trig;
-
-#[cfg(test)]
-mod test_rng;
 
 pub use config::FilterConfig;
 pub use error::{EkfError, Quantity};
 pub use filter::{CoordinetEkf, PredictReport, UpdateOutcome, UpdateReport};
 pub use gate::{Gate, chi_square_999};
 pub use ground_vehicle::GroundVehicle;
-pub use kalman::{Correction, Ekf, is_symmetric_positive_definite};
+pub use kalman::{Correction, Ekf};
 pub use measurement::{CoordinetMeasurement, CovarianceMode, RotationCovariance, VarianceAdjustments};
+pub use numeric::is_symmetric_positive_definite;
 pub use omni::STATE_SIZE;

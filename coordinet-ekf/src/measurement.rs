@@ -272,7 +272,7 @@ mod tests {
     /// tangent-space noise: the "proper Jacobian" claim, checked.
     #[test]
     fn tangent_isotropic_matches_monte_carlo() {
-        let mut rng = crate::test_rng::Rng::new(5);
+        let mut rng = coordinet_tests::rng::XorShift::new(5);
         for &(roll, pitch, yaw) in &[(0.3, 0.0, 1.0), (-1.0, 0.7, -2.0), (2.0, -1.2, 0.4)] {
             let q0 = quat_from_rpy(roll, pitch, yaw);
             let rpy0 = quat_to_rpy(&q0);

@@ -1,6 +1,7 @@
 //! A tiny deterministic random generator (xorshift64*), identical on every target, for the suite's
-//! randomised cases. Not for cryptography; chosen because it needs no `std` and gives the same
-//! sequence on the host and on a Cortex-M.
+//! randomised cases and (as a dev-dependency) for `coordinet-ekf`'s unit and integration tests. Not
+//! for cryptography; chosen because it needs no `std` and gives the same sequence on the host and on
+//! a Cortex-M.
 
 /// xorshift64* generator.
 #[derive(Debug, Clone)]
@@ -25,6 +26,11 @@ impl XorShift {
     /// Uniform in [0, 1).
     pub fn unit_f64(&mut self) -> f64 {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Uniform in `0..n` (`n > 0`; modulo bias, irrelevant for the small `n` of the tests).
+    pub fn below(&mut self, n: u64) -> u64 {
+        self.next_u64() % n
     }
 
     /// Uniform in [lo, hi).

@@ -4,38 +4,8 @@
 
 use coordinet_core::geom::{Pose, quat_from_rpy, rotation_distance, so3_exp};
 use coordinet_ekf::{CoordinetEkf, CoordinetMeasurement, UpdateOutcome};
+use coordinet_tests::rng::XorShift;
 use nalgebra::{RealField, UnitQuaternion, Vector3};
-
-/// xorshift64* (same as the on-target suite's).
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
-    }
-    pub fn next_u64(&mut self) -> u64 {
-        let mut x = self.0;
-        x ^= x >> 12;
-        x ^= x << 25;
-        x ^= x >> 27;
-        self.0 = x;
-        x.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    pub fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.unit()
-    }
-    pub fn normal(&mut self) -> f64 {
-        let u1 = self.unit().max(1e-300);
-        let u2 = self.unit();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-    pub fn below(&mut self, n: u64) -> u64 {
-        self.next_u64() % n
-    }
-}
 
 /// Shape of the simulated motion.
 #[derive(Clone, Copy, Debug)]
@@ -111,7 +81,7 @@ impl Frame {
 
 /// `n` frames at `rate` Hz.
 pub fn simulate(motion: Motion, noise: Noise, n: usize, rate: f64, seed: u64) -> Vec<Frame> {
-    let mut rng = Rng::new(seed);
+    let mut rng = XorShift::new(seed);
     let dt_frame = 1.0 / rate;
     let sub = 20;
     let h = dt_frame / sub as f64;
@@ -119,7 +89,7 @@ pub fn simulate(motion: Motion, noise: Noise, n: usize, rate: f64, seed: u64) ->
     let mut yaw = 0.3f64;
     let mut t = 0.0f64;
     let mut frames = Vec::with_capacity(n);
-    let log_uniform = |rng: &mut Rng, (lo, hi): (f64, f64)| (lo.ln() + (hi.ln() - lo.ln()) * rng.unit()).exp();
+    let log_uniform = |rng: &mut XorShift, (lo, hi): (f64, f64)| (lo.ln() + (hi.ln() - lo.ln()) * rng.unit_f64()).exp();
     for _ in 0..n {
         let pitch = motion.pitch_amplitude * (0.21 * t).sin();
         let roll = motion.roll_amplitude * (0.33 * t).sin();
@@ -130,7 +100,7 @@ pub fn simulate(motion: Motion, noise: Noise, n: usize, rate: f64, seed: u64) ->
         let anis = [1.0, rng.uniform(0.5, 1.5), rng.uniform(0.3, 1.0)];
         let mut mp =
             p + Vector3::new(st * anis[0] * rng.normal(), st * anis[1] * rng.normal(), st * anis[2] * rng.normal());
-        let outlier = rng.unit() < noise.outliers;
+        let outlier = rng.unit_f64() < noise.outliers;
         if outlier {
             let r = rng.uniform(noise.outlier_offset.0, noise.outlier_offset.1);
             let a = rng.uniform(0.0, std::f64::consts::TAU);

@@ -2,13 +2,16 @@
 //! straight and turning drives, gating of gross outliers, the robustness policy (bad input is an
 //! error that changes nothing, variances are clamped, long gaps re-initialise, gimbal lock stays
 //! finite), the optimised kernels against their dense references, and a 20k-step soak that checks
-//! the covariance is symmetric positive definite after every step.
+//! the covariance is symmetric positive definite after every step. [`soak`] is public so that a
+//! longer run of the same soak can be asked for on the host (`coordinet-ekf/tests/soak.rs`).
 
 use crate::rng::XorShift;
 use crate::{Case, Failure, ensure, ensure_close};
 use coordinet_core::geom::{quat_from_rpy, rotation_distance, so3_exp};
-use coordinet_ekf::{CoordinetEkf, CoordinetMeasurement, EkfError, FilterConfig, Gate, Quantity, UpdateOutcome, omni};
-use nalgebra::{SMatrix, SVector, Vector3};
+use coordinet_ekf::{
+    CoordinetEkf, CoordinetMeasurement, EkfError, FilterConfig, Gate, Quantity, RotationCovariance, UpdateOutcome, omni,
+};
+use nalgebra::{RealField, SMatrix, SVector, Vector3};
 
 /// The cases of this suite.
 pub static CASES: &[Case] = &[
@@ -22,7 +25,7 @@ pub static CASES: &[Case] = &[
     Case { name: "ekf::sparse_predict_matches_dense", run: sparse_predict_matches_dense },
     Case { name: "ekf::selected_update_matches_dense", run: selected_update_matches_dense },
     Case { name: "ekf::road_vehicle_profile_f32", run: road_vehicle_profile },
-    Case { name: "ekf::soak_20k_steps_spd", run: soak },
+    Case { name: "ekf::soak_20k_steps_spd", run: soak_case },
 ];
 
 /// Frame rate of the simulated camera (Hz), as RobotCar's.
@@ -350,95 +353,176 @@ fn selected_update_matches_dense() -> Result<(), Failure> {
     Ok(())
 }
 
-/// A nasty value now and then, else `v`.
-fn adversarial(rng: &mut XorShift, v: f64) -> f64 {
-    match rng.next_u64() % 40 {
-        0 => f64::NAN,
-        1 => f64::INFINITY,
-        2 => 1e30,
-        3 => 0.0,
-        4 => -v,
-        _ => v,
+/// Steps per configuration of [`soak_case`] (four configurations: 20k steps in all).
+const SOAK_STEPS: usize = 5_000;
+
+/// The soak on every configuration a vehicle may run, in f32 as on the vehicle (the long host run,
+/// `coordinet-ekf/tests/soak.rs`, adds f64): after every step the invariant holds and no error
+/// changed the filter ([`soak`]), and enough updates were fused to stress the correction (one in
+/// 20 steps; one in 40 for the road-vehicle profile, whose information gate skips the many
+/// measurements reported as far less certain than the filter, each still followed by the
+/// ground-vehicle correction).
+fn soak_case() -> Result<(), Failure> {
+    let f32_configs = [
+        ("f32 default", FilterConfig::<f32>::default(), SOAK_STEPS / 20),
+        (
+            "f32 ungated paper-diagonal",
+            FilterConfig {
+                gate: Gate::Disabled,
+                rotation_covariance: RotationCovariance::PaperDiagonal,
+                ..FilterConfig::default()
+            },
+            SOAK_STEPS / 20,
+        ),
+        ("f32 planar", FilterConfig { planar: true, ..FilterConfig::default() }, SOAK_STEPS / 20),
+        ("f32 road vehicle", FilterConfig::road_vehicle(), SOAK_STEPS / 40),
+    ];
+    for (c, (name, config, min_accepted)) in f32_configs.into_iter().enumerate() {
+        let n = soak(config, SOAK_STEPS, 31 + c as u64)?;
+        ensure!(n.accepted > min_accepted, "{}: only {} updates fused", name, n.accepted);
     }
+    Ok(())
 }
 
-fn variance(rng: &mut XorShift) -> f32 {
-    let v = libm::exp(rng.uniform(-18.0, 9.0) * core::f64::consts::LN_10);
-    (match rng.next_u64() % 30 {
-        0 => -v,
-        1 => 0.0,
-        2 => f64::NAN,
-        3 => 1e38,
-        _ => v,
-    }) as f32
+/// What one [`soak`] run did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SoakCounts {
+    /// Steps run.
+    pub steps: usize,
+    /// Calls that returned an error (each left the filter unchanged).
+    pub errors: usize,
+    /// Of those, numerical failures (`NotPositiveDefinite`) rather than rejected input.
+    pub numerical: usize,
+    /// Updates accepted.
+    pub accepted: usize,
+    /// Updates rejected by the gate or skipped by the information gate.
+    pub rejected: usize,
+    /// Updates that initialised the filter (or any future outcome).
+    pub initialised: usize,
 }
 
-fn soak() -> Result<(), Failure> {
-    let configs = [FilterConfig::<f32>::default(), FilterConfig { gate: Gate::Disabled, ..FilterConfig::default() }];
-    for (c, config) in configs.into_iter().enumerate() {
-        let mut rng = XorShift::new(31 + c as u64);
-        let mut ekf = match CoordinetEkf::<f32>::new(config) {
-            Ok(e) => e,
-            Err(e) => return Err(Failure::new(file!(), line!(), format_args!("{}", e))),
+/// `steps` random predictions (one in four) and CoordiNet updates of a filter with `config`, with
+/// random time steps (backwards, zero, tiny, long gaps) and adversarial measurements (NaN, ±∞,
+/// huge and sign-flipped components; tiny, zero, negative, NaN, huge variances; zero, tiny and
+/// huge quaternions; wild rotations; stale times) around a wandering truth, so that many updates
+/// are plausible and fused.
+/// After every step the state must be finite and the covariance exactly symmetric and positive
+/// definite, and every `Err` must have left the filter bit for bit unchanged.
+pub fn soak<T: RealField + Copy>(config: FilterConfig<T>, steps: usize, seed: u64) -> Result<SoakCounts, Failure> {
+    let mut rng = XorShift::new(seed);
+    let Ok(mut ekf) = CoordinetEkf::<T>::new(config) else {
+        return Err(Failure::new(file!(), line!(), format_args!("invalid config")));
+    };
+    let (mut t, mut truth, mut yaw) = (0.0f64, [0.0f64; 3], 0.0f64);
+    let mut n = SoakCounts { steps, ..SoakCounts::default() };
+    for step in 0..steps {
+        let dt = match rng.below(20) {
+            0 => -rng.uniform(0.0, 1.0),
+            1 => 0.0,
+            2 => rng.uniform(0.0, 20.0),
+            3 => 1e-7,
+            _ => rng.uniform(0.0, 0.2),
         };
-        let (mut t, mut truth, mut yaw, mut fused) = (0.0f64, [0.0f64; 3], 0.0f64, 0u32);
-        for step in 0..10_000 {
-            let dt = match rng.next_u64() % 20 {
-                0 => -rng.uniform(0.0, 1.0),
-                1 => 0.0,
-                2 => rng.uniform(0.0, 20.0),
-                _ => rng.uniform(0.0, 0.2),
-            };
-            let before = ekf.clone();
-            let result = if rng.next_u64().is_multiple_of(4) {
+        let before = ekf.clone();
+        let result = if rng.below(4) == 0 {
+            if rng.below(200) == 0 {
+                ekf.predict(f64::NAN).map(|_| ())
+            } else {
                 if dt > 0.0 {
                     t += dt;
                 }
                 ekf.predict(t + dt.min(0.0)).map(|_| ())
-            } else {
-                if dt > 0.0 {
-                    t += dt;
-                    yaw += rng.normal() * 0.3 * dt;
-                    truth[0] += 10.0 * libm::cos(yaw) * dt;
-                    truth[1] += 10.0 * libm::sin(yaw) * dt;
-                }
-                let sigma = libm::exp(rng.uniform(-3.0, 1.5) * core::f64::consts::LN_10);
-                let mut pos = [0.0f32; 3];
-                for (p, tr) in pos.iter_mut().zip(truth) {
-                    let v = tr + sigma * rng.normal();
-                    *p = adversarial(&mut rng, v) as f32;
-                }
-                let (roll, pitch) = if rng.next_u64().is_multiple_of(10) {
-                    (rng.uniform(-3.2, 3.2), rng.uniform(-1.6, 1.6))
-                } else {
-                    (0.02 * rng.normal(), 0.02 * rng.normal())
-                };
-                let q = quat_from_rpy(roll, pitch, yaw + 0.05 * rng.normal()).coords;
-                let mut quat = [0.0f32; 4];
-                for (o, qi) in quat.iter_mut().zip(q.iter()) {
-                    *o = adversarial(&mut rng, *qi) as f32;
-                }
-                let time = if rng.next_u64().is_multiple_of(50) { t - 1.0 } else { t };
-                let m = CoordinetMeasurement::new(
-                    time,
-                    pos,
-                    quat,
-                    [variance(&mut rng), variance(&mut rng), variance(&mut rng)],
-                    variance(&mut rng),
-                );
-                ekf.update_coordinet(&m).map(|r| {
-                    if r.outcome == UpdateOutcome::Accepted {
-                        fused += 1;
-                    }
-                })
-            };
-            if result.is_err() {
-                ensure!(ekf == before, "config {} step {}: an error changed the filter", c, step);
             }
-            ensure!(ekf.state().iter().all(|v| v.is_finite()), "config {} step {}: non-finite state", c, step);
-            ensure!(ekf.core().is_symmetric_positive_definite(), "config {} step {}: P not SPD", c, step);
+        } else {
+            if dt > 0.0 {
+                t += dt;
+                yaw += rng.normal() * 0.3 * dt;
+                truth[0] += 10.0 * libm::cos(yaw) * dt;
+                truth[1] += 10.0 * libm::sin(yaw) * dt;
+            }
+            let m = soak_measurement(&mut rng, t, &truth, yaw);
+            ekf.update_coordinet(&m).map(|r| match r.outcome {
+                UpdateOutcome::Accepted => n.accepted += 1,
+                UpdateOutcome::Rejected | UpdateOutcome::Uninformative => n.rejected += 1,
+                _ => n.initialised += 1,
+            })
+        };
+        if let Err(e) = result {
+            n.errors += 1;
+            if e == EkfError::NotPositiveDefinite {
+                n.numerical += 1;
+            }
+            ensure!(ekf == before, "step {}: {} changed the filter", step, e);
         }
-        ensure!(fused > 500, "config {}: only {} updates fused", c, fused);
+        ensure!(ekf.state().iter().all(|v| v.is_finite()), "step {}: non-finite state", step);
+        ensure!(ekf.core().is_symmetric_positive_definite(), "step {}: P not SPD", step);
     }
-    Ok(())
+    Ok(n)
+}
+
+/// A measurement at `t` (now and then 1 s in the past) near `truth` and `yaw`, with noise of a
+/// random scale, now and then a wild roll and pitch, a quaternion of a random norm (zero, tiny,
+/// huge), and NaN, ±∞, huge or sign-flipped components and variances (see [`adversarial`] and
+/// [`variance`]).
+fn soak_measurement<T: RealField + Copy>(
+    rng: &mut XorShift,
+    t: f64,
+    truth: &[f64; 3],
+    yaw: f64,
+) -> CoordinetMeasurement<T> {
+    let c = |v: f64| nalgebra::convert::<f64, T>(v);
+    let sigma = libm::exp(rng.uniform(-3.0, 1.5) * core::f64::consts::LN_10);
+    let mut position = [T::zero(); 3];
+    for (p, tr) in position.iter_mut().zip(truth) {
+        let v = tr + sigma * rng.normal();
+        *p = c(adversarial(rng, v));
+    }
+    let (roll, pitch) = if rng.below(10) == 0 {
+        (rng.uniform(-3.2, 3.2), rng.uniform(-1.6, 1.6))
+    } else {
+        (0.02 * rng.normal(), 0.02 * rng.normal())
+    };
+    let q = quat_from_rpy(roll, pitch, yaw + 0.05 * rng.normal()).coords;
+    let scale = match rng.below(20) {
+        0 => 0.0,
+        1 => 1e-30,
+        2 => 1e30,
+        3 => rng.uniform(0.5, 2.0),
+        _ => 1.0,
+    };
+    let mut quat = [T::zero(); 4];
+    for (o, qi) in quat.iter_mut().zip(q.iter()) {
+        *o = c(adversarial(rng, qi * scale));
+    }
+    let time = if rng.below(50) == 0 { t - 1.0 } else { t };
+    let var_translation = [c(variance(rng)), c(variance(rng)), c(variance(rng))];
+    CoordinetMeasurement::new(time, position, quat, var_translation, c(variance(rng)))
+}
+
+/// A nasty value now and then, else `v`.
+fn adversarial(rng: &mut XorShift, v: f64) -> f64 {
+    match rng.below(40) {
+        0 => f64::NAN,
+        1 => f64::INFINITY,
+        2 => f64::NEG_INFINITY,
+        3 => 1e30,
+        4 => -1e7,
+        5 => 0.0,
+        6 => 1e-30,
+        7 => -v,
+        _ => v,
+    }
+}
+
+/// A variance over 27 orders of magnitude, now and then negative, zero, NaN, +∞ or beyond `f32`.
+fn variance(rng: &mut XorShift) -> f64 {
+    let v = libm::exp(rng.uniform(-18.0, 9.0) * core::f64::consts::LN_10);
+    match rng.below(30) {
+        0 => -v,
+        1 => 0.0,
+        2 => f64::NAN,
+        3 => f64::INFINITY,
+        4 => 1e38,
+        _ => v,
+    }
 }

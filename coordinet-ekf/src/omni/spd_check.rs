@@ -1,9 +1,9 @@
-//! The commit-time check of a 15×15 covariance: finite, exactly symmetric and positive definite,
+//! The invariant check of a 15×15 covariance: finite, exactly symmetric and positive definite,
 //! in one pass, specialised to the state size.
 //!
 //! [`is_symmetric_positive_definite_15`] runs the square-root-free `L·D·Lᵀ` factorisation of
-//! `kernels::ldlt` — the same floating-point operations in the same order, so its verdict is
-//! `ldlt(a).is_some()` exactly (the tests require it) — with the inner products written out per
+//! `kalman::kernels::ldlt` — the same floating-point operations in the same order, so its verdict
+//! is `ldlt(a).is_some()` exactly (the tests require it) — with the inner products written out per
 //! pivot (a Cortex-M built for size does not unroll loops, and the generic variable-length inner
 //! loops cost several instructions per multiply-add), `L` and `L·D` packed into one 15×15 scratch
 //! array (`L` below the diagonal, `L·D` transposed above it), and the exact symmetry test
@@ -19,22 +19,21 @@
 //! - **Upper triangle.** `a[j, i] == a[i, j]` for every pair, which is false for a NaN and, with the
 //!   lower entry finite, forbids ±∞.
 //!
-//! So the commit no longer scans all 225 entries for finiteness separately: this check is strictly
-//! stronger than the previous `all_finite(P) ∧ diagonal > 0 ∧ is_positive_definite(P)` (it also
-//! verifies exact symmetry, which was only guaranteed by construction) and cheaper.
+//! So the check needs no separate finiteness scan of the 225 entries: it is strictly stronger than
+//! the generic commit's `all_finite(P) ∧ diagonal > 0 ∧ is_positive_definite(P)` (it also verifies
+//! exact symmetry, which the generic commit takes from construction) and cheaper.
 
 use nalgebra::RealField;
 
-use crate::omni::STATE_SIZE;
-use crate::omni_kernels::Mat15;
+use crate::omni::{Mat15, STATE_SIZE};
 
 /// Whether `a` (`SMatrix` storage order, `a[column][row]`) is finite, exactly symmetric and
 /// positive definite: every pivot of its `L·D·Lᵀ` factorisation (lower triangle read) is finite and
-/// positive. Same verdict as `kernels::ldlt(a).is_some()` on a symmetric `a`, plus the symmetry and
-/// finiteness guarantees explained in the module docs.
+/// positive. Same verdict as `kalman::kernels::ldlt(a).is_some()` on a symmetric `a`, plus the
+/// symmetry and finiteness guarantees explained in the module docs.
 pub(crate) fn is_symmetric_positive_definite_15<T: RealField + Copy>(a: &Mat15<T>) -> bool {
     const N: usize = STATE_SIZE;
-    // m[i][k], k < i: L[i, k]. m[k][i], k < i: (L·D)[i, k] = the raw v of `kernels::ldlt`.
+    // m[i][k], k < i: L[i, k]. m[k][i], k < i: (L·D)[i, k] = the raw v of `kalman::kernels::ldlt`.
     let mut m = [[T::zero(); N]; N];
     // `acc − Σₖ row[k]·ld[k]` over the listed `k`, subtracted left to right (ldlt's order).
     macro_rules! sub_dot {
@@ -97,7 +96,8 @@ pub(crate) fn is_symmetric_positive_definite_15<T: RealField + Copy>(a: &Mat15<T
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels;
+    use crate::kalman::kernels;
+    use coordinet_tests::rng::XorShift;
     use nalgebra::SMatrix;
 
     type M15 = SMatrix<f64, STATE_SIZE, STATE_SIZE>;
@@ -112,7 +112,7 @@ mod tests {
 
     /// `a·aᵀ + shift·I` with `a` random normal: SPD for `shift > 0`, indefinite for large negative
     /// shifts, near-singular for tiny ones.
-    fn shifted_gram(rng: &mut crate::test_rng::Rng, shift: f64) -> M15 {
+    fn shifted_gram(rng: &mut XorShift, shift: f64) -> M15 {
         let a = M15::from_fn(|_, _| rng.normal());
         let s = a * a.transpose() + M15::identity() * shift;
         // Exactly symmetric (the product is symmetric only up to rounding).
@@ -123,7 +123,7 @@ mod tests {
     /// ties, nalgebra's Cholesky, for SPD, indefinite and near-singular matrices, f64 and f32.
     #[test]
     fn agrees_with_ldlt_and_cholesky() {
-        let mut rng = crate::test_rng::Rng::new(31);
+        let mut rng = XorShift::new(31);
         let (mut accepted, mut rejected) = (0, 0);
         for k in 0..600 {
             let shift = [0.1, -1.0, -5.0, 1e-12, -1e-12, 1e-3][k % 6];
@@ -144,7 +144,7 @@ mod tests {
     /// the boundary: the check must agree with the generic factorisation on both sides.
     #[test]
     fn near_singular_agrees_with_ldlt() {
-        let mut rng = crate::test_rng::Rng::new(32);
+        let mut rng = XorShift::new(32);
         for k in 0..400 {
             let b = SMatrix::<f64, STATE_SIZE, 14>::from_fn(|_, _| rng.normal());
             let g = b * b.transpose();
@@ -159,7 +159,7 @@ mod tests {
 
     #[test]
     fn rejects_non_finite_asymmetric_and_indefinite() {
-        let mut rng = crate::test_rng::Rng::new(33);
+        let mut rng = XorShift::new(33);
         let base = shifted_gram(&mut rng, 0.5);
         assert!(check(&base) && check32(&base));
         for i in 0..STATE_SIZE {
@@ -204,7 +204,7 @@ mod tests {
         /// orders of magnitude): the verdict is the generic factorisation's, in f64 and f32.
         #[test]
         fn prop_equals_generic_ldlt(seed in 0u64..u64::MAX, shift in -2.0f64..2.0, exp in -20i32..20) {
-            let mut rng = crate::test_rng::Rng::new(seed);
+            let mut rng = XorShift::new(seed);
             let s = shifted_gram(&mut rng, shift) * 10f64.powi(exp);
             proptest::prop_assert_eq!(check(&s), kernels::ldlt(&s).is_some());
             let sf = s.map(|v| v as f32);

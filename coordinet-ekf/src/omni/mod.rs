@@ -22,11 +22,27 @@
 //! `cos p` pushed away from zero to `±pitch_cos_floor` (sign kept), so the prediction stays finite
 //! and continuous instead of producing inf/NaN. Exactly at gimbal lock roll and yaw are not
 //! separately observable anyway.
+//!
+//! # Layout
+//! This module is the model (state indices, defaults, [`transition`] and its Jacobian); the
+//! crate-private submodules are what makes it fast on a Cortex-M: `in_place`, the generic core
+//! [`Ekf`](crate::Ekf) specialised to these 15 states, runs `kernels`, the prediction and pose
+//! update written out for this model's structure, and `spd_check`, the one-pass 15×15 check of
+//! the invariant.
+
+mod in_place;
+pub(crate) mod kernels;
+mod spd_check;
 
 use nalgebra::{RealField, SMatrix, SVector};
 
+use crate::numeric::all_finite;
+
 /// Number of states.
 pub const STATE_SIZE: usize = 15;
+
+/// A 15×15 matrix in `SMatrix` storage order: `m[column][row]`.
+pub(crate) type Mat15<T> = [[T; STATE_SIZE]; STATE_SIZE];
 
 /// Indices into the 15-state vector (robot_localization's `StateMembers`).
 pub mod state {
@@ -115,7 +131,7 @@ pub(crate) fn guarded_cos<T: RealField + Copy>(cos: T, floor: T) -> T {
 }
 
 /// The non-trivial entries of the transfer function's Jacobian (every other entry is that of the
-/// identity): what [`crate::omni_kernels`] multiplies with, without building the 15×15 matrix.
+/// identity): what `omni::kernels` multiplies with, without building the 15×15 matrix.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct OmniJacobian<T> {
     /// `∂(x, y, z)/∂(roll, pitch, yaw)` (row 2, column 2 is zero).
@@ -137,7 +153,6 @@ pub(crate) struct OmniJacobian<T> {
 impl<T: RealField + Copy> OmniJacobian<T> {
     /// Every entry (for the finite check before a prediction).
     pub(crate) fn all_finite(&self) -> bool {
-        use crate::kalman::all_finite;
         all_finite(self.dpos_dangle.as_flattened())
             && all_finite(self.r_dt.as_flattened())
             && all_finite(self.r_half_dt2.as_flattened())
@@ -279,7 +294,9 @@ pub(crate) fn transition_compact<T: RealField + Copy>(
 mod tests {
     use super::*;
 
-    fn random_state(rng: &mut crate::test_rng::Rng, max_pitch: f64) -> SVector<f64, STATE_SIZE> {
+    use coordinet_tests::rng::XorShift;
+
+    fn random_state(rng: &mut XorShift, max_pitch: f64) -> SVector<f64, STATE_SIZE> {
         let mut x = SVector::<f64, STATE_SIZE>::from_fn(|_, _| rng.normal() * 2.0);
         x[ROLL] = rng.uniform(-3.1, 3.1);
         x[PITCH] = rng.uniform(-max_pitch, max_pitch);
@@ -289,7 +306,7 @@ mod tests {
 
     #[test]
     fn jacobian_matches_finite_differences() {
-        let mut rng = crate::test_rng::Rng::new(3);
+        let mut rng = XorShift::new(3);
         for _ in 0..200 {
             let x = random_state(&mut rng, 1.3);
             let dt = rng.uniform(0.001, 0.5);

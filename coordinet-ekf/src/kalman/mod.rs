@@ -2,36 +2,34 @@
 //!
 //! [`Ekf<T, N>`] holds a state `x ∈ Tᴺ` and its covariance `P ∈ Tᴺˣᴺ` and knows nothing about what
 //! the states mean: the motion model supplies the predicted state and its Jacobian, the measurement
-//! model supplies the innovation (so it can wrap angles) and its Jacobian.
+//! model supplies the innovation (so it can wrap angles) and its Jacobian. Its hot loops are the
+//! array kernels of the private `kalman::kernels` module; the 15-state model's in-place
+//! specialisation of this core is in [`crate::omni`].
 //!
 //! # Numerics
 //! - **Prediction**: `P ← J·P·Jᵀ + Q`, then explicit symmetrisation `P ← (P + Pᵀ)/2`.
-//!   [`Ekf::predict_sparse`] computes the same product from a row sparsity pattern of `J` (the
-//!   15-state model's Jacobian has 58 non-zeros of 225), which is what makes a predict+update fit the
-//!   Cortex-M budget; [`Ekf::predict`] is the dense reference it is tested against.
+//!   [`Ekf::predict_sparse`] computes the same product from a row sparsity pattern of `J` (a motion
+//!   model's Jacobian is mostly zeros: the omnidirectional one has 58 non-zeros of 225);
+//!   [`Ekf::predict`] is the dense reference it is tested against.
 //! - **Correction**: the innovation covariance `S = H·P·Hᵀ + R` is factorised by Cholesky (never
-//!   inverted; the fast path uses the square-root-free `L·D·Lᵀ` form); the squared Mahalanobis distance `d² = νᵀ·S⁻¹·ν` and the gain `K = P·Hᵀ·S⁻¹` come from
-//!   triangular solves with that factor. The covariance uses the **Joseph form**
-//!   `P ← (I − K·H)·P·(I − K·H)ᵀ + K·R·Kᵀ`, which stays symmetric positive semi-definite for any gain
-//!   and is far less sensitive to rounding than `(I − K·H)·P`, then is symmetrised.
-//!   [`Ekf::update_selected`] is the same update for a measurement that observes a subset of the
-//!   states directly (`H` a selection matrix, as in robot_localization): it reads `H·P` and `P·Hᵀ` as
-//!   rows and columns of `P` instead of multiplying by `H`; [`Ekf::update`] is the dense reference.
+//!   inverted; the kernels use the square-root-free `L·D·Lᵀ` form); the squared Mahalanobis
+//!   distance `d² = νᵀ·S⁻¹·ν` and the gain `K = P·Hᵀ·S⁻¹` come from triangular solves with that
+//!   factor. The covariance uses the **Joseph form** `P ← (I − K·H)·P·(I − K·H)ᵀ + K·R·Kᵀ`, which
+//!   stays symmetric positive semi-definite for any gain and is far less sensitive to rounding than
+//!   `(I − K·H)·P`, then is symmetrised. [`Ekf::update_selected`] is the same update for a
+//!   measurement that observes a subset of the states directly (`H` a selection matrix, as in
+//!   robot_localization): it reads `H·P` and `P·Hᵀ` as rows and columns of `P` instead of
+//!   multiplying by `H`; [`Ekf::update`] is the dense reference.
 //! - **Commit or nothing**: every public operation computes into temporaries and checks that the new
 //!   state is finite and the new covariance finite, symmetric and positive definite before writing
-//!   it; otherwise it returns an [`EkfError`] and the filter is unchanged. The two crate-private
-//!   15-state fast paths that [`CoordinetEkf`](crate::CoordinetEkf) uses work in place (no 15×15
-//!   candidate to clear and copy) and run the same check afterwards; on its failure the caller
-//!   discards the result (the prediction resets the filter, `update_coordinet` restores the snapshot
-//!   it took), so the public commit-or-nothing guarantee is unchanged.
+//!   it; otherwise it returns an [`EkfError`] and the filter is unchanged.
+
+pub(crate) mod kernels;
 
 use nalgebra::{Cholesky, RealField, SMatrix, SVector};
 
 use crate::error::{EkfError, Quantity};
-use crate::kernels;
-use crate::omni::{OmniJacobian, STATE_SIZE};
-use crate::omni_kernels;
-use crate::spd_check;
+use crate::numeric::{all_finite, is_symmetric_positive_definite, symmetrised};
 
 /// The outcome of one correction: the gate decision and the squared Mahalanobis distance.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,8 +43,10 @@ pub struct Correction<T> {
 
 /// A fixed-size extended Kalman filter: state, covariance and the predict/correct equations.
 ///
-/// Invariant (checked at construction and before every commit): `x` is finite, `P` is finite,
-/// exactly symmetric and positive definite (its Cholesky factorisation succeeds).
+/// Invariant: `x` is finite, `P` is finite, exactly symmetric and positive definite (its Cholesky
+/// factorisation succeeds). Finiteness and definiteness are checked at construction and before
+/// every commit; exact symmetry holds by construction (`new` symmetrises, every operation
+/// symmetrises or mirrors its result).
 ///
 /// # Example
 /// A 1-D constant-velocity filter observing position:
@@ -268,14 +268,10 @@ impl<T: RealField + Copy, const N: usize> Ekf<T, N> {
         Ok(Correction { mahalanobis_sq, accepted: true })
     }
 
-    /// Writes `x`, `p` if they satisfy the invariant (finite state; finite, symmetric, Cholesky
-    /// factorisable covariance), else reports failure and keeps the old ones.
-    pub(crate) fn commit(&mut self, x: SVector<T, N>, p: SMatrix<T, N, N>) -> Result<(), EkfError> {
-        self.commit_ref(&x, &p)
-    }
-
-    /// [`Ekf::commit`] from references (one copy into `self` on success).
-    pub(crate) fn commit_ref(&mut self, x: &SVector<T, N>, p: &SMatrix<T, N, N>) -> Result<(), EkfError> {
+    /// Writes `x`, `p` if they satisfy the invariant of [`Ekf`], else reports failure and keeps the
+    /// old ones. Exact symmetry is not re-tested here: every caller symmetrises or mirrors its
+    /// result, and a `post` step must keep it.
+    fn commit(&mut self, x: SVector<T, N>, p: SMatrix<T, N, N>) -> Result<(), EkfError> {
         let diag_ok = (0..N).all(|i| p[(i, i)] > T::zero());
         if !all_finite(x.as_slice()) || !all_finite(p.as_slice()) || !diag_ok {
             return Err(EkfError::NotPositiveDefinite);
@@ -283,106 +279,11 @@ impl<T: RealField + Copy, const N: usize> Ekf<T, N> {
         // Mathematically guaranteed by the Joseph form and J·P·Jᵀ + Q, but rounding (f32, badly
         // conditioned P) can lose it; this O(N³/6) check (L·D·Lᵀ: every pivot positive) is what
         // makes the invariant unconditional.
-        if !kernels::is_positive_definite(p) {
+        if !kernels::is_positive_definite(&p) {
             return Err(EkfError::NotPositiveDefinite);
         }
-        self.x = *x;
-        self.p = *p;
-        Ok(())
-    }
-}
-
-impl<T: RealField + Copy> Ekf<T, STATE_SIZE> {
-    /// [`Ekf::predict_sparse_with`] for the 15-state omnidirectional model with its compact
-    /// Jacobian (`omni::transition_compact`): the same result, bit for bit, from
-    /// `crate::omni_kernels::predict_covariance_in_place`, computed **in place** (no 15×15
-    /// candidate to clear and copy back).
-    ///
-    /// # Errors
-    /// [`EkfError::NonFinite`] for a non-finite input: the filter is then unchanged.
-    /// [`EkfError::NotPositiveDefinite`] if the result fails the invariant: the filter then holds
-    /// that failed result, and the caller must discard it — `CoordinetEkf::predict` resets the
-    /// filter on this error (its policy for a numerical failure in a prediction) and
-    /// `CoordinetEkf::update_coordinet` restores its snapshot.
-    pub(crate) fn predict_omni_in_place(
-        &mut self,
-        x_pred: &SVector<T, STATE_SIZE>,
-        jacobian: &OmniJacobian<T>,
-        q_diag: &SVector<T, STATE_SIZE>,
-        post: impl FnOnce(&mut SVector<T, STATE_SIZE>, &mut SMatrix<T, STATE_SIZE, STATE_SIZE>),
-    ) -> Result<(), EkfError> {
-        self.predict_omni_in_place_unchecked(x_pred, jacobian, q_diag, post)?;
-        self.check_omni()
-    }
-
-    /// [`Ekf::predict_omni_in_place`] without the final invariant check: the caller must run
-    /// [`Ekf::check_omni`] (or a check of a later result computed from this one) before the result
-    /// is committed. `CoordinetEkf::update_coordinet` uses it when the correction that follows is
-    /// checked anyway, so one factorisation per cycle proves the committed covariance.
-    ///
-    /// # Errors
-    /// [`EkfError::NonFinite`] for a non-finite input (the filter is then unchanged).
-    pub(crate) fn predict_omni_in_place_unchecked(
-        &mut self,
-        x_pred: &SVector<T, STATE_SIZE>,
-        jacobian: &OmniJacobian<T>,
-        q_diag: &SVector<T, STATE_SIZE>,
-        post: impl FnOnce(&mut SVector<T, STATE_SIZE>, &mut SMatrix<T, STATE_SIZE, STATE_SIZE>),
-    ) -> Result<(), EkfError> {
-        if !all_finite(x_pred.as_slice()) || !jacobian.all_finite() || !all_finite(q_diag.as_slice()) {
-            return Err(EkfError::NonFinite(Quantity::ProcessModel));
-        }
-        omni_kernels::predict_covariance_in_place(&mut self.p.data.0, jacobian, &q_diag.data.0[0]);
-        self.x = *x_pred;
-        post(&mut self.x, &mut self.p);
-        Ok(())
-    }
-
-    /// [`Ekf::update_selected_with`] for the pose measurement `indices = [0, 1, 2, 3, 4, 5]`: the
-    /// same result, bit for bit, from `crate::omni_kernels::pose_update_in_place`, computed **in
-    /// place**.
-    ///
-    /// # Errors
-    /// [`EkfError::NonFinite`] for a non-finite input and [`EkfError::NotPositiveDefinite`] for a
-    /// non-positive-definite `S`: the filter is then unchanged (as it is when the gate rejects).
-    /// [`EkfError::NotPositiveDefinite`] if the corrected result fails the invariant: the filter
-    /// then holds that failed result, and the caller must restore its own copy
-    /// (`CoordinetEkf::update_coordinet` does, from the snapshot it takes before predicting).
-    pub(crate) fn update_pose_in_place(
-        &mut self,
-        innovation: &SVector<T, 6>,
-        r: &SMatrix<T, 6, 6>,
-        gate: Option<T>,
-        post: impl FnOnce(&mut SVector<T, STATE_SIZE>, &mut SMatrix<T, STATE_SIZE, STATE_SIZE>),
-    ) -> Result<Correction<T>, EkfError> {
-        if !all_finite(innovation.as_slice()) || !all_finite(r.as_slice()) {
-            return Err(EkfError::NonFinite(Quantity::MeasurementModel));
-        }
-        let update = omni_kernels::pose_update_in_place(
-            &mut self.x.data.0[0],
-            &mut self.p.data.0,
-            &innovation.data.0[0],
-            &r.data.0,
-            gate,
-        )
-        .ok_or(EkfError::NotPositiveDefinite)?;
-        let mahalanobis_sq = update.mahalanobis_sq;
-        if !update.accepted {
-            return Ok(Correction { mahalanobis_sq, accepted: false });
-        }
-        post(&mut self.x, &mut self.p);
-        self.check_omni()?;
-        Ok(Correction { mahalanobis_sq, accepted: true })
-    }
-
-    /// The invariant of [`Ekf::commit_ref`] (finite state; finite, exactly symmetric, positive
-    /// definite covariance) on the filter's own state, checked in one pass by
-    /// `crate::spd_check::is_symmetric_positive_definite_15`, whose factorisation also proves every
-    /// entry of `P` finite (see that module), so `P` is not scanned separately.
-    pub(crate) fn check_omni(&self) -> Result<(), EkfError> {
-        if !all_finite(self.x.as_slice()) || !spd_check::is_symmetric_positive_definite_15(&self.p.data.0) {
-            return Err(EkfError::NotPositiveDefinite);
-        }
+        self.x = x;
+        self.p = p;
         Ok(())
     }
 }
@@ -395,46 +296,14 @@ fn passes<T: RealField + Copy>(mahalanobis_sq: T, gate: Option<T>) -> bool {
     }
 }
 
-/// `(m + mᵀ)/2`.
-pub(crate) fn symmetrised<T: RealField + Copy, const N: usize>(m: &SMatrix<T, N, N>) -> SMatrix<T, N, N> {
-    let half: T = nalgebra::convert(0.5);
-    (m + m.transpose()) * half
-}
-
-/// Whether `m` is finite, exactly symmetric and Cholesky-factorisable.
-#[must_use]
-pub fn is_symmetric_positive_definite<T: RealField + Copy, const N: usize>(m: &SMatrix<T, N, N>) -> bool {
-    all_finite(m.as_slice()) && *m == m.transpose() && Cholesky::new(*m).is_some()
-}
-
-/// Whether every value is finite (on the contiguous storage: much cheaper than nalgebra's generic
-/// element iterator).
-///
-/// Branch-free and without a call per element: `v − v` is exactly `+0` for a finite `v` and NaN
-/// for ±∞ and NaN, and a NaN survives every later addition, so the sum of the differences is
-/// zero if and only if every value is finite (`all_finite_matches_is_finite` tests this against
-/// `is_finite`). Compilers may not fold `v − v` to 0 without fast-math, for exactly this reason.
-/// Four values per iteration (a Cortex-M built for size does not unroll loops).
-#[allow(clippy::eq_op)] // `v − v` is the point: +0 for finite `v`, NaN otherwise
-pub(crate) fn all_finite<T: RealField + Copy>(values: &[T]) -> bool {
-    let (chunks, rest) = values.as_chunks::<4>();
-    let mut acc = T::zero();
-    for &[a, b, c, d] in chunks {
-        acc += ((a - a) + (b - b)) + ((c - c) + (d - d));
-    }
-    for &v in rest {
-        acc += v - v;
-    }
-    acc == T::zero()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use coordinet_tests::rng::XorShift;
     use nalgebra::{Matrix3, SMatrix, Vector3};
 
     fn random_spd<const N: usize>(seed: u64) -> SMatrix<f64, N, N> {
-        let mut rng = crate::test_rng::Rng::new(seed);
+        let mut rng = XorShift::new(seed);
         let a = SMatrix::<f64, N, N>::from_fn(|_, _| rng.normal());
         a * a.transpose() + SMatrix::<f64, N, N>::identity() * 0.1
     }
@@ -450,7 +319,7 @@ mod tests {
 
     #[test]
     fn sparse_predict_matches_dense() {
-        let mut rng = crate::test_rng::Rng::new(7);
+        let mut rng = XorShift::new(7);
         let pattern: [&[usize]; 5] = [&[0, 2, 4], &[1], &[1, 2], &[3, 0], &[4, 3, 1]];
         for seed in 0..50 {
             let p0 = random_spd::<5>(seed);
@@ -474,7 +343,7 @@ mod tests {
 
     #[test]
     fn selected_update_matches_dense_joseph() {
-        let mut rng = crate::test_rng::Rng::new(11);
+        let mut rng = XorShift::new(11);
         let indices = [4usize, 0, 2];
         for seed in 0..50 {
             let p0 = random_spd::<6>(seed + 100);
@@ -557,89 +426,6 @@ mod tests {
             sparse.predict_sparse(&SVector::zeros(), &j, &pattern, &q).unwrap();
             let scale = dense.covariance().abs().max();
             proptest::prop_assert!((dense.covariance() - sparse.covariance()).abs().max() <= 1e-10 * scale);
-        }
-    }
-
-    /// The in-place 15-state paths equal the generic commit-or-nothing ones bit for bit when they
-    /// succeed, and leave the filter unchanged on a gate rejection, a non-positive-definite `S` and
-    /// non-finite input (only a failed final check leaves the result for the caller to discard).
-    #[test]
-    fn omni_in_place_paths_match_generic_and_keep_filter_on_early_errors() {
-        let mut rng = crate::test_rng::Rng::new(41);
-        for seed in 0..20 {
-            let p = symmetrised(&random_spd::<STATE_SIZE>(seed + 300));
-            let x = SVector::<f64, STATE_SIZE>::from_fn(|_, _| rng.normal());
-            let ekf = Ekf::new(x, p).unwrap();
-            // Prediction.
-            let (f, j) = crate::omni::transition_compact(&x, rng.uniform(0.01, 0.2), 0.01);
-            let q = SVector::<f64, STATE_SIZE>::from_fn(|_, _| rng.uniform(0.0, 0.05));
-            let (mut fast, mut generic) = (ekf.clone(), ekf.clone());
-            fast.predict_omni_in_place(&f, &j, &q, |_, _| {}).unwrap();
-            generic.predict_sparse(&f, &j.to_matrix(), &crate::omni::JACOBIAN_PATTERN, &q).unwrap();
-            assert_eq!(fast, generic, "seed {seed}: prediction");
-            let mut bad = f;
-            bad[3] = f64::NAN;
-            let mut same = ekf.clone();
-            assert!(same.predict_omni_in_place(&bad, &j, &q, |_, _| {}).is_err());
-            assert_eq!(same, ekf);
-            // Pose update.
-            let a = SMatrix::<f64, 6, 6>::from_fn(|_, _| rng.normal() * 0.3);
-            let r = a * a.transpose() + SMatrix::identity() * 1e-3;
-            let nu = SVector::<f64, 6>::from_fn(|_, _| rng.normal());
-            let (mut fast, mut generic) = (ekf.clone(), ekf.clone());
-            let cf = fast.update_pose_in_place(&nu, &r, None, |_, _| {}).unwrap();
-            let cg = generic.update_selected(&nu, &[0, 1, 2, 3, 4, 5], &r, None).unwrap();
-            assert_eq!(cf, cg);
-            assert_eq!(fast, generic, "seed {seed}: update");
-            let mut same = ekf.clone();
-            let far = nu * 1e4;
-            assert!(!same.update_pose_in_place(&far, &r, Some(22.458), |_, _| {}).unwrap().accepted);
-            assert_eq!(same, ekf);
-            let not_pd = -SMatrix::<f64, 6, 6>::identity() * 1e9;
-            assert_eq!(same.update_pose_in_place(&nu, &not_pd, None, |_, _| {}), Err(EkfError::NotPositiveDefinite));
-            assert_eq!(same, ekf);
-            let mut nan_r = r;
-            nan_r[(2, 2)] = f64::NAN;
-            assert!(same.update_pose_in_place(&nu, &nan_r, None, |_, _| {}).is_err());
-            assert_eq!(same, ekf);
-        }
-    }
-
-    #[test]
-    fn all_finite_matches_is_finite() {
-        let specials = [
-            0.0f32,
-            -0.0,
-            1.0,
-            -3.0e38,
-            f32::MAX,
-            f32::MIN_POSITIVE,
-            1e-45,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::NAN,
-        ];
-        for &a in &specials {
-            for &b in &specials {
-                for &c in &specials {
-                    let v = [a, b, c];
-                    assert_eq!(all_finite(&v), v.iter().all(|x| x.is_finite()), "{v:?}");
-                    let w = v.map(f64::from);
-                    assert_eq!(all_finite(&w), w.iter().all(|x| x.is_finite()), "{w:?}");
-                }
-            }
-        }
-        assert!(all_finite::<f32>(&[]));
-        // Every position of the unrolled part and of the remainder.
-        for &a in &specials {
-            for len in 1..=9 {
-                for pos in 0..len {
-                    let mut v = [0.5f32; 9];
-                    v[pos] = a;
-                    let v = &v[..len];
-                    assert_eq!(all_finite(v), a.is_finite(), "{v:?}");
-                }
-            }
         }
     }
 

@@ -1,12 +1,14 @@
-//! The hot loops of [`Ekf`](crate::Ekf) on plain arrays.
+//! The hot loops of the generic core [`Ekf<T, N>`](crate::Ekf) on plain arrays, for any state and
+//! measurement size.
 //!
 //! nalgebra's generic views and `gemm` are convenient but, on a Cortex-M built for size, cost
 //! several times the arithmetic they do. These kernels work directly on the column-major storage
 //! of `SMatrix` (`m.data.0[column][row]`) with constant loop bounds, compute only the lower
 //! triangle of symmetric results and mirror it (an explicit symmetrisation that is exact), and use
 //! the known structure: a sparse Jacobian, a selection-matrix measurement. Every kernel has a dense
-//! nalgebra reference in `kalman.rs` (`Ekf::predict`, `Ekf::update`) and the unit tests and the
-//! on-target suite hold them equal.
+//! nalgebra reference in the parent module (`Ekf::predict`, `Ekf::update`), and the unit tests and
+//! the conformance suite hold them equal. The 15-state model's written-out kernels
+//! (`omni::kernels`) are held bit for bit equal to these.
 
 use nalgebra::{RealField, SMatrix, SVector};
 
@@ -275,7 +277,7 @@ mod tests {
 
     #[test]
     fn ldlt_and_pd_check_agree() {
-        let mut rng = crate::test_rng::Rng::new(10);
+        let mut rng = coordinet_tests::rng::XorShift::new(10);
         for k in 0..300 {
             let a = SMatrix::<f64, 15, 15>::from_fn(|_, _| rng.normal());
             // SPD, indefinite (shifted by −λ), and nearly singular matrices.
@@ -297,7 +299,7 @@ mod tests {
 
     #[test]
     fn ldlt_and_solve_match_nalgebra() {
-        let mut rng = crate::test_rng::Rng::new(9);
+        let mut rng = coordinet_tests::rng::XorShift::new(9);
         for _ in 0..100 {
             let a = SMatrix::<f64, 7, 7>::from_fn(|_, _| rng.normal());
             let s = a * a.transpose() + SMatrix::identity() * 0.01;

@@ -1,9 +1,10 @@
-//! The hot loops of [`CoordinetEkf`](crate::CoordinetEkf), specialised to the 15-state model.
+//! The prediction and pose-update kernels of the 15-state model, written out for its structure:
+//! what `omni::in_place` runs for [`CoordinetEkf`](crate::CoordinetEkf).
 //!
-//! The generic kernels (`kernels.rs`) take the Jacobian's sparsity pattern and the measured indices
-//! at run time; on a Cortex-M built for size (`opt-level = "s"`, which does not unroll loops) the
-//! index indirection and the short variable-length loops cost ~8 instructions per multiply-add.
-//! These kernels hard-code the structure instead:
+//! The generic kernels (`kalman::kernels`) take the Jacobian's sparsity pattern and the measured
+//! indices at run time; on a Cortex-M built for size (`opt-level = "s"`, which does not unroll
+//! loops) the index indirection and the short variable-length loops cost ~8 instructions per
+//! multiply-add. These kernels hard-code the structure instead:
 //! - **Prediction** `J·P·Jᵀ + diag(q)` reads the Jacobian from [`OmniJacobian`] (its 40
 //!   non-trivial entries) and writes out every term of every row: no index tables, no 15×15 `J`,
 //!   no multiplications by the Jacobian's unit diagonal. `W = P·Jᵀ` is formed only for the nine
@@ -19,19 +20,17 @@
 //!   unchanged (see the comment there).
 //!
 //! Each kernel performs *the same floating-point operations in the same order* as its generic
-//! counterpart in `kernels.rs` (`sparse_jpjt`, `selected_update`) — multiplications by an exact
-//! `1` dropped, which is exact — so the unit tests require bit-for-bit equal results, besides the
-//! tolerance comparison with the dense nalgebra references (`Ekf::predict`, `Ekf::update`).
-//! Results are written into caller-owned storage: no 15×15 temporaries are returned by value.
+//! counterpart (`kalman::kernels::sparse_jpjt`, `kalman::kernels::selected_update`) —
+//! multiplications by an exact `1` dropped, which is exact — so the unit tests require
+//! bit-for-bit equal results, besides the tolerance comparison with the dense nalgebra references
+//! (`Ekf::predict`, `Ekf::update`). Results are written into caller-owned storage: no 15×15
+//! temporaries are returned by value.
 
 use nalgebra::RealField;
 
-use crate::omni::{OmniJacobian, STATE_SIZE};
+use crate::omni::{Mat15, OmniJacobian, STATE_SIZE};
 
 const N: usize = STATE_SIZE;
-
-/// A 15×15 matrix in `SMatrix` storage order: `m[column][row]`.
-pub(crate) type Mat15<T> = [[T; N]; N];
 
 /// `Σ a[m]·b[m]` over 6 terms, summed left to right (the generic kernels' loop order).
 #[inline(always)]
@@ -46,7 +45,7 @@ fn sub_dot6<T: RealField + Copy>(c: T, a: &[T; 6], b: &[T; 6]) -> T {
 }
 
 /// `out ← J·P·Jᵀ + diag(q)` for the symmetric `p` (lower triangle evaluated, mirrored), `J` given by
-/// `j`. Equal bit for bit to `kernels::sparse_jpjt` with `j.to_matrix()` and
+/// `j`. Equal bit for bit to `kalman::kernels::sparse_jpjt` with `j.to_matrix()` and
 /// [`JACOBIAN_PATTERN`](crate::omni::JACOBIAN_PATTERN). The reference form of
 /// [`predict_covariance_in_place`] (a copy, then the same operations).
 #[cfg(test)]
@@ -61,7 +60,7 @@ pub(crate) fn predict_covariance<T: RealField + Copy>(
 }
 
 /// `P ← J·P·Jᵀ + diag(q)` in place, for an exactly symmetric `p`: the same operations in the same
-/// order as `kernels::sparse_jpjt`, so the same result bit for bit.
+/// order as `kalman::kernels::sparse_jpjt`, so the same result bit for bit.
 ///
 /// In place because of the Jacobian's structure: rows 9..15 of `J` (angular rates, accelerations)
 /// are rows of the identity, so every entry of `J·P·Jᵀ` is a combination of `W = P·Jᵀ`'s first nine
@@ -166,17 +165,17 @@ pub(crate) fn predict_covariance_in_place<T: RealField + Copy>(p: &mut Mat15<T>,
     }
 }
 
-/// `kernels::ldlt` of the innovation covariance `S = P[0:6, 0:6] + (R + Rᵀ)/2` (lower triangle
-/// `S[i, j] = C[i][j] + (R[j][i] + R[i][j])·½`, `i ≥ j`, formed as `kernels::selected_update`
-/// forms it), written out pivot by pivot: the same operations in the same order, so the same
-/// factors bit for bit (`ldlt6_equals_generic` checks it). With constant indices only, `S`, `L`
+/// `kalman::kernels::ldlt` of the innovation covariance `S = P[0:6, 0:6] + (R + Rᵀ)/2` (lower
+/// triangle `S[i, j] = C[i][j] + (R[j][i] + R[i][j])·½`, `i ≥ j`, formed as
+/// `kalman::kernels::selected_update` forms it), written out pivot by pivot: the same operations
+/// in the same order, so the same factors bit for bit (`ldlt6_equals_generic` checks it). With constant indices only, `S`, `L`
 /// and `L·D` live in registers and on the stack as scalars: no zero-initialisation and no copies of
 /// the factors (which cost as much as the factorisation in the generic form).
 #[inline(always)]
 fn innovation_ldlt6<T: RealField + Copy>(c: &[[T; 6]], r: &[[T; 6]; 6]) -> Option<([[T; 6]; 6], [T; 6])> {
     let half: T = nalgebra::convert(0.5);
     let mut l = [[T::zero(); 6]; 6];
-    // ld[i][k] = L[i][k]·D[k] (the raw `v` of `kernels::ldlt`).
+    // ld[i][k] = L[i][k]·D[k] (the raw `v` of `kalman::kernels::ldlt`).
     let mut ld = [[T::zero(); 6]; 6];
     let mut inv_d = [T::zero(); 6];
     // `acc − Σₖ l[i][k]·ld[j][k]` over the listed `k`, subtracted left to right.
@@ -224,7 +223,7 @@ fn pose_noise_is_block_structured<T: RealField + Copy>(r: &[[T; 6]; 6]) -> bool 
     translation + cross_lower + cross_upper == T::zero()
 }
 
-/// `kernels::mahalanobis_sq` for the 6×6 factors, written out (same operations, same order).
+/// `kalman::kernels::mahalanobis_sq` for the 6×6 factors, written out (same operations, same order).
 #[inline(always)]
 fn mahalanobis_sq6<T: RealField + Copy>(l: &[[T; 6]; 6], inv_d: &[T; 6], b: &[T; 6]) -> T {
     let y0 = b[0];
@@ -242,8 +241,8 @@ fn mahalanobis_sq6<T: RealField + Copy>(l: &[[T; 6]; 6], inv_d: &[T; 6], b: &[T;
         + y5 * y5 * inv_d[5]
 }
 
-/// Solves `L·D·Lᵀ·x = b` in place for the 6×6 factors of `kernels::ldlt`, with
-/// `kernels::ldlt_solve`'s operations in its order.
+/// Solves `L·D·Lᵀ·x = b` in place for the 6×6 factors of `kalman::kernels::ldlt`, with
+/// `kalman::kernels::ldlt_solve`'s operations in its order.
 #[inline(always)]
 fn ldlt_solve6<T: RealField + Copy>(l: &[[T; 6]; 6], inv_d: &[T; 6], b: &mut [T; 6]) {
     let [b0, b1, b2, b3, b4, b5] = *b;
@@ -272,8 +271,8 @@ pub(crate) struct PoseUpdate<T> {
 }
 
 /// The Joseph-form update for a measurement of the first six states (`H = [I₆ | 0]`, the pose):
-/// `kernels::selected_update` with `idx = [0, 1, 2, 3, 4, 5]`, the same operations in the same
-/// order. Writes the candidate into `x_out`, `p_out` only if the gate passes; `None` if
+/// `kalman::kernels::selected_update` with `idx = [0, 1, 2, 3, 4, 5]`, the same operations in the
+/// same order. Writes the candidate into `x_out`, `p_out` only if the gate passes; `None` if
 /// `S = P[0:6, 0:6] + R` is not positive definite.
 #[cfg(test)]
 pub(crate) fn pose_update<T: RealField + Copy>(
@@ -375,23 +374,36 @@ pub(crate) fn pose_update_in_place<T: RealField + Copy>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels;
+    use crate::kalman::kernels as generic_kernels;
     use crate::omni::{JACOBIAN_PATTERN, transition, transition_compact};
+    use coordinet_tests::rng::XorShift;
     use nalgebra::{SMatrix, SVector};
 
     type M15 = SMatrix<f64, N, N>;
 
-    fn random_spd(rng: &mut crate::test_rng::Rng, scale: f64) -> M15 {
+    fn random_spd(rng: &mut XorShift, scale: f64) -> M15 {
         let a = M15::from_fn(|_, _| rng.normal() * scale);
         a * a.transpose() + M15::identity() * 1e-3
     }
 
-    fn random_state(rng: &mut crate::test_rng::Rng) -> SVector<f64, N> {
+    fn random_state(rng: &mut XorShift) -> SVector<f64, N> {
         let mut x = SVector::<f64, N>::from_fn(|_, _| rng.normal() * 3.0);
         x[3] = rng.uniform(-3.1, 3.1);
         x[4] = rng.uniform(-1.55, 1.55);
         x[5] = rng.uniform(-3.1, 3.1);
         x
+    }
+
+    /// Case `k` of a sweep: covariance scales 0.01, 1 and 30 in turn, and a state.
+    fn random_case(rng: &mut XorShift, k: usize) -> (M15, SVector<f64, N>) {
+        let p = random_spd(rng, [0.01, 1.0, 30.0][k % 3]);
+        (p, random_state(rng))
+    }
+
+    /// `a·aᵀ + 10⁻³·I` with `a` normal times `scale`: a pose measurement noise.
+    fn random_r(rng: &mut XorShift, scale: f64) -> SMatrix<f64, 6, 6> {
+        let a = SMatrix::<f64, 6, 6>::from_fn(|_, _| rng.normal() * scale);
+        a * a.transpose() + SMatrix::identity() * 1e-3
     }
 
     /// Bit-for-bit equality (`==`, so `+0 == −0`).
@@ -406,7 +418,7 @@ mod tests {
         let q = SVector::<f64, N>::from_fn(|i, _| 0.01 * (1 + i) as f64 * dt);
         let mut fast = M15::zeros();
         predict_covariance(&p.data.0, &jc, &q.data.0[0], &mut fast.data.0);
-        let generic = kernels::sparse_jpjt(p, &jm, &JACOBIAN_PATTERN, &q);
+        let generic = generic_kernels::sparse_jpjt(p, &jm, &JACOBIAN_PATTERN, &q);
         assert!(same(&fast, &generic), "fast prediction differs from the generic kernel");
         let dense = jm * p * jm.transpose() + M15::from_diagonal(&q);
         let scale = dense.abs().max();
@@ -416,7 +428,7 @@ mod tests {
 
     fn check_update(p: &M15, x: &SVector<f64, N>, r: &SMatrix<f64, 6, 6>, nu: &SVector<f64, 6>, gate: Option<f64>) {
         let idx = [0, 1, 2, 3, 4, 5];
-        let generic = kernels::selected_update(x, p, nu, &idx, r, gate);
+        let generic = generic_kernels::selected_update(x, p, nu, &idx, r, gate);
         let mut xf = SVector::<f64, N>::zeros();
         let mut pf = M15::zeros();
         let fast =
@@ -441,10 +453,9 @@ mod tests {
 
     #[test]
     fn predict_matches_generic_and_dense() {
-        let mut rng = crate::test_rng::Rng::new(21);
+        let mut rng = XorShift::new(21);
         for k in 0..200 {
-            let p = random_spd(&mut rng, [0.01, 1.0, 30.0][k % 3]);
-            let x = random_state(&mut rng);
+            let (p, x) = random_case(&mut rng, k);
             check_predict(&p, &x, rng.uniform(0.001, 0.2));
         }
         // Near gimbal lock (guarded cos p).
@@ -455,12 +466,10 @@ mod tests {
 
     #[test]
     fn pose_update_matches_generic_and_dense() {
-        let mut rng = crate::test_rng::Rng::new(22);
+        let mut rng = XorShift::new(22);
         for k in 0..200 {
-            let p = random_spd(&mut rng, [0.01, 1.0, 30.0][k % 3]);
-            let x = random_state(&mut rng);
-            let a = SMatrix::<f64, 6, 6>::from_fn(|_, _| rng.normal() * 0.3);
-            let r = a * a.transpose() + SMatrix::identity() * 1e-3;
+            let (p, x) = random_case(&mut rng, k);
+            let r = random_r(&mut rng, 0.3);
             let nu = SVector::<f64, 6>::from_fn(|_, _| rng.normal());
             check_update(&p, &x, &r, &nu, None);
             check_update(&p, &x, &r, &nu, Some(3.0));
@@ -498,7 +507,7 @@ mod tests {
     /// including the verdict on indefinite and non-finite `S`.
     #[test]
     fn ldlt6_equals_generic() {
-        let mut rng = crate::test_rng::Rng::new(23);
+        let mut rng = XorShift::new(23);
         for k in 0..300 {
             let p = random_spd(&mut rng, [0.01, 1.0, 30.0][k % 3]);
             let c: [[f64; 6]; N] = core::array::from_fn(|j| core::array::from_fn(|m| p[(j, m)]));
@@ -513,13 +522,13 @@ mod tests {
                 let (a, b) = if a >= b { (a, b) } else { (b, a) };
                 c[a][b] + (r[(a, b)] + r[(b, a)]) * 0.5
             });
-            let generic = kernels::ldlt(&s);
+            let generic = generic_kernels::ldlt(&s);
             let fast = innovation_ldlt6(&c, &r.data.0);
             assert_eq!(generic.is_some(), fast.is_some(), "case {k}");
             if let (Some((lg, dg)), Some((lf, df))) = (generic, fast) {
                 assert!(lg == lf && dg == df, "case {k}: factors differ");
                 let nu: [f64; 6] = core::array::from_fn(|_| rng.normal());
-                assert_eq!(kernels::mahalanobis_sq(&lg, &dg, &nu), mahalanobis_sq6(&lf, &df, &nu));
+                assert_eq!(generic_kernels::mahalanobis_sq(&lg, &dg, &nu), mahalanobis_sq6(&lf, &df, &nu));
             }
         }
     }
@@ -537,7 +546,7 @@ mod tests {
         /// Any state, step and SPD covariance: the fast prediction is the generic one, bit for bit.
         #[test]
         fn prop_predict_equals_generic(seed in 0u64..u64::MAX, dt in 1e-4f64..1.0, scale in 1e-3f64..100.0) {
-            let mut rng = crate::test_rng::Rng::new(seed);
+            let mut rng = XorShift::new(seed);
             let p = random_spd(&mut rng, scale);
             let x = random_state(&mut rng);
             check_predict(&p, &x, dt);
@@ -547,11 +556,10 @@ mod tests {
         /// one, bit for bit, and the dense Joseph form to rounding.
         #[test]
         fn prop_pose_update_equals_generic(seed in 0u64..u64::MAX, scale in 1e-3f64..100.0, rs in 1e-3f64..10.0) {
-            let mut rng = crate::test_rng::Rng::new(seed);
+            let mut rng = XorShift::new(seed);
             let p = random_spd(&mut rng, scale);
             let x = random_state(&mut rng);
-            let a = SMatrix::<f64, 6, 6>::from_fn(|_, _| rng.normal() * rs);
-            let r = a * a.transpose() + SMatrix::identity() * 1e-3;
+            let r = random_r(&mut rng, rs);
             let nu = SVector::<f64, 6>::from_fn(|_, _| rng.normal() * scale);
             check_update(&p, &x, &r, &nu, Some(22.458));
         }
