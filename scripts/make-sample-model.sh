@@ -8,8 +8,8 @@
 #   scripts/make-sample-model.sh [WORK_DIR]      # default /tmp/coordinet-sample
 #   PYTHON=/work/venv/bin/python BUDGET_MIN=44 scripts/make-sample-model.sh
 #
-# Splits (docs/synth.md, models/README.md): training = recording 2014-06-26-08-53-56, every 2nd
-# camera frame, rendered under conditions 11, 12, 13 and 14; calibration = recording
+# Splits (docs/synth.md, models/README.md): training = recording 2014-06-26-08-53-56, every camera
+# frame, rendered in six sets under conditions 11 to 16 with viewpoint jitter; calibration = recording
 # 2014-06-26-09-24-58, 0-70 s, every 2nd frame, conditions 21; test = the same recording, 90 s to
 # the end, every frame, conditions 31. The demo drive (118-152 s of the test recording) renders
 # under conditions 9001. No test or demo frame is within 20 s of a calibration frame, and no
@@ -31,13 +31,18 @@ mkdir -p "$work" "$models"
 
 "$bin" synth world --roads "$a/ins.csv,$b/ins.csv" --seed 2014 -o "$world"
 render() { "$bin" synth render --world "$world" --size 64x112 "$@"; }
-for c in 11 12 13 14; do
-    render --traj "$a/ins.csv" --times "$a/stereo.timestamps" --conditions $c --stride 2 --window 0.05,210 -o "$work/train_c$c"
+# Six training sets, each under its own conditions and with its own viewpoint jitter (the vehicle
+# moved up to 1.5 m sideways and turned up to 5 degrees, per frame): the odd-numbered ones take the
+# odd camera frames, so together they see every frame of the drive.
+for c in 11 12 13 14 15 16; do
+    start=$([[ $((c % 2)) == 1 ]] && echo 0.11 || echo 0.05)
+    render --traj "$a/ins.csv" --times "$a/stereo.timestamps" --conditions $c --stride 2 --window "$start,210" \
+        --view-jitter 1.5,5 -o "$work/train_c$c"
 done
 render --traj "$b/ins.csv" --times "$b/stereo.timestamps" --conditions 21 --window 0,70 --stride 2 -o "$work/calib"
 render --traj "$b/ins.csv" --times "$b/stereo.timestamps" --conditions 31 --window 90,210 -o "$work/test"
 
-"$python" host-tools/python/train.py --train "$work"/train_c1{1,2,3,4} --calib "$work/calib" --test "$work/test" \
+"$python" host-tools/python/train.py --train "$work"/train_c1{1,2,3,4,5,6} --calib "$work/calib" --test "$work/test" \
     --out "$work/train" --budget-min "$budget" --batch 64 --lr 3e-3 --seed 1234 --train-eval-max 600
 
 # ONNX -> blobs with the training normalisation; int8 calibrated on 64 training frames.

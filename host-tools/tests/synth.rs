@@ -66,6 +66,19 @@ fn world_and_render_are_deterministic_and_complete() {
     render(&world, &c, &["--window", "1,2", "--stride", "2"]).success();
     let n = host_tools::io::dataset::read_dataset(&c, None).unwrap().frames.n;
     assert!((7..=9).contains(&n), "{n} frames in a 1 s window at stride 2");
+    // View jitter: deterministic, and the written poses are the moved ones.
+    let (j1, j2) = (dir.path().join("j1"), dir.path().join("j2"));
+    render(&world, &j1, &["--view-jitter", "1.5,5", "--conditions", "3"]).success();
+    render(&world, &j2, &["--view-jitter", "1.5,5", "--conditions", "3"]).success();
+    for f in ["frames.npy", "poses.tum"] {
+        assert_eq!(std::fs::read(j1.join(f)).unwrap(), std::fs::read(j2.join(f)).unwrap(), "jittered {f} differs");
+    }
+    let plain = host_tools::io::dataset::read_dataset(&a, None).unwrap();
+    let moved = host_tools::io::dataset::read_dataset(&j1, None).unwrap();
+    let offsets: Vec<f64> =
+        plain.gt.iter().zip(&moved.gt).map(|(p, m)| (p.pose.translation - m.pose.translation).norm()).collect();
+    assert!(offsets.iter().all(|d| *d <= 1.5 + 1.5 * 5f64.to_radians()), "{offsets:?}");
+    assert!(offsets.iter().any(|d| *d > 0.5), "the jitter moved no frame: {offsets:?}");
 }
 
 #[test]
@@ -76,6 +89,10 @@ fn bad_inputs_are_refused_and_nothing_is_written() {
     // A size of 0, and a set too large to hold in memory.
     render(&world, &out, &["--size", "0x40"]).code(2).stderr(predicates::str::contains("0x40"));
     render(&world, &out, &["--size", "4096x4096"]).code(2).stderr(predicates::str::contains("byte limit"));
+    // View jitter off the road, negative, or not two numbers.
+    for bad in ["3.5,2", "-1,2", "1"] {
+        render(&world, &out, &["--view-jitter", bad]).code(2).stderr(predicates::str::contains("--view-jitter"));
+    }
     // A camera time outside the trajectory.
     let late = dir.path().join("late.timestamps");
     std::fs::write(&late, "1403772999000000 1\n").unwrap();

@@ -83,6 +83,11 @@ pub struct RenderArgs {
     /// Only camera times in `[START, END]` seconds after the first camera time.
     #[arg(long, value_name = "START,END")]
     pub window: Option<String>,
+    /// Training augmentation: move each frame's vehicle pose sideways by up to METRES and turn it
+    /// by up to DEGREES (uniform, per frame, seeded by `--conditions`); the written poses are the
+    /// moved ones. Off by default.
+    #[arg(long, value_name = "METRES,DEGREES")]
+    pub view_jitter: Option<String>,
     /// Keep every N-th camera time.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub stride: u64,
@@ -216,6 +221,14 @@ fn camera_times(args: &RenderArgs, body: &[(f64, Pose<f64>)]) -> Result<Vec<f64>
     Ok(times)
 }
 
+/// `--view-jitter METRES,DEGREES`, seeded by the conditions seed.
+fn view_jitter(args: &RenderArgs) -> Result<Option<camera::ViewJitter>, CliError> {
+    let Some(spec) = &args.view_jitter else { return Ok(None) };
+    let [lateral, yaw] = parse_numbers::<2>(spec, false).map_err(|e| CliError::input(format!("--view-jitter: {e}")))?;
+    let seed = args.conditions ^ 0x5EED_0F_0FF5E7;
+    camera::ViewJitter::new(lateral, yaw, seed).map(Some).map_err(|e| CliError::input(format!("--view-jitter: {e}")))
+}
+
 fn render(args: &RenderArgs) -> Result<(), CliError> {
     // The output is a directory that must not exist or be empty, so it cannot be an input:
     // `write_render_set` refuses anything else before writing.
@@ -236,8 +249,16 @@ fn render(args: &RenderArgs) -> Result<(), CliError> {
     } else {
         Conditions::generate(args.conditions, times[0], times[times.len() - 1])
     };
-    let cameras: Vec<(f64, Pose<f64>)> =
-        times.iter().map(|&t| (t, camera::camera_pose(&camera::interpolate(&body, t).unwrap_or(body[0].1)))).collect();
+    let jitter = view_jitter(args)?;
+    let cameras: Vec<(f64, Pose<f64>)> = times
+        .iter()
+        .enumerate()
+        .map(|(i, &t)| {
+            let body = camera::interpolate(&body, t).unwrap_or(body[0].1);
+            let body = jitter.map_or(body, |j| j.apply(&body, i as u64));
+            (t, camera::camera_pose(&body))
+        })
+        .collect();
     let start = std::time::Instant::now();
     let frames = coordinet_synth::render_sequence(&world, intrinsics, &cameras, &cond).map_err(CliError::input)?;
     let seconds = start.elapsed().as_secs_f64();
@@ -255,6 +276,7 @@ fn render(args: &RenderArgs) -> Result<(), CliError> {
         "intrinsics": intrinsics,
         "mount_t_body": camera::MOUNT_T_BODY,
         "conditions": cond,
+        "view_jitter": jitter,
         "frames": frames.len(),
         "occluded_frames": frames.iter().filter(|f| f.occluded()).count(),
     });

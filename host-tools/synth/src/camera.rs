@@ -109,6 +109,45 @@ pub fn interpolate(samples: &[(f64, Pose<f64>)], t: f64) -> Option<Pose<f64>> {
     Some(Pose::new(translation, q))
 }
 
+/// Where the vehicle could have driven instead: random sideways and yaw offsets of the body pose,
+/// for training sets that see each place from more than the one line a recording drove (a second
+/// drive of the same road is never in exactly the same lane position or heading).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ViewJitter {
+    /// Largest sideways offset (m, along body y); each frame draws uniformly in ±this.
+    pub max_lateral_m: f64,
+    /// Largest yaw offset (degrees, about body z); each frame draws uniformly in ±this.
+    pub max_yaw_deg: f64,
+    /// Seed of the offsets; frame `i` uses its own stream, so any subset renders the same.
+    pub seed: u64,
+}
+
+impl ViewJitter {
+    /// Largest accepted sideways offset (m): the camera stays on the road (half width 4.8 m).
+    pub const LATERAL_LIMIT_M: f64 = 3.0;
+    /// Largest accepted yaw offset (degrees).
+    pub const YAW_LIMIT_DEG: f64 = 30.0;
+
+    /// A jitter with finite, non-negative maxima within the limits.
+    pub fn new(max_lateral_m: f64, max_yaw_deg: f64, seed: u64) -> Result<Self, SynthError> {
+        let ok = |v: f64, limit: f64| (0.0..=limit).contains(&v);
+        if !ok(max_lateral_m, Self::LATERAL_LIMIT_M) || !ok(max_yaw_deg, Self::YAW_LIMIT_DEG) {
+            return Err(SynthError::BadJitter { max_lateral_m, max_yaw_deg });
+        }
+        Ok(ViewJitter { max_lateral_m, max_yaw_deg, seed })
+    }
+
+    /// `T_world_body` of frame `index` moved sideways and turned: `T_world_body · T(y = d, yaw = ψ)`.
+    pub fn apply(&self, world_from_body: &Pose<f64>, index: u64) -> Pose<f64> {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(self.seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let lateral = self.max_lateral_m * (2.0 * rng.random::<f64>() - 1.0);
+        let yaw = self.max_yaw_deg.to_radians() * (2.0 * rng.random::<f64>() - 1.0);
+        let offset = Pose::new(Vector3::new(0.0, lateral, 0.0), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw));
+        world_from_body.compose(&offset)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -148,6 +187,28 @@ mod tests {
             interpolate(&s, 0.9).is_none() && interpolate(&s, 2.1).is_none() && interpolate(&s, f64::NAN).is_none()
         );
         assert!(interpolate(&[], 1.0).is_none());
+    }
+
+    #[test]
+    fn jitter_moves_sideways_and_turns_within_bounds() {
+        assert!(ViewJitter::new(-0.1, 1.0, 0).is_err() && ViewJitter::new(1.0, f64::NAN, 0).is_err());
+        assert!(ViewJitter::new(3.1, 1.0, 0).is_err() && ViewJitter::new(1.0, 31.0, 0).is_err());
+        let j = ViewJitter::new(2.0, 6.0, 9).unwrap();
+        let body = Pose::new(Vector3::new(10.0, -4.0, 0.5), UnitQuaternion::from_euler_angles(0.0, 0.0, 1.3));
+        let (mut max_d, mut max_yaw) = (0.0f64, 0.0f64);
+        for i in 0..200 {
+            let moved = j.apply(&body, i);
+            assert_eq!(moved, j.apply(&body, i), "frame {i} is not deterministic");
+            let d = body.inverse().compose(&moved);
+            // Sideways only, level, and a pure yaw.
+            assert!(d.translation.x.abs() < 1e-12 && d.translation.z.abs() < 1e-12);
+            let (roll, pitch, yaw) = d.rotation.euler_angles();
+            assert!(roll.abs() < 1e-12 && pitch.abs() < 1e-12);
+            assert!(d.translation.y.abs() <= 2.0 && yaw.abs() <= 6f64.to_radians() + 1e-12);
+            (max_d, max_yaw) = (max_d.max(d.translation.y.abs()), max_yaw.max(yaw.abs()));
+        }
+        assert!(max_d > 1.8 && max_yaw > 5f64.to_radians(), "offsets do not span their range: {max_d}, {max_yaw}");
+        assert_eq!(ViewJitter::new(0.0, 0.0, 1).unwrap().apply(&body, 3), body.compose(&Pose::identity()));
     }
 
     #[test]

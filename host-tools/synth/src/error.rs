@@ -24,6 +24,14 @@ pub enum SynthError {
     /// A world file that does not parse or is inconsistent.
     #[error("world file: {0}")]
     BadWorld(String),
+    /// Viewpoint jitter maxima that are negative, not finite or beyond the limits.
+    #[error("view jitter ±{max_lateral_m} m, ±{max_yaw_deg}° is not supported (0..=3 m, 0..=30°)")]
+    BadJitter {
+        /// Requested sideways maximum (m).
+        max_lateral_m: f64,
+        /// Requested yaw maximum (degrees).
+        max_yaw_deg: f64,
+    },
     /// A non-finite pose or time.
     #[error("non-finite camera pose or time at frame {0}")]
     NonFinitePose(usize),
