@@ -9,6 +9,13 @@
 //! - [`loss`] and [`metrics`]: the paper's training losses (per-axis L1, geodesic rotation loss,
 //!   heteroscedastic and homoscedastic negative log-likelihood) and evaluation metrics (median and mean
 //!   errors, maximum error, smoothness score), defined once so training-side and on-vehicle numbers agree.
+//! - [`nn`]: the inference kernels, f32 and int8, over plain slices and geometry structs.
+//! - [`blob`]: the model file format: its records, the parser that validates everything once,
+//!   the binding of each op record to its kernel call, and (with `alloc`) the writer.
+//! - [`model`]: the executor, which runs the ops a parsed blob binds, in a caller-supplied arena.
+//!
+//! Dependencies run one way, `model → blob → nn`, and none of those three uses `geom`, `loss` or
+//! `metrics` (`tests/tests/module_graph.rs` fails on any module cycle).
 //!
 //! Numerical failure returns `Option`/`Result`; no function here panics on bad input.
 #![cfg_attr(not(feature = "std"), no_std)]

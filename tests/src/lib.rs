@@ -1,12 +1,16 @@
 //! # coordinet-tests: one conformance suite for the host and the target
 //!
 //! Every case here is a plain `fn() -> Result<(), Failure>` that needs no `std`, no heap and no test
-//! framework, so the *same* cases run in three places:
-//! - on the host, through `cargo test` (see `tests/conformance.rs`, one `#[test]` that runs them all
-//!   and reports every failure, not just the first);
-//! - on the Cortex-M7 (`mps2-an500`) and Cortex-M4F (`mps2-an386`) under `qemu-system-arm`, through the
-//!   `conformance` binary of the `coordinet-fw` workspace, which prints each result over semihosting and
-//!   exits non-zero when any case fails.
+//! framework, so the *same* cases run on the host and on three Cortex-M cores:
+//! - on the host, through `cargo test` (`tests/conformance.rs`: each case is its own test under its
+//!   suite name, e.g. `cargo test -p coordinet-tests geom::`);
+//! - on the Cortex-M7 (`mps2-an500`), the Cortex-M4F (`mps2-an386`) and the Cortex-M55
+//!   (`mps3-an547`, `thumbv8m.main-none-eabihf`) under `qemu-system-arm`, through the `conformance`
+//!   binary of the `coordinet-fw` workspace, which prints each result over semihosting and exits
+//!   non-zero when any case fails.
+//!
+//! [`golden`] holds the golden blobs (a tiny CoordiNet in f32 and int8) and their check, run by
+//! the `model` suite.
 //!
 //! Randomised cases use the small deterministic [`rng::XorShift`] generator with fixed seeds, so a
 //! failure on the target is reproduced bit for bit on the host. Host-only property tests (proptest) live
@@ -20,6 +24,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod check;
+pub mod golden;
 pub mod rng;
 pub mod suites;
 

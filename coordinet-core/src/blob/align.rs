@@ -49,12 +49,14 @@ impl AlignedBuf {
     /// The bytes.
     pub fn as_bytes(&self) -> &[u8] {
         let all: &[u8] = bytemuck::cast_slice(&self.words);
+        debug_assert!(self.len <= all.len()); // the words hold at least `len` bytes by construction
         all.get(..self.len).unwrap_or(&[])
     }
 
     /// Mutable access to the bytes (e.g. to corrupt them in tests).
     pub fn as_bytes_mut(&mut self) -> &mut [u8] {
         let all: &mut [u8] = bytemuck::cast_slice_mut(&mut self.words);
+        debug_assert!(self.len <= all.len());
         all.get_mut(..self.len).unwrap_or(&mut [])
     }
 

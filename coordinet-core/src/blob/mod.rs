@@ -29,15 +29,18 @@
 //! offsets.
 
 mod align;
+pub(crate) mod bind;
 mod bytes;
 pub mod error;
 pub mod format;
-pub mod ops;
 mod parse;
-pub(crate) mod plan;
+mod plan;
+mod plan_check;
 #[cfg(feature = "alloc")]
 pub mod planner;
+pub mod record;
 pub mod tensor;
+mod view;
 #[cfg(feature = "alloc")]
 pub mod writer;
 
@@ -45,5 +48,6 @@ pub mod writer;
 pub use align::AlignedBuf;
 pub use align::{AlignedArena, AlignedBlob};
 pub use error::{BlobError, OpFault, PlanFault, SectionFault, TensorFault};
-pub use parse::{Metadata, Model, QuatOrder};
+pub use record::OpRecord;
 pub use tensor::{Quant, Shape, TensorInfo};
+pub use view::{Metadata, Model, QuatOrder};

@@ -1,70 +1,17 @@
-//! [`Model::parse`]: the container (header, section table, CRC) and the orchestration of every
-//! check. A [`Model`] only exists for bytes that passed all of them; its accessors re-decode
-//! records from the (validated) bytes on demand, so the model borrows the blob and owns nothing.
+//! [`Model::parse`]: the container (header, section table, CRC, metadata) and the orchestration
+//! of every check (tensor and op records, [`super::plan_check`], [`super::bind`]). A [`Model`]
+//! only exists for bytes that passed all of them.
 
+use super::bind;
 use super::bytes::{all_zero, array, f32s_at, slice, u8_at, u16_at, u32_at};
 use super::error::{BlobError, SectionFault};
 use super::format::{
     self, ALIGN, FORMAT_MAJOR, HEADER_LEN, MAGIC, META_LEN, OP_LEN, SECTION_ENTRY_LEN, SectionKind, TABLE_HEADER_LEN,
     TENSOR_LEN, align_up, header, meta, section,
 };
-use super::ops::{self, OpRecord};
-use super::plan;
-use super::tensor::{self, TensorInfo};
-
-/// Order of the four quaternion values in the raw pose output.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[cfg_attr(feature = "defmt", derive(defmt::Format))]
-pub enum QuatOrder {
-    /// `[x, y, z, w]` (the project convention).
-    Xyzw,
-    /// `[w, x, y, z]`.
-    Wxyz,
-}
-
-/// The decoded metadata section.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Metadata<'a> {
-    /// Input `[H, W, C]` (HWC layout, batch 1).
-    pub input_hwc: [u32; 3],
-    /// Per-channel pixel mean (entries past C are 0).
-    pub mean: [f32; 4],
-    /// Per-channel pixel standard deviation, positive (entries past C are 0).
-    pub std: [f32; 4],
-    /// Translation scale: `t = raw * scale + offset`.
-    pub t_scale: [f32; 3],
-    /// Translation offset.
-    pub t_offset: [f32; 3],
-    /// Quaternion order of the raw pose output.
-    pub quat_order: QuatOrder,
-    /// Per-axis variance calibration factors (Tx, Ty, Tz, R): `sigma^2 = k * exp(s)`.
-    pub calibration: [f32; 4],
-    /// Source model name (UTF-8).
-    pub source_name: &'a str,
-    /// SHA-256 of the source model (zero if unknown).
-    pub source_hash: [u8; 32],
-    /// Tensor id of the input.
-    pub input_tensor: u16,
-    /// Tensor id of the 7-value pose output.
-    pub pose_tensor: u16,
-    /// Tensor id of the 4-value log-variance output.
-    pub logvar_tensor: u16,
-}
-
-/// A validated model, borrowing its blob. Obtain one with [`Model::parse`].
-#[derive(Debug, Clone, Copy)]
-pub struct Model<'a> {
-    bytes: &'a [u8],
-    meta: Metadata<'a>,
-    tensors: &'a [u8],
-    ops: &'a [u8],
-    plan: &'a [u8],
-    data: &'a [u8],
-    n_tensors: usize,
-    n_ops: usize,
-    activation_bytes: usize,
-    scratch_bytes: usize,
-}
+use super::plan_check;
+use super::record;
+use super::view::{Metadata, Model, QuatOrder};
 
 /// The known sections of a blob, as located by the section table.
 struct Sections<'a> {
@@ -194,6 +141,7 @@ fn table(body: &[u8], kind: SectionKind, record: usize, max: usize) -> Result<(u
     if count > max || body.len() != TABLE_HEADER_LEN + count * record {
         return Err(wrong);
     }
+    debug_assert!(body.len() >= TABLE_HEADER_LEN);
     Ok((count, body.get(TABLE_HEADER_LEN..).unwrap_or(&[])))
 }
 
@@ -309,97 +257,13 @@ impl<'a> Model<'a> {
         }
         for index in 0..n_ops {
             let rec = model.op_bytes(index);
-            ops::decode(rec, n_tensors).map_err(|fault| BlobError::BadOp { index, fault })?;
+            record::decode(rec, n_tensors).map_err(|fault| BlobError::BadOp { index, fault })?;
         }
-        let checked = plan::check(&model, s.plan)?;
+        let checked = plan_check::check(&model, s.plan)?;
         model.plan = checked.entries;
         model.activation_bytes = checked.activation_bytes;
         model.scratch_bytes = checked.scratch_bytes;
-        ops::check_all(&model)?;
+        bind::check_all(&model)?;
         Ok(model)
-    }
-
-    fn decode_tensor(&self, index: usize) -> Result<TensorInfo<'a>, super::error::TensorFault> {
-        let rec = slice(self.tensors, index * TENSOR_LEN, TENSOR_LEN).unwrap_or(&[]);
-        tensor::decode(rec, self.data)
-    }
-
-    fn op_bytes(&self, index: usize) -> &'a [u8] {
-        slice(self.ops, index * OP_LEN, OP_LEN).unwrap_or(&[])
-    }
-
-    /// The whole blob.
-    pub fn bytes(&self) -> &'a [u8] {
-        self.bytes
-    }
-
-    /// The metadata.
-    pub fn metadata(&self) -> &Metadata<'a> {
-        &self.meta
-    }
-
-    /// Number of tensors.
-    pub fn tensor_count(&self) -> usize {
-        self.n_tensors
-    }
-
-    /// Number of ops.
-    pub fn op_count(&self) -> usize {
-        self.n_ops
-    }
-
-    /// Tensor `id` (`None` only for an id out of range: every record was validated by `parse`).
-    pub fn tensor(&self, id: usize) -> Option<TensorInfo<'a>> {
-        if id >= self.n_tensors {
-            return None;
-        }
-        self.decode_tensor(id).ok()
-    }
-
-    /// Op `index` in execution order (`None` only for an index out of range).
-    pub fn op(&self, index: usize) -> Option<OpRecord> {
-        if index >= self.n_ops {
-            return None;
-        }
-        ops::decode(self.op_bytes(index), self.n_tensors).ok()
-    }
-
-    /// Arena offset of tensor `id` (`None` for constants and ids out of range).
-    pub fn arena_offset(&self, id: usize) -> Option<usize> {
-        plan::entry(self.plan, id).and_then(|e| e.offset)
-    }
-
-    /// Bytes of the arena holding activations.
-    pub fn activation_bytes(&self) -> usize {
-        self.activation_bytes
-    }
-
-    /// Scratch bytes (after the activations).
-    pub fn scratch_bytes(&self) -> usize {
-        self.scratch_bytes
-    }
-
-    /// The arena [`crate::model::run`] needs: activations plus scratch, 16-byte aligned.
-    pub fn arena_bytes(&self) -> usize {
-        self.activation_bytes + self.scratch_bytes
-    }
-
-    /// The largest sum of sizes of arena tensors live at the same op: no memory plan for this op
-    /// list can use fewer activation bytes (compare with [`Self::activation_bytes`]).
-    pub fn arena_lower_bound(&self) -> usize {
-        (0..=self.n_ops)
-            .map(|op| {
-                (0..self.n_tensors)
-                    .filter(|&t| self.live_range(t).is_some_and(|(first, last)| first <= op && op <= last))
-                    .filter_map(|t| self.tensor(t).map(|info| info.byte_len()))
-                    .sum::<usize>()
-            })
-            .max()
-            .unwrap_or(0)
-    }
-
-    /// Live range `(first_op, last_op)` of arena tensor `id`, as recorded in the (checked) plan.
-    pub fn live_range(&self, id: usize) -> Option<(usize, usize)> {
-        plan::entry(self.plan, id).filter(|e| e.offset.is_some()).map(|e| (e.first, e.last))
     }
 }

@@ -12,8 +12,8 @@
 //! fail, and if one did the executor would report [`super::RunError::Internal`] instead of
 //! panicking.
 
+use crate::blob::bind::ArenaRef;
 use crate::blob::format::MAX_OP_INPUTS;
-use crate::blob::ops::ArenaRef;
 
 /// One op's view of the arena.
 pub(crate) struct OpArena<'x> {

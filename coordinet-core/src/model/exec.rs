@@ -2,13 +2,10 @@
 
 use super::arena::{OpArena, carve};
 use super::output::{Input, Output, RunError, head};
+use crate::blob::bind::{Kernel, bind};
 use crate::blob::format::{DType, OpCode};
-use crate::blob::ops::{Kernel, resolve};
 use crate::blob::{Model, TensorInfo};
-use crate::nn::activation::QuantParams;
-use crate::nn::conv_params::{ConvF32Params, ConvI8Params};
-use crate::nn::reference as r;
-use crate::nn::shape::ShapeError;
+use crate::nn::{self, QuantParams, ShapeError};
 
 /// Per-op callbacks, e.g. for timing (cycle counters) or tracing. Both methods default to
 /// nothing; [`NoHook`] is the no-op hook.
@@ -51,14 +48,6 @@ pub fn run(model: &Model<'_>, pixels: &[f32], arena: &mut [u8]) -> Result<Output
 /// Runs an int8 `model` on a pre-quantised input (see [`Input::Quantized`]).
 pub fn run_i8(model: &Model<'_>, input: &[i8], arena: &mut [u8]) -> Result<Output, RunError> {
     run_with_hook(model, Input::Quantized(input), arena, &mut NoHook)
-}
-
-/// Scratch bytes the kernel of an op needs.
-pub(crate) fn scratch_bytes(kernel: &Kernel<'_>) -> usize {
-    match kernel {
-        Kernel::ConvI8 { g, .. } => 4 * crate::nn::conv_i8::conv2d_i8_scratch_words(g),
-        _ => 0,
-    }
 }
 
 fn aligned(arena: &mut [u8], needed: usize) -> Result<&mut [u8], RunError> {
@@ -159,153 +148,111 @@ fn read_output<const N: usize>(model: &Model<'_>, id: u16, arena: &[u8]) -> Resu
     Ok(out)
 }
 
-fn f32s(b: &[u8]) -> Option<&[f32]> {
-    bytemuck::try_cast_slice(b).ok()
-}
-
 fn i8s(b: &[u8]) -> &[i8] {
     bytemuck::cast_slice(b)
 }
 
-/// Runs one resolved kernel on its arena view.
+/// Runs one bound kernel on its arena view.
 fn exec_kernel(kernel: &Kernel<'_>, v: OpArena<'_>) -> Result<(), Failure> {
     let [a, b, c, d] = v.inputs;
     let out = v.output;
     let res: Result<(), ShapeError> = match *kernel {
-        Kernel::ConvF32 { g, activation, weights, bias, position_bias } => {
-            let params = ConvF32Params { activation, position_bias };
-            crate::nn::conv_f32::conv2d_f32(
-                &g,
-                &params,
-                f32s(a).ok_or(Failure::Internal)?,
-                weights,
-                bias,
-                f32_out(out)?,
-            )
+        Kernel::ConvF32 { g, params, weights, bias } => {
+            nn::conv2d_f32(&g, &params, f32_in(a)?, weights, bias, f32_out(out)?)
         }
-        Kernel::ConvI8 {
-            g,
-            weights,
-            bias,
-            requant,
-            lut,
-            input_zero_point,
-            output_zero_point,
-            act_min,
-            act_max,
-            position_bias,
-        } => {
-            let params =
-                ConvI8Params { input_zero_point, output_zero_point, requant, act_min, act_max, lut, position_bias };
+        Kernel::ConvI8 { g, params, weights, bias } => {
             let scratch: &mut [u32] = bytemuck::try_cast_slice_mut(v.scratch).map_err(|_| Failure::Internal)?;
-            crate::nn::conv_i8::conv2d_i8(&g, &params, i8s(a), weights, bias, bytemuck::cast_slice_mut(out), scratch)
+            nn::conv2d_i8(&g, &params, i8s(a), weights, bias, i8_out(out), scratch)
         }
-        Kernel::AddF32 { activation } => {
-            r::add_f32(f32s(a).ok_or(Failure::Internal)?, f32s(b).ok_or(Failure::Internal)?, activation, f32_out(out)?)
+        Kernel::AddF32 { activation } => nn::add_f32(f32_in(a)?, f32_in(b)?, activation, f32_out(out)?),
+        Kernel::AddI8 { p } => nn::add_i8(&p, i8s(a), i8s(b), i8_out(out)),
+        Kernel::MulF32 { positions, channels, activation } => {
+            nn::mul_channel_broadcast_f32(positions, channels, f32_in(a)?, f32_in(b)?, activation, f32_out(out)?)
         }
-        Kernel::AddI8 { p } => r::add_i8(&p, i8s(a), i8s(b), bytemuck::cast_slice_mut(out)),
-        Kernel::MulF32 { positions, channels, activation } => r::mul_channel_broadcast_f32(
-            positions,
-            channels,
-            f32s(a).ok_or(Failure::Internal)?,
-            f32s(b).ok_or(Failure::Internal)?,
-            activation,
-            f32_out(out)?,
-        ),
         Kernel::MulI8 { positions, channels, p } => {
-            r::mul_channel_broadcast_i8(positions, channels, &p, i8s(a), i8s(b), bytemuck::cast_slice_mut(out))
+            nn::mul_channel_broadcast_i8(positions, channels, &p, i8s(a), i8s(b), i8_out(out))
         }
-        Kernel::MaxPool { g, int8: true } => r::max_pool_i8(&g, i8s(a), bytemuck::cast_slice_mut(out)),
-        Kernel::MaxPool { g, int8: false } => r::max_pool_f32(&g, f32s(a).ok_or(Failure::Internal)?, f32_out(out)?),
+        Kernel::MaxPool { g, int8: true } => nn::max_pool_i8(&g, i8s(a), i8_out(out)),
+        Kernel::MaxPool { g, int8: false } => nn::max_pool_f32(&g, f32_in(a)?, f32_out(out)?),
         Kernel::AvgPool { g, count_include_pad, zero_point: Some(zp) } => {
-            r::avg_pool_i8(&g, count_include_pad, zp, i8s(a), bytemuck::cast_slice_mut(out))
+            nn::avg_pool_i8(&g, count_include_pad, zp, i8s(a), i8_out(out))
         }
         Kernel::AvgPool { g, count_include_pad, zero_point: None } => {
-            r::avg_pool_f32(&g, count_include_pad, f32s(a).ok_or(Failure::Internal)?, f32_out(out)?)
+            nn::avg_pool_f32(&g, count_include_pad, f32_in(a)?, f32_out(out)?)
         }
         Kernel::GapF32 { positions, channels } => {
-            r::global_avg_pool_f32(positions, channels, f32s(a).ok_or(Failure::Internal)?, f32_out(out)?)
+            nn::global_avg_pool_f32(positions, channels, f32_in(a)?, f32_out(out)?)
         }
         Kernel::GapI8ToF32 { positions, channels, quant } => {
-            r::global_avg_pool_i8_to_f32(positions, channels, quant, i8s(a), f32_out(out)?)
+            nn::global_avg_pool_i8_to_f32(positions, channels, quant, i8s(a), f32_out(out)?)
         }
-        Kernel::GapI8 { positions, channels, input_zero_point, output_zero_point, requant } => r::global_avg_pool_i8(
-            positions,
-            channels,
-            input_zero_point,
-            output_zero_point,
-            requant,
-            i8s(a),
-            bytemuck::cast_slice_mut(out),
-        ),
-        Kernel::Concat { positions, channels, int8 } => {
-            let srcs = [a, b, c, d];
-            if int8 {
-                let mut ins = [r::ConcatInput { data: &[][..], channels: 0 }; 4];
-                let mut n = 0;
-                for ((slot, &ch), src) in ins.iter_mut().zip(&channels).zip(srcs) {
-                    if ch > 0 {
-                        *slot = r::ConcatInput { data: i8s(src), channels: ch };
-                        n += 1;
-                    }
-                }
-                r::concat_channels(
-                    positions,
-                    ins.get(..n).ok_or(Failure::Internal)?,
-                    bytemuck::cast_slice_mut::<u8, i8>(out),
-                )
-            } else {
-                let mut ins = [r::ConcatInput { data: &[][..], channels: 0 }; 4];
-                let mut n = 0;
-                for ((slot, &ch), src) in ins.iter_mut().zip(&channels).zip(srcs) {
-                    if ch > 0 {
-                        *slot = r::ConcatInput { data: f32s(src).ok_or(Failure::Internal)?, channels: ch };
-                        n += 1;
-                    }
-                }
-                r::concat_channels(positions, ins.get(..n).ok_or(Failure::Internal)?, f32_out(out)?)
-            }
+        Kernel::GapI8 { positions, channels, input_zero_point, output_zero_point, requant } => {
+            let (zp_in, zp_out) = (input_zero_point, output_zero_point);
+            nn::global_avg_pool_i8(positions, channels, zp_in, zp_out, requant, i8s(a), i8_out(out))
+        }
+        Kernel::Concat { positions, channels, int8: true } => {
+            concat(positions, &channels, [a, b, c, d].map(|x| Ok(i8s(x))), i8_out(out))?
+        }
+        Kernel::Concat { positions, channels, int8: false } => {
+            concat(positions, &channels, [a, b, c, d].map(f32_in), f32_out(out)?)?
         }
         Kernel::Slice { positions, in_channels, start, len, int8: true } => {
-            r::slice_channels(positions, in_channels, start, len, i8s(a), bytemuck::cast_slice_mut::<u8, i8>(out))
+            nn::slice_channels(positions, in_channels, start, len, i8s(a), i8_out(out))
         }
         Kernel::Slice { positions, in_channels, start, len, int8: false } => {
-            r::slice_channels(positions, in_channels, start, len, f32s(a).ok_or(Failure::Internal)?, f32_out(out)?)
+            nn::slice_channels(positions, in_channels, start, len, f32_in(a)?, f32_out(out)?)
         }
-        Kernel::Cwap { g, weighting, quant: None } => r::cwap_f32(
-            &g,
-            weighting,
-            f32s(a).ok_or(Failure::Internal)?,
-            f32s(b).ok_or(Failure::Internal)?,
-            f32_out(out)?,
-        ),
+        Kernel::Cwap { g, weighting, quant: None } => {
+            nn::cwap_f32(&g, weighting, f32_in(a)?, f32_in(b)?, f32_out(out)?)
+        }
         Kernel::Cwap { g, weighting, quant: Some((qe, qc)) } => {
-            r::cwap_i8(&g, weighting, qe, i8s(a), qc, i8s(b), f32_out(out)?)
+            nn::cwap_i8(&g, weighting, qe, i8s(a), qc, i8s(b), f32_out(out)?)
         }
-        Kernel::Quantize { quant } => {
-            let src = f32s(a).ok_or(Failure::Internal)?;
-            let dst: &mut [i8] = bytemuck::cast_slice_mut(out);
-            if src.len() != dst.len() {
-                return Err(Failure::Internal);
-            }
-            for (o, &x) in dst.iter_mut().zip(src) {
-                *o = quant.quantize(x);
-            }
-            Ok(())
-        }
-        Kernel::Dequantize { quant } => {
-            let src = i8s(a);
-            let dst = f32_out(out)?;
-            if src.len() != dst.len() {
-                return Err(Failure::Internal);
-            }
-            for (o, &x) in dst.iter_mut().zip(src) {
-                *o = quant.dequantize(x);
-            }
-            Ok(())
-        }
+        Kernel::Quantize { quant } => elementwise_map(f32_in(a)?, i8_out(out), |x| quant.quantize(x))?,
+        Kernel::Dequantize { quant } => elementwise_map(i8s(a), f32_out(out)?, |x| quant.dequantize(x))?,
     };
     res.map_err(|e| if e == ShapeError::NonFinite { Failure::NonFinite } else { Failure::Internal })
+}
+
+/// Concatenates the inputs with a non-zero channel count (the bound op leaves 0 past the last).
+fn concat<T: Copy>(
+    positions: usize,
+    channels: &[usize; 4],
+    sources: [Result<&[T], Failure>; 4],
+    out: &mut [T],
+) -> Result<Result<(), ShapeError>, Failure> {
+    let mut ins = [nn::ConcatInput { data: &[][..], channels: 0 }; 4];
+    let mut n = 0;
+    for ((slot, &ch), src) in ins.iter_mut().zip(channels).zip(sources) {
+        if ch > 0 {
+            *slot = nn::ConcatInput { data: src?, channels: ch };
+            n += 1;
+        }
+    }
+    Ok(nn::concat_channels(positions, ins.get(..n).ok_or(Failure::Internal)?, out))
+}
+
+/// `out[i] = f(src[i])` over equal lengths.
+fn elementwise_map<S: Copy, D>(
+    src: &[S],
+    dst: &mut [D],
+    f: impl Fn(S) -> D,
+) -> Result<Result<(), ShapeError>, Failure> {
+    if src.len() != dst.len() {
+        return Err(Failure::Internal);
+    }
+    for (o, &x) in dst.iter_mut().zip(src) {
+        *o = f(x);
+    }
+    Ok(Ok(()))
+}
+
+fn f32_in(b: &[u8]) -> Result<&[f32], Failure> {
+    bytemuck::try_cast_slice(b).map_err(|_| Failure::Internal)
+}
+
+fn i8_out(o: &mut [u8]) -> &mut [i8] {
+    bytemuck::cast_slice_mut(o)
 }
 
 fn f32_out(o: &mut [u8]) -> Result<&mut [f32], Failure> {
@@ -329,7 +276,7 @@ pub fn run_with_hook(
     load_input(model, input, arena)?;
     for index in 0..model.op_count() {
         let internal = RunError::Internal { op: index };
-        let op = resolve(model, index).map_err(|_| internal)?;
+        let op = bind(model, index).map_err(|_| internal)?;
         let code = model.op(index).map(|o| o.code).ok_or(internal)?;
         let view = carve(arena, model.activation_bytes(), op.output, &op.inputs).ok_or(internal)?;
         hook.op_start(index, code);
@@ -339,17 +286,10 @@ pub fn run_with_hook(
         })?;
         hook.op_end(index, code);
         let written = arena.get(op.output.offset..op.output.offset.saturating_add(op.output.len)).ok_or(internal)?;
-        let data = match op.kernel {
-            Kernel::ConvI8 { .. }
-            | Kernel::AddI8 { .. }
-            | Kernel::MulI8 { .. }
-            | Kernel::MaxPool { int8: true, .. }
-            | Kernel::AvgPool { zero_point: Some(_), .. }
-            | Kernel::GapI8 { .. }
-            | Kernel::Concat { int8: true, .. }
-            | Kernel::Slice { int8: true, .. }
-            | Kernel::Quantize { .. } => TensorData::I8(bytemuck::cast_slice(written)),
-            _ => TensorData::F32(bytemuck::try_cast_slice(written).map_err(|_| internal)?),
+        let data = if op.output_int8 {
+            TensorData::I8(bytemuck::cast_slice(written))
+        } else {
+            TensorData::F32(bytemuck::try_cast_slice(written).map_err(|_| internal)?)
         };
         hook.tensor_written(index, data);
     }

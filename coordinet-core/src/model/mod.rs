@@ -9,8 +9,8 @@
 //! - The only errors are caller errors checked on entry ([`RunError::ArenaTooSmall`],
 //!   [`RunError::InputLength`], [`RunError::InputNotFinite`], [`RunError::InputType`]) and
 //!   [`RunError::NonFinite`], a numerical outcome of an f32 model (an overflow to infinity).
-//! - Each op is turned into its kernel call by `blob::ops::resolve`, the same function the parser
-//!   ran on every op; the arena is split by `arena.rs` using the plan the parser checked (inputs
+//! - Each op is turned into its kernel call by `blob::bind`, the same function the parser ran on
+//!   every op; the arena is split by `arena.rs` using the plan the parser checked (inputs
 //!   disjoint from the output, everything inside the arena); typed views are `bytemuck` casts of
 //!   16-byte aligned ranges whose lengths the tensor table fixes.
 //! - All of these steps are *checked* (`get`, `split_at_mut_checked`, `try_cast_slice`), not
@@ -27,21 +27,10 @@
 
 mod arena;
 mod exec;
-pub mod golden;
-#[cfg(feature = "alloc")]
-pub mod golden_build;
 mod output;
 
 pub use exec::{NoHook, OpHook, TensorData, run, run_i8, run_with_hook};
 pub use output::{Input, Output, RunError};
-
-pub(crate) use exec::scratch_bytes;
-
-/// The largest scratch need of any op of `model`.
-#[cfg(feature = "alloc")]
-pub(crate) fn max_scratch(model: &crate::blob::Model<'_>) -> usize {
-    (0..model.op_count()).filter_map(|i| crate::blob::ops::resolve(model, i).ok()).map(|r| r.scratch).max().unwrap_or(0)
-}
 
 #[cfg(doc)]
 use crate::blob::Model;

@@ -105,7 +105,7 @@ pub(crate) fn head(meta: &Metadata<'_>, pose: [f32; 7], s: [f32; 4]) -> Option<O
         QuatOrder::Xyzw => raw,
         QuatOrder::Wxyz => [raw[1], raw[2], raw[3], raw[0]],
     };
-    let q = crate::nn::reference::normalize_quaternion(xyzw).unwrap_or([0.0, 0.0, 0.0, 1.0]);
+    let q = crate::nn::normalize_quaternion(xyzw).unwrap_or([0.0, 0.0, 0.0, 1.0]);
     let mut log_var = [0.0f32; 4];
     for (i, v) in log_var.iter_mut().enumerate() {
         *v = s[i] + libm::logf(meta.calibration[i]);

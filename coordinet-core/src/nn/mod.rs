@@ -13,7 +13,7 @@
 //! | kernel | slice lengths | scratch |
 //! |---|---|---|
 //! | [`conv2d_f32`]`(&g, &ConvF32Params, input, weights, bias, out)` | `input` `g.input_len()`, `weights` `g.weight_len()` (packed, see [`pack`]), `bias` `g.out_c`, `out` `g.output_len()`, optional `position_bias` `g.bias_map_len()` | none |
-//! | [`conv2d_i8`]`(&g, &ConvI8Params, input, weights, bias: &[i32], out, scratch: &mut [u32])` | as f32; `params.requant` `g.out_c` | `>=` [`conv2d_i8_scratch_words`]`(&g)` `u32` words (formula in `conv_i8` docs; depthwise `4 * out_c`) |
+//! | [`conv2d_i8`]`(&g, &ConvI8Params, input, weights, bias: &[i32], out, scratch: &mut [u32])` | as f32; `params.requant` `g.out_c` | `>=` [`conv2d_i8_scratch_words`]`(&g)` `u32` words (table in [`int8`]) |
 //! | [`add_f32`]`(a, b, act, out)` / [`add_i8`]`(&AddI8Params, a, b, out)` | all equal | none |
 //! | [`mul_channel_broadcast_f32`]`(P, C, a, b, act, out)` / `_i8(P, C, &MulI8Params, a, b, out)` | `a`,`out` `P*C`, `b` `C` | none |
 //! | [`max_pool_f32`]/[`max_pool_i8`]`(&pg, input, out)` | `pg.input_len()`, `pg.output_len()` | none |
@@ -39,15 +39,18 @@
 //!   SiLU/sigmoid/hard-swish in int8 are 256-entry tables ([`activation`]); heads after pooling run
 //!   in f32 on dequantised values.
 //! - CoordConv = plain conv over the real channels + `position_bias` map ([`coordconv`]).
-//! - AvgPool padding: `count_include_pad` as PyTorch ([`mod@reference`] pool docs).
+//! - AvgPool padding: `count_include_pad` as PyTorch ([`pool`] docs).
 //!
 //! # Structure
 //!
-//! [`mod@reference`] holds naive kernels for every op (always compiled). [`conv2d_i8`] (module
-//! `conv_i8`, depthwise in `depthwise_i8`) and [`conv2d_f32`] (module `conv_f32`) are the optimised
-//! convolutions, tested against the reference by proptest (int8 bit-exact, f32 within tolerance).
-//! The only `unsafe` is the DSP inline assembly and the SSE2 intrinsic calls in [`dsp`] (modules
-//! `dsp::asm`, `dsp::sse2`) and two `bytemuck::Pod` impls in `pod`.
+//! Production kernels: [`conv2d_f32`] (module `conv_f32`), the int8 convolutions under one
+//! dispatcher ([`int8`]: `gemm`, `pointwise`, `depthwise`), and the ops without a fast variant,
+//! [`pool`], [`elementwise`] and [`head`]. Shared below them: [`shape`] (geometry), [`requant`],
+//! [`activation`], [`conv_params`], [`coordconv`], [`pack`], and the DSP primitives [`dsp`].
+//! [`mod@reference`] holds the naive convolutions the optimised ones are tested against (proptest:
+//! int8 bit-exact, f32 within tolerance); the executor never calls it. The only `unsafe` is the
+//! DSP inline assembly and the SSE2 intrinsic calls in [`dsp`] (modules `dsp::asm`, `dsp::sse2`)
+//! and two `bytemuck::Pod` impls in `pod`.
 
 pub mod activation;
 pub mod conv_params;
@@ -59,10 +62,11 @@ pub mod reference;
 pub mod requant;
 pub mod shape;
 
-pub mod conv1x1_i8;
 pub mod conv_f32;
-pub mod conv_i8;
-mod depthwise_i8;
+pub mod elementwise;
+pub mod head;
+pub mod int8;
+pub mod pool;
 
 #[cfg(test)]
 mod conformance_tests;
@@ -71,17 +75,20 @@ mod golden_tests;
 
 pub use activation::{Activation, QuantParams, apply_lut_i8, build_lut_i8};
 pub use conv_f32::conv2d_f32;
-pub use conv_i8::{PIXELS_PER_BLOCK, conv2d_i8, conv2d_i8_scratch_words};
 pub use conv_params::{ConvF32Params, ConvI8Params};
 pub use coordconv::{CoordOrder, CoordSpec, coordconv_bias_map_f32, coordconv_bias_map_i32, split_coordconv_weights};
-pub use pack::{pack_conv_weights_f32, pack_conv_weights_i8, quantize_weights_per_channel};
-pub use reference::{
-    AddI8Params, ConcatInput, CwapGeometry, CwapWeighting, MulI8Params, add_f32, add_i8, avg_pool_f32, avg_pool_i8,
-    concat_channels, cwap_f32, cwap_i8, global_avg_pool_f32, global_avg_pool_i8, global_avg_pool_i8_to_f32,
-    max_pool_f32, max_pool_i8, mul_channel_broadcast_f32, mul_channel_broadcast_i8, normalize_quaternion,
-    requantize_i8, slice_channels,
+pub use elementwise::{
+    AddI8Params, ConcatInput, MulI8Params, add_f32, add_i8, concat_channels, mul_channel_broadcast_f32,
+    mul_channel_broadcast_i8, requantize_i8, slice_channels,
 };
-pub use requant::Requant;
+pub use head::{CwapGeometry, CwapWeighting, cwap_f32, cwap_i8, normalize_quaternion};
+pub use int8::{PIXELS_PER_BLOCK, conv2d_i8, conv2d_i8_scratch_words};
+pub use pack::{pack_conv_weights_f32, pack_conv_weights_i8, quantize_weights_per_channel};
+pub use pool::{
+    avg_pool_f32, avg_pool_i8, global_avg_pool_f32, global_avg_pool_i8, global_avg_pool_i8_to_f32, max_pool_f32,
+    max_pool_i8,
+};
+pub use requant::{FastRequant, Requant};
 pub use shape::{Conv2dGeometry, PoolGeometry, ShapeError};
 
 /// Scratch words [`conv2d_f32`] needs: always 0 (kept for a uniform memory-plan API).

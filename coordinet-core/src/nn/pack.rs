@@ -5,7 +5,7 @@
 //! - **OHWI** `[out_c][k_h][k_w][in_c/groups]` when `in_c / groups > 1`: for one output channel
 //!   the weights of one kernel tap are contiguous and match the contiguous input channels of one
 //!   HWC pixel, so the reduction of one output is one contiguous row of `reduction_len()` values
-//!   (the order of the int8 im2col buffer, [`crate::nn::conv_i8`]).
+//!   (the order of the int8 im2col buffer, [`crate::nn::int8`]).
 //! - **HWO** `[k_h][k_w][out_c]` when `in_c / groups == 1` (depthwise, possibly with a channel
 //!   multiplier `out_c / in_c`; output channel `o` reads input channel `o / (out_c / groups)`): one
 //!   tap's weights for all channels are contiguous, matching one HWC pixel (TFLite's depthwise

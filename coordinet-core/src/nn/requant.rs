@@ -1,13 +1,19 @@
-//! Integer-only requantisation, in one place (as tract's `Scaler`).
+//! Integer-only requantisation, in one place (as tract's `Scaler`): the reference
+//! [`Requant`], its per-kernel prepared form [`PreparedRequant`] and the short [`FastRequant`].
 //!
 //! A real multiplier `m > 0` is represented as `multiplier * 2^(shift - 31)` with `multiplier` a
 //! Q31 value in `[2^30, 2^31)` (or 0), exactly as TFLite's `QuantizeMultiplier` produces it.
 //! [`Requant::apply`] is TFLite's `MultiplyByQuantizedMultiplier`: an optional left shift, then
 //! gemmlowp's `SaturatingRoundingDoublingHighMul`, then `RoundingDivideByPOT`. Every int8 kernel
-//! of this crate requantises through this file, so every target computes the same bits.
+//! of this crate requantises with one of the three forms defined here; the assembly blocks of
+//! [`crate::nn::dsp`] (`pointwise_block`, `dw_pixel_ssat8`) and its portable
+//! `pointwise_requant_ssat8` spell out [`FastRequant::apply`] instruction for instruction. All forms equal [`Requant::apply`] bit for bit (tests below, and
+//! the kernel-vs-reference proptests), so every target computes the same bits.
 //!
 //! [`Requant::from_real`] runs on the host (f64, export time); nothing on the device calls it in
 //! an int8 path.
+
+use crate::nn::dsp::smmlar;
 
 /// A fixed-point multiplier: `x -> round(x * multiplier * 2^(shift - 31))` with gemmlowp rounding.
 ///
@@ -153,6 +159,62 @@ impl PreparedRequant {
     }
 }
 
+/// Largest right shift (`-Requant::shift`) [`FastRequant`] takes.
+pub const MAX_RIGHT_SHIFT: i32 = 22;
+/// A [`Requant`] plus output zero point in the short form the pointwise and depthwise kernels
+/// use: `SMMLAR(2 acc, m, c + (2 acc >> 31)) >> e` with the per-channel constant
+/// `c = 2^(e-1) + zp_out 2^e`, 4 instructions instead of ~20.
+///
+/// Why it is exact (checked by an exhaustive edge sweep and a proptest below): `SMMLAR(2x, m, r)
+/// = r + floor((2xm + 2^31) / 2^32) = r + q` with `q = floor((xm + 2^30) / 2^31)`, gemmlowp's
+/// `SaturatingRoundingDoublingHighMul` (its saturation case needs `x = m = i32::MIN`);
+/// `RoundingDivideByPOT(q, e) = floor((q + 2^(e-1) - s) / 2^e)` with `s = 1` if `q < 0` (else 0),
+/// and `s` may be taken from the sign of `x` instead, because the two differ only when `q = 0`,
+/// where both give 0 for `e >= 1`; adding `zp_out 2^e` before the shift adds exactly `zp_out`
+/// after it. `|q| <= 2^30` and `|c| < 2^29 + 2^21` for `e <= 22`, so nothing wraps, and
+/// `|result| < 2^30` means the reference's saturating `+ zp_out` never saturates. The caller
+/// guarantees `|acc| < 2^30`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FastRequant {
+    multiplier: i32,
+    /// `2^(e-1) + zp_out * 2^e`.
+    addend: i32,
+    /// `e`, in `1..=MAX_RIGHT_SHIFT`.
+    shift: u32,
+}
+
+impl FastRequant {
+    /// The fast form of `x -> r.apply(x) + zp_out`, or `None` when `r` is invalid, its shift is not
+    /// in `-MAX_RIGHT_SHIFT..=-1` or `zp_out` is outside `[-128, 127]`.
+    pub fn new(r: Requant, zp_out: i32) -> Option<Self> {
+        if !r.is_valid() || !(-MAX_RIGHT_SHIFT..=-1).contains(&r.shift) || !(-128..=127).contains(&zp_out) {
+            return None;
+        }
+        let e = (-r.shift) as u32;
+        Some(Self { multiplier: r.multiplier, addend: (1 << (e - 1)) + zp_out * (1 << e), shift: e })
+    }
+
+    /// `r.apply(x) + zp_out` (exact, no saturation possible) for `acc2 = 2 x`, `|x| < 2^30`.
+    /// Other inputs give some value without panicking.
+    #[inline(always)]
+    pub fn apply(self, acc2: i32) -> i32 {
+        smmlar(acc2, self.multiplier, self.addend.wrapping_add(acc2 >> 31)) >> (self.shift & 31)
+    }
+
+    /// Packs into 3 words (for the scratch table).
+    #[inline(always)]
+    pub fn to_words(self) -> [u32; 3] {
+        [self.multiplier as u32, self.addend as u32, self.shift]
+    }
+
+    /// Unpacks [`Self::to_words`].
+    #[inline(always)]
+    pub fn from_words(w: &[u32]) -> Self {
+        let g = |i: usize| w.get(i).copied().unwrap_or(0);
+        Self { multiplier: g(0) as i32, addend: g(1) as i32, shift: g(2) & 31 }
+    }
+}
+
 /// Requantises an int32 accumulator to int8: `clamp(zp_out + requant(acc), act_min, act_max)`.
 #[inline(always)]
 pub fn requantize_to_i8(acc: i32, requant: Requant, output_zero_point: i32, act_min: i8, act_max: i8) -> i8 {
@@ -164,6 +226,58 @@ pub fn requantize_to_i8(acc: i32, requant: Requant, output_zero_point: i32, act_
 mod tests {
     use super::*;
     use proptest::prelude::*;
+    extern crate std;
+    use std::vec::Vec;
+
+    /// The reference `requant + zp` (as `reference::conv2d_i8` computes it before the clamp).
+    fn slow(r: Requant, zp: i32, x: i32) -> i32 {
+        r.apply(x).saturating_add(zp)
+    }
+
+    #[test]
+    fn fast_requant_exhaustive_edges() {
+        // Every supported shift, multiplier classes (ties of the high multiply at 2^30), output
+        // zero points at the ends, dense accumulators around 0 (all rounding ties of both
+        // steps) and around the +-2^30 limit.
+        let ms = [0, 1, 3, 1 << 30, (1 << 30) + 1, 1_518_500_250, i32::MAX - 1, i32::MAX];
+        let near_limit = ((1 << 30) - 3000..(1 << 30)).flat_map(|x: i32| [x, -x, -x - 1]);
+        let xs: Vec<i32> = (-12_000..12_000).chain(near_limit).collect();
+        for e in 1..=MAX_RIGHT_SHIFT {
+            for m in ms {
+                for zp in [-128, -1, 0, 127] {
+                    let r = Requant { multiplier: m, shift: -e };
+                    let f = FastRequant::new(r, zp).unwrap();
+                    for &x in &xs {
+                        assert_eq!(f.apply(2 * x), slow(r, zp, x), "x {x} m {m} e {e} zp {zp}");
+                    }
+                }
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(20_000))]
+
+        #[test]
+        fn fast_requant_equals_reference(
+            m in prop_oneof![0i32..=i32::MAX, Just(i32::MAX), Just(1 << 30)],
+            e in 1i32..=MAX_RIGHT_SHIFT,
+            zp in -128i32..=127,
+            x in prop_oneof![-(1i32 << 30) + 1..(1 << 30), -4096i32..4096],
+        ) {
+            let r = Requant { multiplier: m, shift: -e };
+            prop_assert_eq!(FastRequant::new(r, zp).unwrap().apply(2 * x), slow(r, zp, x));
+        }
+    }
+
+    #[test]
+    fn fast_requant_declines_unsupported() {
+        assert!(FastRequant::new(Requant { multiplier: 1 << 30, shift: 0 }, 0).is_none());
+        assert!(FastRequant::new(Requant { multiplier: 1 << 30, shift: 3 }, 0).is_none());
+        assert!(FastRequant::new(Requant { multiplier: 1 << 30, shift: -(MAX_RIGHT_SHIFT + 1) }, 0).is_none());
+        assert!(FastRequant::new(Requant { multiplier: -1, shift: -3 }, 0).is_none());
+        assert!(FastRequant::new(Requant { multiplier: 1 << 30, shift: -3 }, 128).is_none());
+    }
 
     /// gemmlowp's SaturatingRoundingDoublingHighMul, literally.
     fn srdhm_literal(a: i32, b: i32) -> i32 {

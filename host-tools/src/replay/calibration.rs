@@ -275,7 +275,7 @@ mod tests {
 
     #[test]
     fn blob_round_trip() {
-        let blob = coordinet_core::model::golden::GOLDEN_F32;
+        let blob = coordinet_tests::golden::GOLDEN_F32;
         assert_eq!(blob_calibration(blob).unwrap(), [1.0, 1.0, 1.5, 0.8]);
         let k = [2.0, 0.5, 3.25, 1e-3];
         let out = set_calibration(blob, k).unwrap();

@@ -8,7 +8,7 @@ use crate::{Case, Failure, ensure};
 pub static CASES: &[Case] = &[Case { name: "model::golden_blobs", run: golden_blobs }];
 
 fn golden_blobs() -> Result<(), Failure> {
-    let r = coordinet_core::model::golden::check_golden();
+    let r = crate::golden::check_golden();
     ensure!(r.is_ok(), "{:?}", r);
     Ok(())
 }

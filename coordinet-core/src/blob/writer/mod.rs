@@ -17,15 +17,15 @@ use super::error::BlobError;
 use super::format::{
     self, ActivationCode, DType, NO_TENSOR, OP_PARAMS, OpCode, Storage, align_up, conv, header, misc, param,
 };
-use super::parse::{Model, QuatOrder};
 use super::planner::{self, Buffer};
 use super::tensor::Shape;
+use super::view::{Model, QuatOrder};
 use crate::nn::activation::{Activation, QuantParams, build_lut_i8};
 use crate::nn::coordconv::{CoordSpec, coordconv_bias_map_f32, coordconv_bias_map_i32, split_coordconv_weights};
 use crate::nn::pack::{pack_conv_weights_f32, pack_conv_weights_i8, quantize_weights_per_channel};
-use crate::nn::reference::{AddI8Params, CwapWeighting, MulI8Params};
 use crate::nn::requant::Requant;
 use crate::nn::shape::{Conv2dGeometry, PoolGeometry, window_output_size};
+use crate::nn::{AddI8Params, CwapWeighting, MulI8Params};
 
 /// A tensor of the model under construction.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -820,12 +820,12 @@ impl ModelBuilder {
                 *slot = Some((off, *b));
             }
         }
-        // Pass 1 with a generous scratch to learn the scratch need from the parser's own resolve;
-        // pass 2 with the exact need.
+        // Pass 1 with a generous scratch to learn the scratch need from the parser's own binding
+        // (`blob::bind`); pass 2 with the exact need.
         let probe = self.serialise(input, pose, logvar, &arena_offset, activation_bytes, 1 << 24)?;
         let buf = AlignedBuf::from_bytes(&probe);
         let model = Model::parse(buf.as_bytes()).map_err(BuildError::SelfCheck)?;
-        let scratch = align_up(crate::model::max_scratch(&model));
+        let scratch = align_up(super::bind::max_scratch(&model));
         let bytes = self.serialise(input, pose, logvar, &arena_offset, activation_bytes, scratch)?;
         let buf = AlignedBuf::from_bytes(&bytes);
         Model::parse(buf.as_bytes()).map_err(BuildError::SelfCheck)?;

@@ -9,10 +9,23 @@ use crate::blob::format::{
     SECTION_ENTRY_LEN, SectionKind, Storage, TABLE_HEADER_LEN, TENSOR_LEN, align_up, header, meta, op, plan, section,
     tensor,
 };
-use crate::blob::parse::QuatOrder;
 use crate::blob::planner::Buffer;
+use crate::blob::view::QuatOrder;
+
+/// `u32` of a size, or [`BuildError::TooLarge`].
+fn u32_of(v: usize) -> Result<u32, BuildError> {
+    u32::try_from(v).map_err(|_| BuildError::TooLarge)
+}
+
+/// Copies `v` into `b` at `off` (the section buffers are sized for every field written).
+fn put(b: &mut [u8], off: usize, v: &[u8]) {
+    if let Some(d) = b.get_mut(off..off + v.len()) {
+        d.copy_from_slice(v);
+    }
+}
 
 impl ModelBuilder {
+    /// The blob bytes: the five sections behind the header and section table.
     #[allow(clippy::too_many_arguments)]
     pub(super) fn serialise(
         &self,
@@ -23,8 +36,24 @@ impl ModelBuilder {
         activation_bytes: usize,
         scratch_bytes: usize,
     ) -> Result<Vec<u8>, BuildError> {
-        let u32_of = |v: usize| u32::try_from(v).map_err(|_| BuildError::TooLarge);
-        // Data section: every constant's data then its per-channel scales, each 16-aligned.
+        let (data, places) = self.data_section();
+        let meta_b = self.meta_section(input, pose, logvar)?;
+        let tens = self.tensor_section(&places)?;
+        let ops_b = self.op_section()?;
+        let plan_b = self.plan_section(arena, activation_bytes, scratch_bytes)?;
+        let sections: [(SectionKind, &[u8]); 5] = [
+            (SectionKind::Meta, &meta_b),
+            (SectionKind::Tensors, &tens),
+            (SectionKind::Ops, &ops_b),
+            (SectionKind::Plan, &plan_b),
+            (SectionKind::Data, &data),
+        ];
+        container(&sections)
+    }
+
+    /// Data section: every constant's data then its per-channel scales, each 16-aligned; returns
+    /// the bytes and each tensor's `(data offset, scales offset)`.
+    fn data_section(&self) -> (Vec<u8>, Vec<(usize, usize)>) {
         let mut data: Vec<u8> = Vec::new();
         let mut places: Vec<(usize, usize)> = Vec::with_capacity(self.tensors.len());
         for t in &self.tensors {
@@ -42,13 +71,12 @@ impl ModelBuilder {
             places.push((d_off, s_off));
         }
 
+        (data, places)
+    }
+
+    fn meta_section(&self, input: u16, pose: u16, logvar: u16) -> Result<Vec<u8>, BuildError> {
         let mut meta_b = alloc::vec![0u8; META_LEN];
         let m = &self.meta;
-        let put = |b: &mut [u8], off: usize, v: &[u8]| {
-            if let Some(d) = b.get_mut(off..off + v.len()) {
-                d.copy_from_slice(v);
-            }
-        };
         let input_hwc = self.tensors.get(input as usize).and_then(|t| t.shape.as_hwc()).unwrap_or([0; 3]);
         put(&mut meta_b, meta::INPUT_TENSOR, &input.to_le_bytes());
         put(&mut meta_b, meta::POSE_TENSOR, &pose.to_le_bytes());
@@ -79,9 +107,13 @@ impl ModelBuilder {
         put(&mut meta_b, meta::SOURCE_NAME, m.source_name.as_bytes().get(..name_len).unwrap_or(&[]));
         put(&mut meta_b, meta::SOURCE_HASH, &m.source_hash);
 
+        Ok(meta_b)
+    }
+
+    fn tensor_section(&self, places: &[(usize, usize)]) -> Result<Vec<u8>, BuildError> {
         let mut tens = alloc::vec![0u8; TABLE_HEADER_LEN + TENSOR_LEN * self.tensors.len()];
         put(&mut tens, 0, &u32_of(self.tensors.len())?.to_le_bytes());
-        for (i, (t, (d_off, s_off))) in self.tensors.iter().zip(&places).enumerate() {
+        for (i, (t, (d_off, s_off))) in self.tensors.iter().zip(places).enumerate() {
             let base = TABLE_HEADER_LEN + i * TENSOR_LEN;
             let (qk, scale, zp) = match &t.quant {
                 QuantSpec::None => (0u8, 0.0f32, 0i32),
@@ -101,6 +133,10 @@ impl ModelBuilder {
             put(&mut tens, base + tensor::CHANNEL_SCALES, &u32_of(*s_off)?.to_le_bytes());
         }
 
+        Ok(tens)
+    }
+
+    fn op_section(&self) -> Result<Vec<u8>, BuildError> {
         let mut ops_b = alloc::vec![0u8; TABLE_HEADER_LEN + OP_LEN * self.ops.len()];
         put(&mut ops_b, 0, &u32_of(self.ops.len())?.to_le_bytes());
         for (i, o) in self.ops.iter().enumerate() {
@@ -120,6 +156,15 @@ impl ModelBuilder {
             }
         }
 
+        Ok(ops_b)
+    }
+
+    fn plan_section(
+        &self,
+        arena: &[Option<(usize, Buffer)>],
+        activation_bytes: usize,
+        scratch_bytes: usize,
+    ) -> Result<Vec<u8>, BuildError> {
         let mut plan_b = alloc::vec![0u8; TABLE_HEADER_LEN + PLAN_ENTRY_LEN * self.tensors.len()];
         put(&mut plan_b, plan::COUNT, &u32_of(self.tensors.len())?.to_le_bytes());
         put(&mut plan_b, plan::ACTIVATION_BYTES, &u32_of(activation_bytes)?.to_le_bytes());
@@ -135,34 +180,32 @@ impl ModelBuilder {
             put(&mut plan_b, base + plan::ENTRY_LAST, &last.to_le_bytes());
         }
 
-        let sections: [(SectionKind, &[u8]); 5] = [
-            (SectionKind::Meta, &meta_b),
-            (SectionKind::Tensors, &tens),
-            (SectionKind::Ops, &ops_b),
-            (SectionKind::Plan, &plan_b),
-            (SectionKind::Data, &data),
-        ];
-        let table_end = HEADER_LEN + SECTION_ENTRY_LEN * sections.len();
-        let mut out = alloc::vec![0u8; align_up(table_end)];
-        for (i, (kind, body)) in sections.iter().enumerate() {
-            let base = HEADER_LEN + i * SECTION_ENTRY_LEN;
-            let offset = out.len();
-            put(&mut out, base + section::KIND, &(*kind as u32).to_le_bytes());
-            put(&mut out, base + section::OFFSET, &u32_of(offset)?.to_le_bytes());
-            put(&mut out, base + section::LEN, &u32_of(body.len())?.to_le_bytes());
-            put(&mut out, base + section::FLAGS, &section::FLAG_REQUIRED.to_le_bytes());
-            out.extend_from_slice(body);
-            out.resize(align_up(out.len()), 0);
-        }
-        let total = u32_of(out.len())?;
-        put(&mut out, header::MAGIC, &MAGIC);
-        put(&mut out, header::MAJOR, &FORMAT_MAJOR.to_le_bytes());
-        put(&mut out, header::MINOR, &FORMAT_MINOR.to_le_bytes());
-        put(&mut out, header::TOTAL_LEN, &total.to_le_bytes());
-        put(&mut out, header::HEADER_LEN, &(HEADER_LEN as u16).to_le_bytes());
-        put(&mut out, header::SECTION_COUNT, &(sections.len() as u16).to_le_bytes());
-        let crc = format::blob_crc(&out);
-        put(&mut out, header::CRC, &crc.to_le_bytes());
-        Ok(out)
+        Ok(plan_b)
     }
+}
+
+/// Header, section table and the sections, each 16-aligned; the CRC last.
+fn container(sections: &[(SectionKind, &[u8]); 5]) -> Result<Vec<u8>, BuildError> {
+    let table_end = HEADER_LEN + SECTION_ENTRY_LEN * sections.len();
+    let mut out = alloc::vec![0u8; align_up(table_end)];
+    for (i, (kind, body)) in sections.iter().enumerate() {
+        let base = HEADER_LEN + i * SECTION_ENTRY_LEN;
+        let offset = out.len();
+        put(&mut out, base + section::KIND, &(*kind as u32).to_le_bytes());
+        put(&mut out, base + section::OFFSET, &u32_of(offset)?.to_le_bytes());
+        put(&mut out, base + section::LEN, &u32_of(body.len())?.to_le_bytes());
+        put(&mut out, base + section::FLAGS, &section::FLAG_REQUIRED.to_le_bytes());
+        out.extend_from_slice(body);
+        out.resize(align_up(out.len()), 0);
+    }
+    let total = u32_of(out.len())?;
+    put(&mut out, header::MAGIC, &MAGIC);
+    put(&mut out, header::MAJOR, &FORMAT_MAJOR.to_le_bytes());
+    put(&mut out, header::MINOR, &FORMAT_MINOR.to_le_bytes());
+    put(&mut out, header::TOTAL_LEN, &total.to_le_bytes());
+    put(&mut out, header::HEADER_LEN, &(HEADER_LEN as u16).to_le_bytes());
+    put(&mut out, header::SECTION_COUNT, &(sections.len() as u16).to_le_bytes());
+    let crc = format::blob_crc(&out);
+    put(&mut out, header::CRC, &crc.to_le_bytes());
+    Ok(out)
 }

@@ -1,5 +1,6 @@
-//! The DSP primitives as Armv7E-M inline assembly (module docs of [`super`]). The only
-//! `unsafe` of the kernels besides the two `bytemuck::Pod` impls in `pod`.
+//! The DSP primitives as Armv7E-M inline assembly (module docs of [`super`]). One of the three
+//! places with `unsafe` in this crate, with `dsp::sse2` (x86-64 intrinsics) and the two
+//! `bytemuck::Pod` impls in `nn::pod`; every block carries its `SAFETY` argument.
 #![allow(unsafe_code)]
 
 use core::arch::asm;

@@ -19,7 +19,8 @@
 //! [`dw_pixel_ssat8`] accumulates whole channel runs per tap (auto-vectorised). Benchmark:
 //! `cargo bench -p coordinet-core --bench kernels`.
 //!
-//! Selection: `target_arch = "arm"` with the hard-float ABI (`thumbv7em-none-eabihf`, Cortex-M4F
+//! Selection: `cfg(coordinet_dsp)`, emitted by the crate's `build.rs` (the one place the
+//! condition is written): `target_arch = "arm"` with the hard-float ABI (`thumbv7em-none-eabihf`, Cortex-M4F
 //! and M7; `thumbv8m.main-none-eabihf`, Cortex-M33/M55) or `target_feature = "dsp"`. Stable rustc
 //! does not expose the `dsp` feature as a cfg (`rustc --print cfg --target thumbv7em-none-eabihf`
 //! lists no `target_feature` at all), and the two eabihf targets have identical cfgs, so the asm
@@ -33,7 +34,7 @@ pub const DOT_PIXELS: usize = 4;
 pub const DOT_COLS: usize = 2 * DOT_PIXELS;
 
 /// `true` when the primitives compile to DSP instructions.
-pub const USES_DSP_ASM: bool = cfg!(all(target_arch = "arm", any(target_abi = "eabihf", target_feature = "dsp")));
+pub const USES_DSP_ASM: bool = cfg!(coordinet_dsp);
 
 /// Packs two i16 into the halfwords of a word (low = `lo`).
 #[inline(always)]
@@ -47,13 +48,13 @@ pub fn load_word(b: &[i8; 4]) -> u32 {
     u32::from_le_bytes([b[0] as u8, b[1] as u8, b[2] as u8, b[3] as u8])
 }
 
-#[cfg(all(target_arch = "arm", any(target_abi = "eabihf", target_feature = "dsp")))]
+#[cfg(coordinet_dsp)]
 mod asm;
-#[cfg(all(target_arch = "arm", any(target_abi = "eabihf", target_feature = "dsp")))]
+#[cfg(coordinet_dsp)]
 use asm as imp;
-#[cfg(not(all(target_arch = "arm", any(target_abi = "eabihf", target_feature = "dsp"))))]
+#[cfg(not(coordinet_dsp))]
 mod portable;
-#[cfg(not(all(target_arch = "arm", any(target_abi = "eabihf", target_feature = "dsp"))))]
+#[cfg(not(coordinet_dsp))]
 use portable as imp;
 #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
 mod sse2;
@@ -106,7 +107,7 @@ impl TapTable {
 }
 
 /// Portable [`dw_quad`]: channels `c .. c + 4` accumulated over all taps of `t`.
-#[cfg_attr(all(target_arch = "arm", any(target_abi = "eabihf", target_feature = "dsp")), allow(dead_code))]
+#[cfg_attr(coordinet_dsp, allow(dead_code))]
 fn dw_quad_portable(x: &[i8], w: &[i8], t: &TapTable, c: usize, zp_pair: u32, acc: &mut [u32; 4]) {
     for o in t.taps() {
         let (xo, wo) = (o[0] as usize + c, o[1] as usize + c);
@@ -216,7 +217,7 @@ pub fn mac_group(w: [u32; 2], cols: &[u32; DOT_COLS], acc: &mut [i32; DOT_PIXELS
 }
 
 /// `true` where [`dot_groups_raw`] is a vector kernel (x86-64 SSE2), so that reading raw weight
-/// rows beats pre-expanding them in chunks (`conv_i8` uses it when the weights need chunking).
+/// rows beats pre-expanding them in chunks (the general int8 kernel uses it when the weights need chunking).
 pub const RAW_ROWS_FAST: bool = cfg!(all(target_arch = "x86_64", target_feature = "sse2"));
 
 /// [`dot_groups`] with the weight row given raw (`row.len()` int8 weights, groups of 4, the last

@@ -1,16 +1,15 @@
-//! Builds the golden blobs (`alloc` feature): the tiny network of [`super::golden`] with
-//! deterministic pseudo-random weights, once in f32 and once in int8, the int8 activation ranges
-//! calibrated by running the f32 blob on a few pseudo-random inputs.
+//! Builds the golden blobs: the tiny network of `coordinet_tests::golden` with deterministic
+//! pseudo-random weights, once in f32 and once in int8, the int8 activation ranges calibrated by
+//! running the f32 blob on a few pseudo-random inputs; and the two minimal blobs of the parser's
+//! robustness tests (`coordinet-core/tests/fixtures/mini_*.cnb`).
 
-use alloc::vec::Vec;
-
-use super::golden::{GOLDEN_C, GOLDEN_H, GOLDEN_W, golden_input};
-use super::{Input, OpHook, TensorData, run_with_hook};
-use crate::blob::writer::{BuildError, ConvSpec, ModelBuilder, PlanReport, PoolSpec, TensorId, ValueType};
-use crate::blob::{AlignedBuf, Model};
-use crate::nn::activation::{Activation, QuantParams};
-use crate::nn::coordconv::CoordSpec;
-use crate::nn::reference::CwapWeighting;
+use coordinet_core::blob::writer::{BuildError, ConvSpec, ModelBuilder, PlanReport, PoolSpec, TensorId, ValueType};
+use coordinet_core::blob::{AlignedBuf, Model};
+use coordinet_core::model::{Input, OpHook, TensorData, run_with_hook};
+use coordinet_core::nn::CwapWeighting;
+use coordinet_core::nn::activation::{Activation, QuantParams};
+use coordinet_core::nn::coordconv::CoordSpec;
+use coordinet_tests::golden::{GOLDEN_C, GOLDEN_H, GOLDEN_W, golden_input};
 
 /// Pixel mean and standard deviation of the golden network (ImageNet-like, on 0..255 pixels).
 const MEAN: [f32; 3] = [123.7, 116.3, 103.5];
@@ -84,7 +83,7 @@ fn network(ty: &Types<'_>) -> Result<ModelBuilder, BuildError> {
         m.t_scale = [2.0, 2.0, 0.5];
         m.t_offset = [0.0, 0.0, 1.0];
         m.calibration = [1.0, 1.0, 1.5, 0.8];
-        m.source_name = alloc::string::String::from("golden-tiny-coordinet");
+        m.source_name = String::from("golden-tiny-coordinet");
     }
     let input_ty = match ty {
         Types::F32 => ValueType::F32,
@@ -187,7 +186,7 @@ pub fn build_golden_i8() -> Result<(Vec<u8>, PlanReport), BuildError> {
     let (f32_blob, _) = build_golden_f32()?;
     let buf = AlignedBuf::from_bytes(&f32_blob);
     let model = Model::parse(buf.as_bytes()).map_err(BuildError::SelfCheck)?;
-    let mut arena = alloc::vec![0u8; model.arena_bytes() + 16];
+    let mut arena = vec![0u8; model.arena_bytes() + 16];
     let mut ranges = Ranges(Vec::new());
     for k in 100..104 {
         let x = golden_input(k);

@@ -1,16 +1,16 @@
-//! Optimised int8 convolution (dense, grouped, pointwise), built on the 16-bit dual MAC.
+//! The general int8 convolution (dense and grouped, any window): im2col blocks and the 16-bit dual MAC.
 //!
 //! Bit-exact with [`crate::nn::reference::conv2d_i8`] (same integer sum, same requantisation).
 //!
 //! ## Algorithm
 //!
-//! 1. Once per call and chunk of up to [`WEIGHT_CHUNK_WORDS`]` / (2 ceil(K/4))` output channels
+//! 1. Once per call and chunk of up to [`WEIGHT_CHUNK_WORDS`](super::blocking::WEIGHT_CHUNK_WORDS)` / (2 ceil(K/4))` output channels
 //!    (`K = k_h k_w in_c / groups`, normally all channels of a group): each weight row (OHWI,
 //!    contiguous) is expanded to 16 bits for `SMLAD`: word `g` of the row, `[w0, w1, w2, w3]`
 //!    = weights `4g..4g+4` (the last one zero-padded), becomes the pair `SXTB16(w) = (w0, w2)`,
 //!    `SXTB16(w, ROR 8) = (w1, w3)`. The input zero point is folded into a per-channel effective
 //!    bias `bias[o] - zp * sum(w[o])`.
-//! 2. Output pixels in blocks of [`PIXELS_PER_BLOCK`] (4): the block's input windows are copied
+//! 2. Output pixels in blocks of [`PIXELS_PER_BLOCK`](super::blocking::PIXELS_PER_BLOCK) (4): the block's input windows are copied
 //!    once per chunk into an im2col buffer of sign-extended 16-bit values, *raw* (padding = the
 //!    input zero point, so it cancels against the effective bias exactly), in the same order:
 //!    for reduction group `g` and pixel `j`, words `(x0, x2)` and `(x1, x3)` at `(g * 4 + j) * 2`.
@@ -25,82 +25,22 @@
 //!    expanded weights of a group need more than one chunk, the raw weight rows are read instead
 //!    ([`crate::nn::dsp::dot_groups_raw`], sign extension in registers), so that the im2col block
 //!    is built once per pixel block and group rather than once per chunk (same scratch formula).
-//!
-//! Depthwise convolutions go to the `depthwise_i8` module instead; unpadded single-group 1x1
-//! convolutions whose quantisation allows the short requantisation go to
-//! [`crate::nn::conv1x1_i8`] (whole channel loop in assembly, ~0.94 instructions per MAC on the
-//! Cortex-M7 benchmark shape), everything else (and those, when it declines) to the path below.
-//!
-//! ## Scratch
-//!
-//! [`conv2d_i8_scratch_words`]: `4 * out_c` (effective biases, prepared multipliers)
-//! `+ (2 * ceil(K/4) + 4) * chunk` (expanded
-//! weights and accumulators, `chunk <= out_c / groups` channels, at most [`WEIGHT_CHUNK_WORDS`] words unless one
-//! channel alone is larger) `+ 8 * ceil(K/4)` (im2col block) words; `4 * out_c` for depthwise.
-//! The 1x1 path needs less (`conv1x1_i8::scratch_words`), so this stays the single formula.
 
+use super::Operands;
+use super::blocking::{COLS, N, chunk_channels};
+use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{
-    DOT_COLS, DOT_PIXELS, RAW_ROWS_FAST, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, sxtb16,
-    sxtb16_ror8,
+    RAW_ROWS_FAST, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, sxtb16, sxtb16_ror8,
 };
 use crate::nn::requant::PreparedRequant;
-use crate::nn::shape::{Conv2dGeometry, ShapeError, check_len, valid_taps};
+use crate::nn::shape::{Conv2dGeometry, valid_taps};
 
-/// Output pixels per im2col block (accumulators per weight pair).
-pub const PIXELS_PER_BLOCK: usize = DOT_PIXELS;
-const N: usize = PIXELS_PER_BLOCK;
-/// Words per reduction group of 4 in one block.
-const COLS: usize = DOT_COLS;
-/// Scratch budget (words) for expanded weights; a chunk holds as many output channels as fit
-/// (at least one).
-pub const WEIGHT_CHUNK_WORDS: usize = 8192;
-
-/// Output channels per weight chunk.
-pub(crate) fn chunk_channels(g: &Conv2dGeometry) -> usize {
-    let per_channel = 2 * g.reduction_len().div_ceil(4);
-    (WEIGHT_CHUNK_WORDS / per_channel.max(1)).clamp(1, g.out_per_group().max(1))
-}
-
-/// Scratch words (`u32`) [`conv2d_i8`] needs for this geometry.
-pub fn conv2d_i8_scratch_words(g: &Conv2dGeometry) -> usize {
-    if crate::nn::depthwise_i8::handles(g) {
-        crate::nn::depthwise_i8::scratch_words(g)
-    } else {
-        let groups4 = g.reduction_len().div_ceil(4);
-        let chunk = chunk_channels(g);
-        4 * g.out_c + (2 * groups4 + N) * chunk + groups4 * COLS
-    }
-}
-
-/// Optimised int8 convolution. Lengths: `input` `g.input_len()`, `weights` `g.weight_len()`
-/// (packed, [`crate::nn::pack`]), `bias` `g.out_c`, `output` `g.output_len()`, `scratch` at least
-/// [`conv2d_i8_scratch_words`] words (contents on entry irrelevant, clobbered).
-pub fn conv2d_i8(
-    g: &Conv2dGeometry,
-    params: &ConvI8Params<'_>,
-    input: &[i8],
-    weights: &[i8],
-    bias: &[i32],
-    output: &mut [i8],
-    scratch: &mut [u32],
-) -> Result<(), ShapeError> {
-    g.validate()?;
-    check_len("input", g.input_len(), input.len())?;
-    check_len("weights", g.weight_len(), weights.len())?;
-    check_len("bias", g.bias_len(), bias.len())?;
-    check_len("output", g.output_len(), output.len())?;
-    params.validate(g)?;
-    let need = conv2d_i8_scratch_words(g);
-    if scratch.len() < need {
-        return Err(ShapeError::LengthMismatch { what: "scratch", expected: need, actual: scratch.len() });
-    }
-    if crate::nn::depthwise_i8::handles(g) {
-        crate::nn::depthwise_i8::depthwise_i8(g, params, input, weights, bias, output, &mut scratch[..need]);
-    } else if !crate::nn::conv1x1_i8::conv1x1_i8(g, params, input, weights, bias, output, &mut scratch[..need]) {
-        gemm_conv(g, params, input, weights, bias, output, &mut scratch[..need]);
-    }
-    Ok(())
+/// Scratch words of [`gemm_conv`]: effective biases and prepared multipliers (`4 * out_c`),
+/// expanded weights and accumulators per chunk, one im2col block.
+pub(super) fn scratch_words(g: &Conv2dGeometry) -> usize {
+    let groups4 = g.reduction_len().div_ceil(4);
+    4 * g.out_c + (2 * groups4 + N) * chunk_channels(g) + groups4 * COLS
 }
 
 /// Expands one OHWI weight row into `SMLAD` pairs (the last word zero-padded).
@@ -131,7 +71,7 @@ fn put_half(cols: &mut [[u32; COLS]], k: usize, j: usize, v: i32) {
 
 /// Copies a run of input values (a multiple of 4) into pixel column `j` of consecutive groups.
 #[inline(always)]
-pub(crate) fn copy_run(px: &[i8], dst: &mut [[u32; COLS]], j: usize) {
+fn copy_run(px: &[i8], dst: &mut [[u32; COLS]], j: usize) {
     if j >= N {
         return;
     }
@@ -237,28 +177,19 @@ fn write_block(
     n: usize,
     c0: usize,
 ) {
-    let (zp, lo, hi) = (params.output_zero_point, i32::from(params.act_min), i32::from(params.act_max));
-    match params.lut {
-        None if lo == -128 && hi == 127 => {
-            store(prepared, accs, output, out_c, start, n, c0, |v| (v.saturating_add(zp)).clamp(-128, 127) as i8)
-        }
-        None => store(prepared, accs, output, out_c, start, n, c0, |v| v.saturating_add(zp).max(lo).min(hi) as i8),
-        Some(t) => store(prepared, accs, output, out_c, start, n, c0, |v| {
-            crate::nn::activation::lut_lookup(t, v.saturating_add(zp).max(lo).min(hi) as i8)
-        }),
-    }
+    let zp = params.output_zero_point;
+    let at = (out_c, start, n, c0);
+    with_epilogue!(params, |finish, _full| store(prepared, accs, output, at, |v| finish(v.saturating_add(zp))))
 }
 
+/// `at = (out_c, start, n, c0)`: the output row length, the block's first pixel and pixel count,
+/// and the first channel.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn store(
     prepared: &[[u32; 3]],
     accs: &[[u32; N]],
     output: &mut [i8],
-    out_c: usize,
-    start: usize,
-    n: usize,
-    c0: usize,
+    (out_c, start, n, c0): (usize, usize, usize, usize),
     f: impl Fn(i32) -> i8,
 ) {
     let first = start * out_c + c0;
@@ -292,15 +223,9 @@ fn store(
     }
 }
 
-fn gemm_conv(
-    g: &Conv2dGeometry,
-    params: &ConvI8Params<'_>,
-    input: &[i8],
-    weights: &[i8],
-    bias: &[i32],
-    output: &mut [i8],
-    scratch: &mut [u32],
-) {
+/// The general kernel; geometry, lengths and scratch size checked by the caller (the dispatcher).
+pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Operands<'_>) {
+    let Operands { input, weights, bias, output, scratch } = ops;
     let k = g.reduction_len();
     let groups4 = k.div_ceil(4);
     let zp = params.input_zero_point;

@@ -15,66 +15,39 @@
 //!
 //! Scratch: [`scratch_words`] = `4 * out_c` words (accumulators + prepared multipliers).
 
+use super::Operands;
+use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
-use crate::nn::conv1x1_i8::FastRequant;
 use crate::nn::dsp::{MAX_TAPS, TapTable, dw_pixel_ssat8, dw_quad, pack_i16x2};
-use crate::nn::requant::PreparedRequant;
+use crate::nn::requant::{FastRequant, PreparedRequant};
 use crate::nn::shape::{Conv2dGeometry, valid_taps};
 
 /// `true` if [`depthwise_i8`] handles this geometry: one input channel per group (HWO weights),
 /// any channel multiplier.
-pub(crate) fn handles(g: &Conv2dGeometry) -> bool {
+pub(super) fn handles(g: &Conv2dGeometry) -> bool {
     g.is_depthwise()
 }
 
 /// Scratch words [`depthwise_i8`] needs.
-pub(crate) fn scratch_words(g: &Conv2dGeometry) -> usize {
+pub(super) fn scratch_words(g: &Conv2dGeometry) -> usize {
     4 * g.out_c
 }
 
 /// The depthwise kernel; geometry, lengths and scratch size checked by the caller
-/// ([`crate::nn::conv2d_i8`]).
-pub(crate) fn depthwise_i8(
-    g: &Conv2dGeometry,
-    params: &ConvI8Params<'_>,
-    input: &[i8],
-    weights: &[i8],
-    bias: &[i32],
-    output: &mut [i8],
-    scratch: &mut [u32],
-) {
+/// (the dispatcher, [`crate::nn::conv2d_i8`]).
+pub(super) fn depthwise_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Operands<'_>) {
     // One copy of the loop nest per activation kind and requantisation form, so the per-value
     // work is the requantisation, one clamp and one store.
-    let (zp_out, lo, hi) = (params.output_zero_point, i32::from(params.act_min), i32::from(params.act_max));
-    let full = lo == -128 && hi == 127;
-    if fast_requant_applies(g, params, bias) {
-        // |acc| < 2^30 (checked), so `2 acc` is exact; `FastRequant` includes `zp_out`.
+    if fast_requant_applies(g, params, ops.bias) {
+        // |acc| < 2^30 (checked), so `2 acc` is exact; `FastRequant` includes `zp_out`. With the
+        // whole int8 range as the clamp, a pixel is one assembly block (`ssat_pixel`).
         let rq = |a: i32, w: &[u32; 3]| FastRequant::from_words(w).apply(a.wrapping_mul(2));
-        match params.lut {
-            None if full => dw_impl(g, params, input, weights, bias, output, scratch, true, true, |a, w| {
-                rq(a, w).clamp(-128, 127) as i8
-            }),
-            None => dw_impl(g, params, input, weights, bias, output, scratch, true, false, |a, w| {
-                rq(a, w).max(lo).min(hi) as i8
-            }),
-            Some(t) => dw_impl(g, params, input, weights, bias, output, scratch, true, false, |a, w| {
-                crate::nn::activation::lut_lookup(t, rq(a, w).max(lo).min(hi) as i8)
-            }),
-        }
+        with_epilogue!(params, |finish, full| dw_impl(g, params, ops, true, full, |a, w| finish(rq(a, w))));
         return;
     }
+    let zp_out = params.output_zero_point;
     let rq = |a: i32, w: &[u32; 3]| PreparedRequant::from_words(w).apply(a).saturating_add(zp_out);
-    match params.lut {
-        None if full => dw_impl(g, params, input, weights, bias, output, scratch, false, false, |a, w| {
-            rq(a, w).clamp(-128, 127) as i8
-        }),
-        None => dw_impl(g, params, input, weights, bias, output, scratch, false, false, |a, w| {
-            rq(a, w).max(lo).min(hi) as i8
-        }),
-        Some(t) => dw_impl(g, params, input, weights, bias, output, scratch, false, false, |a, w| {
-            crate::nn::activation::lut_lookup(t, rq(a, w).max(lo).min(hi) as i8)
-        }),
-    }
+    with_epilogue!(params, |finish, _full| dw_impl(g, params, ops, false, false, |a, w| finish(rq(a, w))))
 }
 
 /// `true` if every channel can use [`FastRequant`]: no position bias, a right shift in its
@@ -89,19 +62,15 @@ fn fast_requant_applies(g: &Conv2dGeometry, params: &ConvI8Params<'_>, bias: &[i
 }
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn dw_impl(
     g: &Conv2dGeometry,
     params: &ConvI8Params<'_>,
-    input: &[i8],
-    weights: &[i8],
-    bias: &[i32],
-    output: &mut [i8],
-    scratch: &mut [u32],
+    ops: Operands<'_>,
     fast: bool,
     ssat_pixel: bool,
     finish: impl Fn(i32, &[u32; 3]) -> i8,
 ) {
+    let Operands { input, weights, bias, output, scratch } = ops;
     let c_all = g.out_c;
     let c_in = g.in_c;
     let mult = g.out_per_group();
@@ -206,8 +175,7 @@ mod tests {
     use proptest::prelude::*;
 
     use super::*;
-    use crate::nn::conv1x1_i8::MAX_RIGHT_SHIFT;
-    use crate::nn::requant::Requant;
+    use crate::nn::requant::{MAX_RIGHT_SHIFT, Requant};
     use crate::nn::{conv2d_i8, conv2d_i8_scratch_words, reference};
 
     /// Depthwise with every channel in the [`FastRequant`] form (the general conformance tests

@@ -1,21 +1,22 @@
 //! Dedicated int8 pointwise (1x1) convolution with a short requantisation sequence.
 //!
 //! Bit-exact with [`crate::nn::reference::conv2d_i8`]; [`crate::nn::conv2d_i8`] calls this
-//! kernel first and falls back to the general GEMM path (module `conv_i8`) when it declines.
+//! kernel first and falls back to the general GEMM path (module `gemm`) when it declines.
 //!
 //! ## When it applies (`handles` + the per-call checks of `conv1x1_i8`)
 //!
 //! `k_h = k_w = 1`, one group, no padding, `in_c` a multiple of 4 below `2^14` (any stride), no
 //! `position_bias`, and for every output channel a right shift `e = -shift` in
-//! `1..=`[`MAX_RIGHT_SHIFT`] and `|bias| + 2^15 in_c < 2^30`. As `|w| <= 128` and
-//! `|x - zp_in| <= 255`, the exact accumulator then satisfies `|acc| < 2^30`. Typical conv
+//! `1..=`[`MAX_RIGHT_SHIFT`](crate::nn::requant::MAX_RIGHT_SHIFT) and `|bias| + 2^15 in_c < 2^30`.
+//! As `|w| <= 128` and `|x - zp_in| <= 255`, the exact accumulator then satisfies `|acc| < 2^30`.
+//! Typical conv
 //! multipliers (`2^-23 <= m < 0.5`) and biases meet this; anything else takes the general path.
 //!
 //! ## Algorithm
 //!
 //! 1. Per call and output channel: the [`FastRequant`] constants (a 4-word table entry
 //!    `[2 eff_bias, m, addend, e]`). Per chunk of channels (as the general path, at most
-//!    [`crate::nn::conv_i8::WEIGHT_CHUNK_WORDS`] words): the weights expanded to 16-bit `SMLAD`
+//!    [`WEIGHT_CHUNK_WORDS`](super::blocking::WEIGHT_CHUNK_WORDS) words): the weights expanded to 16-bit `SMLAD`
 //!    pairs *doubled* (`SADD16`; `2 w` still fits 16 bits), so the accumulators hold `2 acc`
 //!    exactly; the row sums come from the same pass (`SMLAD` with `(1, 1)`), giving the doubled
 //!    effective bias `2 (bias - zp_in sum(w))`.
@@ -27,81 +28,26 @@
 //!    requantisation + `SSAT`, 4 stores and the loop state. Other clamps / a LUT are a post-pass
 //!    over the block (clamping the int8-saturated value is the same, as `[act_min, act_max]`
 //!    lies inside the int8 range). The last `npix % 4` pixels take a Rust loop.
-//! 3. Requantisation ([`FastRequant::apply`]): `SMMLAR(2 acc, m, c + (2 acc >> 31)) >> e` with
-//!    the per-channel constant `c = 2^(e-1) + zp_out 2^e`: 4 instructions instead of ~20. Proof
-//!    sketch (checked by an exhaustive edge sweep and a proptest below): `SMMLAR(2x, m, r) = r +
-//!    floor((2xm + 2^31) / 2^32) = r + q` with `q = floor((xm + 2^30) / 2^31)`, gemmlowp's
-//!    `SaturatingRoundingDoublingHighMul` (its saturation case needs `x = m = i32::MIN`);
-//!    `RoundingDivideByPOT(q, e) = floor((q + 2^(e-1) - s) / 2^e)` with `s = 1` if `q < 0`
-//!    (else 0), and `s` may be taken from the sign of `x` instead, because the two differ only
-//!    when `q = 0`, where both give 0 for `e >= 1`; adding `zp_out 2^e` before the shift adds
-//!    exactly `zp_out` after it. `|q| <= 2^30` and `|c| < 2^29 + 2^21` for `e <= 22`, so nothing
-//!    wraps, and `|result| < 2^30` means the reference's saturating `+ zp_out` never saturates.
+//! 3. Requantisation: [`FastRequant::apply`] (`SMMLAR` + shift, 4 instructions instead of ~20;
+//!    why it is exact is on [`FastRequant`]).
 //!
 //! Scratch: `4 * out_c + 2 * (in_c / 4) * chunk + 8 * (in_c / 4)` words (`scratch_words`),
 //! never more than [`crate::nn::conv2d_i8_scratch_words`] (which stays the single source of truth).
 
-use crate::nn::conv_i8::{PIXELS_PER_BLOCK, chunk_channels};
+use super::Operands;
+use super::blocking::{COLS, N, chunk_channels};
+use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
-use crate::nn::dsp::{
-    DOT_COLS, dot_groups_from, expand_weight_word, load_word, pointwise_block, sadd16, smlad, smmlar, widen_column,
-};
-use crate::nn::requant::Requant;
+use crate::nn::dsp::{dot_groups_from, expand_weight_word, load_word, pointwise_block, sadd16, smlad, widen_column};
+use crate::nn::requant::FastRequant;
 use crate::nn::shape::Conv2dGeometry;
 
-const N: usize = PIXELS_PER_BLOCK;
-const COLS: usize = DOT_COLS;
-
-/// Largest right shift (`-Requant::shift`) [`FastRequant`] takes.
-pub const MAX_RIGHT_SHIFT: i32 = 22;
 /// Exclusive bound on `|accumulator|` (so that `2 x` fits in an `i32`).
 const ACC_LIMIT: i64 = 1 << 30;
 
-/// A [`Requant`] plus output zero point in the form of the fast sequence (module docs, step 3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct FastRequant {
-    multiplier: i32,
-    /// `2^(e-1) + zp_out * 2^e`.
-    addend: i32,
-    /// `e`, in `1..=MAX_RIGHT_SHIFT`.
-    shift: u32,
-}
-
-impl FastRequant {
-    /// The fast form of `x -> r.apply(x) + zp_out`, or `None` when `r` is invalid, its shift is not
-    /// in `-MAX_RIGHT_SHIFT..=-1` or `zp_out` is outside `[-128, 127]`.
-    pub fn new(r: Requant, zp_out: i32) -> Option<Self> {
-        if !r.is_valid() || !(-MAX_RIGHT_SHIFT..=-1).contains(&r.shift) || !(-128..=127).contains(&zp_out) {
-            return None;
-        }
-        let e = (-r.shift) as u32;
-        Some(Self { multiplier: r.multiplier, addend: (1 << (e - 1)) + zp_out * (1 << e), shift: e })
-    }
-
-    /// `r.apply(x) + zp_out` (exact, no saturation possible) for `acc2 = 2 x`, `|x| < 2^30`.
-    /// Other inputs give some value without panicking.
-    #[inline(always)]
-    pub fn apply(self, acc2: i32) -> i32 {
-        smmlar(acc2, self.multiplier, self.addend.wrapping_add(acc2 >> 31)) >> (self.shift & 31)
-    }
-
-    /// Packs into 3 words (for the scratch table).
-    #[inline(always)]
-    pub(crate) fn to_words(self) -> [u32; 3] {
-        [self.multiplier as u32, self.addend as u32, self.shift]
-    }
-
-    /// Unpacks [`Self::to_words`].
-    #[inline(always)]
-    pub(crate) fn from_words(w: &[u32]) -> Self {
-        let g = |i: usize| w.get(i).copied().unwrap_or(0);
-        Self { multiplier: g(0) as i32, addend: g(1) as i32, shift: g(2) & 31 }
-    }
-}
-
 /// `true` if the geometry has the pointwise shape [`conv1x1_i8`] takes (the per-channel
 /// conditions are checked per call).
-pub(crate) fn handles(g: &Conv2dGeometry) -> bool {
+pub(super) fn handles(g: &Conv2dGeometry) -> bool {
     g.k_h == 1
         && g.k_w == 1
         && g.groups == 1
@@ -114,23 +60,16 @@ pub(crate) fn handles(g: &Conv2dGeometry) -> bool {
 }
 
 /// Scratch words [`conv1x1_i8`] uses (`<=` [`crate::nn::conv2d_i8_scratch_words`]).
-pub(crate) fn scratch_words(g: &Conv2dGeometry) -> usize {
+pub(super) fn scratch_words(g: &Conv2dGeometry) -> usize {
     let groups4 = g.in_c / 4;
     4 * g.out_c + 2 * groups4 * chunk_channels(g) + groups4 * COLS
 }
 
 /// The pointwise kernel; geometry and slice lengths checked by the caller. Returns `false`
 /// (output untouched) if this geometry or quantisation is not one it takes (module docs).
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn conv1x1_i8(
-    g: &Conv2dGeometry,
-    params: &ConvI8Params<'_>,
-    input: &[i8],
-    weights: &[i8],
-    bias: &[i32],
-    output: &mut [i8],
-    scratch: &mut [u32],
-) -> bool {
+pub(super) fn conv1x1_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: &mut Operands<'_>) -> bool {
+    let (input, weights, bias) = (ops.input, ops.weights, ops.bias);
+    let (output, scratch) = (&mut *ops.output, &mut *ops.scratch);
     if !handles(g) || g.in_c >= 1 << 14 || params.position_bias.is_some() || scratch.len() < scratch_words(g) {
         return false;
     }
@@ -148,16 +87,8 @@ pub(crate) fn conv1x1_i8(
         // Word 0 (the doubled effective bias) is filled per weight chunk.
         *c = [b as u32, m, a, e];
     }
-    let (lo, hi) = (i32::from(params.act_min), i32::from(params.act_max));
-    match params.lut {
-        None if lo == -128 && hi == 127 => {
-            run(g, input, weights, output, chan, params.input_zero_point, rest, true, |v| v.clamp(-128, 127) as i8)
-        }
-        None => run(g, input, weights, output, chan, params.input_zero_point, rest, false, |v| v.max(lo).min(hi) as i8),
-        Some(t) => run(g, input, weights, output, chan, params.input_zero_point, rest, false, |v| {
-            crate::nn::activation::lut_lookup(t, v.max(lo).min(hi) as i8)
-        }),
-    }
+    let zp_in = params.input_zero_point;
+    with_epilogue!(params, |finish, full| run(g, input, weights, output, chan, zp_in, rest, full, finish));
     true
 }
 
@@ -266,41 +197,17 @@ mod tests {
     use proptest::prelude::*;
 
     use super::*;
+    use crate::nn::requant::{MAX_RIGHT_SHIFT, Requant};
     use crate::nn::{conv2d_i8_scratch_words, reference};
 
-    /// The reference `requant + zp` (as `reference::conv2d_i8` computes it before the clamp).
-    fn slow(r: Requant, zp: i32, x: i32) -> i32 {
-        r.apply(x).saturating_add(zp)
-    }
-
-    #[test]
-    fn fast_requant_exhaustive_edges() {
-        // Every supported shift, multiplier classes (ties of the high multiply at 2^30), output
-        // zero points at the ends, dense accumulators around 0 (all rounding ties of both
-        // steps) and around the +-2^30 limit.
-        let ms = [0, 1, 3, 1 << 30, (1 << 30) + 1, 1_518_500_250, i32::MAX - 1, i32::MAX];
-        let near_limit = ((1 << 30) - 3000..(1 << 30)).flat_map(|x: i32| [x, -x, -x - 1]);
-        let xs: Vec<i32> = (-12_000..12_000).chain(near_limit).collect();
-        for e in 1..=MAX_RIGHT_SHIFT {
-            for m in ms {
-                for zp in [-128, -1, 0, 127] {
-                    let r = Requant { multiplier: m, shift: -e };
-                    let f = FastRequant::new(r, zp).unwrap();
-                    for &x in &xs {
-                        assert_eq!(f.apply(2 * x), slow(r, zp, x), "x {x} m {m} e {e} zp {zp}");
-                    }
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn fast_requant_declines_unsupported() {
-        assert!(FastRequant::new(Requant { multiplier: 1 << 30, shift: 0 }, 0).is_none());
-        assert!(FastRequant::new(Requant { multiplier: 1 << 30, shift: 3 }, 0).is_none());
-        assert!(FastRequant::new(Requant { multiplier: 1 << 30, shift: -(MAX_RIGHT_SHIFT + 1) }, 0).is_none());
-        assert!(FastRequant::new(Requant { multiplier: -1, shift: -3 }, 0).is_none());
-        assert!(FastRequant::new(Requant { multiplier: 1 << 30, shift: -3 }, 128).is_none());
+    fn ops<'a>(
+        input: &'a [i8],
+        weights: &'a [i8],
+        bias: &'a [i32],
+        output: &'a mut [i8],
+        scratch: &'a mut [u32],
+    ) -> Operands<'a> {
+        Operands { input, weights, bias, output, scratch }
     }
 
     fn geometry(in_h: usize, in_w: usize, in_c: usize, out_c: usize, stride: usize) -> Conv2dGeometry {
@@ -343,7 +250,7 @@ mod tests {
         let mut got = vec![0x55i8; g.output_len()];
         let mut scratch = vec![0xDEAD_BEEFu32; conv2d_i8_scratch_words(g)];
         assert!(scratch_words(g) <= scratch.len());
-        assert!(conv1x1_i8(g, &params, &input, &weights, &bias, &mut got, &mut scratch), "{g:?}");
+        assert!(conv1x1_i8(g, &params, &mut ops(&input, &weights, &bias, &mut got, &mut scratch)), "{g:?}");
         assert_eq!(got, want, "geometry {g:?}");
         // And through the public entry point.
         let mut got2 = vec![0x55i8; g.output_len()];
@@ -377,30 +284,15 @@ mod tests {
         };
         let mut out = vec![0i8; g.output_len()];
         let mut scratch = vec![0u32; conv2d_i8_scratch_words(&g)];
-        assert!(!conv1x1_i8(&g, &p, &input, &weights, &[0; 5], &mut out, &mut scratch));
+        assert!(!conv1x1_i8(&g, &p, &mut ops(&input, &weights, &[0; 5], &mut out, &mut scratch)));
         // An accumulator bound of 2^30 or more.
         let rq = vec![Requant { multiplier: 1 << 30, shift: -4 }; 5];
         let p = ConvI8Params { requant: &rq, ..p };
-        assert!(!conv1x1_i8(&g, &p, &input, &weights, &[1 << 30; 5], &mut out, &mut scratch));
-        assert!(conv1x1_i8(&g, &p, &input, &weights, &[0; 5], &mut out, &mut scratch));
+        assert!(!conv1x1_i8(&g, &p, &mut ops(&input, &weights, &[1 << 30; 5], &mut out, &mut scratch)));
+        assert!(conv1x1_i8(&g, &p, &mut ops(&input, &weights, &[0; 5], &mut out, &mut scratch)));
         assert!(!handles(&Conv2dGeometry::simple(2, 3, 6, 5, 1, 1, 0)));
         assert!(!handles(&Conv2dGeometry::simple(2, 3, 8, 5, 1, 1, 1)));
         assert!(!handles(&Conv2dGeometry::simple(2, 3, 8, 5, 3, 1, 1)));
-    }
-
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(20_000))]
-
-        #[test]
-        fn fast_requant_equals_reference(
-            m in prop_oneof![0i32..=i32::MAX, Just(i32::MAX), Just(1 << 30)],
-            e in 1i32..=MAX_RIGHT_SHIFT,
-            zp in -128i32..=127,
-            x in prop_oneof![-(1i32 << 30) + 1..(1 << 30), -4096i32..4096],
-        ) {
-            let r = Requant { multiplier: m, shift: -e };
-            prop_assert_eq!(FastRequant::new(r, zp).unwrap().apply(2 * x), slow(r, zp, x));
-        }
     }
 
     proptest! {

@@ -12,19 +12,21 @@
 //! - f32: every output within [`F32_TOLERANCE`] (relative to `max(1, |expected|)`) of the
 //!   committed value.
 //!
-//! The blobs and expected values are produced by `coordinet-core/tests/golden.rs` (the
+//! The blobs (`tests/fixtures/`) and expected values are produced by `tests/tests/golden.rs` (the
 //! `golden_fixtures_are_current` test; set `COORDINET_REGENERATE_GOLDEN=1` to rewrite them),
-//! which builds the network with [`crate::blob::writer`] (see `golden_build.rs`).
+//! which builds the network with `coordinet_core::blob::writer` (`tests/tests/support/golden_build.rs`).
+//! They live in this crate, not in `coordinet-core`: they are test data, not API.
 
-use super::{OpHook, Output, TensorData, run_with_hook};
-use crate::blob::{AlignedArena, BlobError, Model};
+use coordinet_core::blob::format::{CRC32, CrcTable};
+use coordinet_core::blob::{AlignedArena, BlobError, Model};
+use coordinet_core::model::{Input, OpHook, Output, RunError, TensorData, run_with_hook};
 
 /// The f32 golden blob.
-pub static GOLDEN_F32: &[u8] = crate::include_blob!("../../tests/fixtures/golden_tiny_f32.cnb");
+pub static GOLDEN_F32: &[u8] = coordinet_core::include_blob!("../fixtures/golden_tiny_f32.cnb");
 /// The int8 golden blob.
-pub static GOLDEN_I8: &[u8] = crate::include_blob!("../../tests/fixtures/golden_tiny_i8.cnb");
+pub static GOLDEN_I8: &[u8] = coordinet_core::include_blob!("../fixtures/golden_tiny_i8.cnb");
 
-include!("../../tests/fixtures/golden_tiny_expected.rs");
+include!("../fixtures/golden_tiny_expected.rs");
 
 /// Input height of the golden network.
 pub const GOLDEN_H: usize = 16;
@@ -64,12 +66,12 @@ pub fn output_bits(o: &Output) -> [u32; 11] {
 
 /// A hook folding every int8 tensor written into a CRC-32 (ISO-HDLC).
 pub struct Int8Trace {
-    digest: crc::Digest<'static, u32, crate::blob::format::CrcTable>,
+    digest: crc::Digest<'static, u32, CrcTable>,
 }
 
 impl Default for Int8Trace {
     fn default() -> Self {
-        Int8Trace { digest: crate::blob::format::CRC32.digest() }
+        Int8Trace { digest: CRC32.digest() }
     }
 }
 
@@ -94,8 +96,7 @@ pub fn run_golden(blob: &[u8], k: usize) -> Result<(Output, u32), GoldenError> {
     let mut arena = AlignedArena::<GOLDEN_ARENA>::new();
     let input = golden_input(k);
     let mut trace = Int8Trace::default();
-    let out =
-        run_with_hook(&model, super::Input::Pixels(&input), &mut arena.0, &mut trace).map_err(GoldenError::Run)?;
+    let out = run_with_hook(&model, Input::Pixels(&input), &mut arena.0, &mut trace).map_err(GoldenError::Run)?;
     Ok((out, trace.finish()))
 }
 
@@ -107,7 +108,7 @@ pub enum GoldenError {
     /// A golden blob did not parse.
     Parse(BlobError),
     /// A golden blob did not run.
-    Run(super::RunError),
+    Run(RunError),
     /// An f32 output is off by more than the tolerance.
     F32Mismatch {
         /// Golden input.

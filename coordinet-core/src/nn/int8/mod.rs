@@ -1,0 +1,74 @@
+//! Optimised int8 convolution: one dispatcher over three leaf kernels (CMSIS-NN's shape).
+//!
+//! [`conv2d_i8`] checks the geometry and every slice length once, then hands the call to the
+//! first kernel that takes it; [`conv2d_i8_scratch_words`] is the matching scratch dispatcher
+//! and the single scratch formula of the blob format (the memory plan records it):
+//!
+//! | kernel | takes | scratch (`u32` words) |
+//! |---|---|---|
+//! | `depthwise` | one input channel per group (HWO weights) | `4 * out_c` |
+//! | `pointwise` | unpadded single-group 1x1, `in_c % 4 == 0`, quantisation that allows the short requantisation (it may decline per call) | `<=` the general formula |
+//! | `gemm` | everything else, and what `pointwise` declines | `4 * out_c + (2 ceil(K/4) + 4) * chunk + 8 ceil(K/4)`, `K = k_h k_w in_c / groups`, `chunk` from [`blocking`] |
+//!
+//! The leaves depend only on [`blocking`] (pixels per block, chunking), `epilogue` (the shared
+//! clamp/LUT output stage), [`crate::nn::requant`] (including the short
+//! [`crate::nn::requant::FastRequant`]), the DSP primitives of [`crate::nn::dsp`] and the
+//! parameter and geometry types, never on each other. All are bit-exact with
+//! [`crate::nn::reference::conv2d_i8`] (same integer sum, same requantisation): proptests here,
+//! and on the Cortex-M targets through the conformance suite and `coordinet-fw/kernel-bench.sh`.
+
+pub mod blocking;
+mod depthwise;
+mod epilogue;
+mod gemm;
+mod pointwise;
+
+use crate::nn::conv_params::ConvI8Params;
+use crate::nn::shape::{Conv2dGeometry, ShapeError, check_len};
+pub use blocking::{PIXELS_PER_BLOCK, WEIGHT_CHUNK_WORDS};
+
+/// Scratch words (`u32`) [`conv2d_i8`] needs for this geometry.
+pub fn conv2d_i8_scratch_words(g: &Conv2dGeometry) -> usize {
+    if depthwise::handles(g) { depthwise::scratch_words(g) } else { gemm::scratch_words(g) }
+}
+
+/// Optimised int8 convolution. Lengths: `input` `g.input_len()`, `weights` `g.weight_len()`
+/// (packed, [`crate::nn::pack`]), `bias` `g.out_c`, `output` `g.output_len()`, `scratch` at least
+/// [`conv2d_i8_scratch_words`] words (contents on entry irrelevant, clobbered).
+pub fn conv2d_i8(
+    g: &Conv2dGeometry,
+    params: &ConvI8Params<'_>,
+    input: &[i8],
+    weights: &[i8],
+    bias: &[i32],
+    output: &mut [i8],
+    scratch: &mut [u32],
+) -> Result<(), ShapeError> {
+    g.validate()?;
+    check_len("input", g.input_len(), input.len())?;
+    check_len("weights", g.weight_len(), weights.len())?;
+    check_len("bias", g.bias_len(), bias.len())?;
+    check_len("output", g.output_len(), output.len())?;
+    params.validate(g)?;
+    let need = conv2d_i8_scratch_words(g);
+    let Some(scratch) = scratch.get_mut(..need) else {
+        return Err(ShapeError::LengthMismatch { what: "scratch", expected: need, actual: scratch.len() });
+    };
+    let mut ops = Operands { input, weights, bias, output, scratch };
+    if depthwise::handles(g) {
+        depthwise::depthwise_i8(g, params, ops);
+    } else if !pointwise::conv1x1_i8(g, params, &mut ops) {
+        gemm::gemm_conv(g, params, ops);
+    }
+    Ok(())
+}
+
+/// The slices of one call, their lengths checked by the dispatcher: what every leaf kernel takes
+/// besides the geometry and the parameters.
+pub(super) struct Operands<'a> {
+    pub input: &'a [i8],
+    pub weights: &'a [i8],
+    pub bias: &'a [i32],
+    pub output: &'a mut [i8],
+    pub scratch: &'a mut [u32],
+}
