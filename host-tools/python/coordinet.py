@@ -113,10 +113,15 @@ class UncertaintyDecoder(nn.Module):
         self.conv1 = nn.Conv2d(in_channels, hidden, 3, padding=1, bias=False)
         self.bn1 = nn.BatchNorm2d(hidden)
         self.head = nn.Conv2d(hidden, 4, 1, bias=True)
+        # (lo, hi) bounds of the per-position s before pooling, set for export only (train.py):
+        # a linear head extrapolates to absurd variances on frames unlike its training data.
+        self.s_clip = None
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = F.relu(self.bn1(self.conv1(x)))
-        return self.head(x).mean(dim=(2, 3))  # (N, 4)
+        x = self.head(F.relu(self.bn1(self.conv1(x))))
+        if self.s_clip is not None:
+            x = x.clamp(*self.s_clip)
+        return x.mean(dim=(2, 3))  # (N, 4)
 
 
 # ---------------------------------------------------------------- tiny MCU encoder

@@ -396,13 +396,21 @@ def metrics(split: Split, t_norm, q, s_norm, offset, scale, conv: SConvention) -
 # ---------------------------------------------------------------- export
 
 
+# Bounds of the exported s = ln sigma^2 per position before pooling (sigma from 1 cm / 0.57 deg to
+# 1 km / 1000 rad): the exported graph clips there (a Clip the converter fuses into the head conv),
+# so that no frame unlike the training data gets a variance of e^-120 or e^+220.
+S_EXPORT_CLIP = (math.log(1e-4), math.log(1e6))
+
+
 def export_model(model, conv: SConvention) -> nn.Module:
-    """A copy whose uncertainty head outputs the exported s (gain and bias folded in)."""
+    """A copy whose uncertainty head outputs the exported s (gain and bias folded in, clipped to
+    S_EXPORT_CLIP)."""
     m = copy.deepcopy(model).eval().to(memory_format=torch.contiguous_format)
     head = unc_head(m)
     with torch.no_grad():
         head.weight.mul_(conv.gain)
         head.bias.mul_(conv.gain).add_(torch.tensor(conv.bias, dtype=head.bias.dtype))
+    m.uncertainty_decoder.s_clip = S_EXPORT_CLIP
     return m
 
 
@@ -422,7 +430,9 @@ def export_and_check(model, conv: SConvention, path: Path, check_frames: np.ndar
     info = onnx_summary(path)
     info["max_abs_diff"] = diffs
     info["check_frames"] = len(x)
-    worst = max(diffs.values())
+    # The convention check is informational: the export clips s per position (S_EXPORT_CLIP),
+    # which s_norm after pooling cannot reproduce on frames that reach the bounds.
+    worst = max(diffs[k] for k in OUTPUT_NAMES)
     print(f"  {path.name}: {info['bytes']} bytes, {info['nodes']} nodes; max |torch - ort| "
           + ", ".join(f"{k} {v:.2e}" for k, v in diffs.items()))
     if worst > 1e-3:

@@ -68,8 +68,8 @@ fn world_and_render_are_deterministic_and_complete() {
     assert!((7..=9).contains(&n), "{n} frames in a 1 s window at stride 2");
     // View jitter: deterministic, and the written poses are the moved ones.
     let (j1, j2) = (dir.path().join("j1"), dir.path().join("j2"));
-    render(&world, &j1, &["--view-jitter", "1.5,5", "--conditions", "3"]).success();
-    render(&world, &j2, &["--view-jitter", "1.5,5", "--conditions", "3"]).success();
+    render(&world, &j1, &["--view-jitter", "1.5,5"]).success();
+    render(&world, &j2, &["--view-jitter", "1.5,5"]).success();
     for f in ["frames.npy", "poses.tum"] {
         assert_eq!(std::fs::read(j1.join(f)).unwrap(), std::fs::read(j2.join(f)).unwrap(), "jittered {f} differs");
     }

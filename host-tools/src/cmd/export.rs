@@ -49,8 +49,9 @@ pub struct ExportArgs {
     /// each finite and non-zero; default 1.
     #[arg(long, value_name = "S|SX,SY,SZ", value_parser = |s: &str| parse_numbers::<3>(s, true))]
     pub t_scale: Option<[f64; 3]>,
-    /// Translation offset recorded in the blob (m); default 0.
-    #[arg(long, value_name = "X,Y,Z", value_parser = |s: &str| parse_numbers::<3>(s, false))]
+    /// Translation offset recorded in the blob (m); default 0. May start with a minus sign
+    /// (`--t-offset -104.6,52.5,-1.4`).
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true, value_parser = |s: &str| parse_numbers::<3>(s, false))]
     pub t_offset: Option<[f64; 3]>,
     /// Print the summary as JSON.
     #[arg(long)]

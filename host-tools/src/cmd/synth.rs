@@ -86,7 +86,7 @@ pub struct RenderArgs {
     /// Training augmentation: move each frame's vehicle pose sideways by up to METRES and turn it
     /// by up to DEGREES (uniform, per frame, seeded by `--conditions`); the written poses are the
     /// moved ones. Off by default.
-    #[arg(long, value_name = "METRES,DEGREES")]
+    #[arg(long, value_name = "METRES,DEGREES", allow_hyphen_values = true)]
     pub view_jitter: Option<String>,
     /// Keep every N-th camera time.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
@@ -225,7 +225,7 @@ fn camera_times(args: &RenderArgs, body: &[(f64, Pose<f64>)]) -> Result<Vec<f64>
 fn view_jitter(args: &RenderArgs) -> Result<Option<camera::ViewJitter>, CliError> {
     let Some(spec) = &args.view_jitter else { return Ok(None) };
     let [lateral, yaw] = parse_numbers::<2>(spec, false).map_err(|e| CliError::input(format!("--view-jitter: {e}")))?;
-    let seed = args.conditions ^ 0x5EED_0F_0FF5E7;
+    let seed = args.conditions ^ 0x5EED_0F0F_F5E7;
     camera::ViewJitter::new(lateral, yaw, seed).map(Some).map_err(|e| CliError::input(format!("--view-jitter: {e}")))
 }
 

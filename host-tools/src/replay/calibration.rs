@@ -41,10 +41,17 @@ pub struct AxisSample {
 }
 
 impl AxisSample {
-    /// The errors of `predicted` against `truth`, with the prediction's variances.
+    /// The errors of `predicted` against `truth`, with the prediction's variances brought into the
+    /// range the EKF uses them in (its default `variance_floor` and `variance_ceiling`, which it
+    /// applies to every measurement). An uncertainty head can put out `s = ln σ²` far outside any
+    /// physical range on frames unlike its training data (the sample model: `s_z` down to −120);
+    /// fitted raw, one such frame decides the Laplace factor alone. A NaN stays NaN (and is
+    /// refused by [`fit_factors`]).
     pub fn new(predicted: &Pose<f64>, variance: [f64; 4], truth: &Pose<f64>) -> Self {
         let e = predicted.translation - truth.translation;
         let phi = so3_log(&(truth.rotation.inverse() * predicted.rotation));
+        let limits = coordinet_ekf::FilterConfig::<f64>::default();
+        let variance = variance.map(|v| v.clamp(limits.variance_floor, limits.variance_ceiling));
         AxisSample { error: [e.x, e.y, e.z, phi.x, phi.y, phi.z], variance }
     }
 
@@ -271,6 +278,15 @@ mod tests {
         let s = AxisSample::new(&pred, [1.0; 4], &truth);
         assert_eq!(&s.error[..3], &[0.5, 0.0, -1.0]);
         assert!((s.error[5] - 0.1).abs() < 1e-12 && s.error[3].abs() < 1e-12);
+    }
+
+    #[test]
+    fn variances_are_used_in_the_filter_range() {
+        let p = Pose::new(nalgebra::Vector3::new(1.0, 0.0, 0.0), coordinet_core::geom::quat_from_rpy(0.0, 0.0, 0.0));
+        let s = AxisSample::new(&p, [1e-60, f64::INFINITY, 4.0, f64::NAN], &p);
+        assert_eq!(&s.variance[..3], &[1e-6, 1e6, 4.0]);
+        assert!(s.variance[3].is_nan());
+        assert!(fit_factors(&[s]).is_none(), "a NaN variance is refused");
     }
 
     #[test]

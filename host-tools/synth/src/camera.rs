@@ -143,7 +143,8 @@ impl ViewJitter {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(self.seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15));
         let lateral = self.max_lateral_m * (2.0 * rng.random::<f64>() - 1.0);
         let yaw = self.max_yaw_deg.to_radians() * (2.0 * rng.random::<f64>() - 1.0);
-        let offset = Pose::new(Vector3::new(0.0, lateral, 0.0), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw));
+        let offset =
+            Pose::new(Vector3::new(0.0, lateral, 0.0), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw));
         world_from_body.compose(&offset)
     }
 }
