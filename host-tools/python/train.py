@@ -422,7 +422,13 @@ def export_and_check(model, conv: SConvention, path: Path, check_frames: np.ndar
     export_torchscript(em, torch.from_numpy(x[:1]), path)
     with torch.no_grad():
         ref = [v.numpy() for v in em(torch.from_numpy(x))]
-        _, _, s_norm = model.eval()(torch.from_numpy(x))
+        # The training model with the export clip mapped back through the convention, per
+        # channel, so that s_onnx == conv(s_norm) still holds exactly on frames that reach it.
+        mc = copy.deepcopy(model).eval()
+        lo, hi = S_EXPORT_CLIP
+        bias = torch.tensor(conv.bias, dtype=torch.float32).view(1, -1, 1, 1)
+        mc.uncertainty_decoder.s_clip = ((lo - bias) / conv.gain, (hi - bias) / conv.gain)
+        _, _, s_norm = mc(torch.from_numpy(x))
     got = run_ort(path, x)
     diffs = {k: float(np.abs(a - b).max()) for k, a, b in zip(OUTPUT_NAMES, ref, got)}
     s_expected = conv.apply(s_norm.double().numpy())
@@ -430,9 +436,7 @@ def export_and_check(model, conv: SConvention, path: Path, check_frames: np.ndar
     info = onnx_summary(path)
     info["max_abs_diff"] = diffs
     info["check_frames"] = len(x)
-    # The convention check is informational: the export clips s per position (S_EXPORT_CLIP),
-    # which s_norm after pooling cannot reproduce on frames that reach the bounds.
-    worst = max(diffs[k] for k in OUTPUT_NAMES)
+    worst = max(diffs.values())
     print(f"  {path.name}: {info['bytes']} bytes, {info['nodes']} nodes; max |torch - ort| "
           + ", ".join(f"{k} {v:.2e}" for k, v in diffs.items()))
     if worst > 1e-3:
