@@ -12,13 +12,9 @@
 use coordinet_core::blob::format::{self, HEADER_LEN, SECTION_ENTRY_LEN, SectionKind, header, section};
 use coordinet_core::blob::{BlobError, Model};
 use coordinet_core::model::{self, RunError};
+use coordinet_tests::golden;
 use proptest::prelude::*;
 
-/// The golden blobs of the conformance crate (`tests/fixtures/`).
-mod golden {
-    pub static GOLDEN_F32: &[u8] = coordinet_core::include_blob!("../../tests/fixtures/golden_tiny_f32.cnb");
-    pub static GOLDEN_I8: &[u8] = coordinet_core::include_blob!("../../tests/fixtures/golden_tiny_i8.cnb");
-}
 static MINI_F32: &[u8] = include_bytes!("fixtures/mini_f32.cnb");
 static MINI_I8: &[u8] = include_bytes!("fixtures/mini_i8.cnb");
 

@@ -5,7 +5,8 @@
 //! `src/bin/` holds other crates and is skipped). Module `A` depends on `B` when a file of `A`
 //! names `crate::…B…` or `super::…B…` in code, groups included (`crate::blob::{bind::X, view::Y}`
 //! names `blob::bind` and `blob::view`). Comments are not read, so a path in a doc comment does
-//! not count, and neither do `#[cfg(test)]` modules. A module naming its own ancestor or
+//! not count, and neither do inline `#[cfg(test)] mod … { }` blocks (test modules in files of their
+//! own, like `nn/conformance_tests.rs`, are read). A module naming its own ancestor or
 //! descendant (`io::tum` using `io::FileError`, a facade dispatching to its children) is
 //! containment, not layering; any other reference is an edge between the two siblings below the
 //! nearest common ancestor: `blob::bind::conv` naming `blob::view::Model` is the edge

@@ -45,8 +45,10 @@ impl AxisSample {
     /// range the EKF uses them in (its default `variance_floor` and `variance_ceiling`, which it
     /// applies to every measurement). An uncertainty head can put out `s = ln σ²` far outside any
     /// physical range on frames unlike its training data (the sample model: `s_z` down to −120);
-    /// fitted raw, one such frame decides the Laplace factor alone. A NaN stays NaN (and is
-    /// refused by [`fit_factors`]).
+    /// fitted raw, one such frame decides the Laplace factor alone. The rule is the filter's
+    /// (at or below the floor → floor, above the ceiling → ceiling), except that `+∞` (an
+    /// overflowed `e^s`) becomes the ceiling here where the filter refuses the measurement. A
+    /// NaN stays NaN (and is refused by [`fit_factors`]).
     pub fn new(predicted: &Pose<f64>, variance: [f64; 4], truth: &Pose<f64>) -> Self {
         let e = predicted.translation - truth.translation;
         let phi = so3_log(&(truth.rotation.inverse() * predicted.rotation));
