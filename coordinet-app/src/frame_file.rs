@@ -1,0 +1,1 @@
+//! Frame-sequence files (HELPER A).
