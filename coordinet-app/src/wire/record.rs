@@ -70,7 +70,7 @@ pub struct PoseRecord {
 }
 
 /// Sent once after boot, when the model was accepted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct BootRecord {
     /// Firmware version `[major, minor, patch]`.
@@ -93,6 +93,9 @@ pub struct BootRecord {
     pub arena_needed: u32,
     /// Arena bytes the firmware reserved.
     pub arena_reserved: u32,
+    /// The blob's variance calibration factors (Tx, Ty, Tz, R), already folded into
+    /// [`PoseRecord::net_log_var`].
+    pub calibration: [f32; 4],
     /// Camera pixel format code ([`crate::camera::PixelFormat::code`]), width, height.
     pub camera: [u16; 3],
 }
