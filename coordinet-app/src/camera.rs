@@ -17,7 +17,8 @@ pub enum PixelFormat {
 
 impl PixelFormat {
     /// Every format, in code order.
-    pub const ALL: [PixelFormat; 4] = [PixelFormat::Gray8, PixelFormat::Rgb565, PixelFormat::Yuyv422, PixelFormat::Rgb888];
+    pub const ALL: [PixelFormat; 4] =
+        [PixelFormat::Gray8, PixelFormat::Rgb565, PixelFormat::Yuyv422, PixelFormat::Rgb888];
 
     /// The format's code on the wire and in frame files (`docs/pose-record.md`).
     pub const fn code(self) -> u8 {

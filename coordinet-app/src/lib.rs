@@ -25,6 +25,9 @@
 #![warn(missing_docs)]
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+#[cfg(any(test, feature = "std"))]
+extern crate std;
+
 pub mod app;
 pub mod boot;
 pub mod camera;
@@ -34,4 +37,4 @@ pub mod preprocess;
 pub mod seams;
 pub mod wire;
 
-// pub use localizer::{Localizer, LocalizerConfig};
+pub use localizer::{Localizer, LocalizerConfig};

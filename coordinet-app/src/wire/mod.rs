@@ -6,3 +6,9 @@
 pub mod record;
 
 pub use record::{BootRecord, FaultRecord, Outcome, PoseRecord, Record, StageCycles};
+
+/// PLACEHOLDER until the wire branch lands.
+pub fn write_record<W: embedded_io::Write>(w: &mut W, r: &Record) -> Result<(), W::Error> {
+    let _ = r;
+    w.write_all(&[1, 0])
+}

@@ -75,7 +75,7 @@ fn load_input(model: &Model<'_>, input: Input<'_>, arena: &mut [u8]) -> Result<(
     let n = t.shape.elems();
     let bytes = arena.get_mut(off..off.saturating_add(t.byte_len())).ok_or(internal)?;
     let given = match input {
-        Input::Pixels(p) => p.len(),
+        Input::Pixels(p) | Input::Normalized(p) => p.len(),
         Input::Quantized(q) => q.len(),
     };
     if given != n {
@@ -83,11 +83,15 @@ fn load_input(model: &Model<'_>, input: Input<'_>, arena: &mut [u8]) -> Result<(
     }
     let c = (meta.input_hwc[2] as usize).max(1);
     match (input, t.dtype) {
-        (Input::Pixels(p), dtype) => {
+        (Input::Pixels(p) | Input::Normalized(p), dtype) => {
             if let Some(index) = p.iter().position(|v| !v.is_finite()) {
                 return Err(RunError::InputNotFinite { index });
             }
+            let normalised = matches!(input, Input::Normalized(_));
             let norm = |i: usize, v: f32| {
+                if normalised {
+                    return v;
+                }
                 let ch = i % c;
                 let mean = meta.mean.get(ch).copied().unwrap_or(0.0);
                 let std = meta.std.get(ch).copied().unwrap_or(1.0);

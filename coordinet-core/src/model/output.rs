@@ -11,6 +11,9 @@ pub enum Input<'a> {
     /// Raw pixels `[H, W, C]` (HWC); normalised by `(x - mean[c]) / std[c]` and, for an int8
     /// model, quantised with the input tensor's scale and zero point.
     Pixels(&'a [f32]),
+    /// Values already normalised with the blob's mean and std (`[H, W, C]`, HWC), e.g. by a
+    /// camera pipeline's lookup table; for an int8 model they are quantised.
+    Normalized(&'a [f32]),
     /// An int8 tensor already normalised and quantised to the input tensor's quantisation
     /// (int8 models only).
     Quantized(&'a [i8]),
