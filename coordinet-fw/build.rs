@@ -18,6 +18,11 @@ fn main() {
     for arg in ["--nmagic", "-Tlink.x", "-Tdefmt.x"] {
         println!("cargo:rustc-link-arg-bins={arg}");
     }
+    // `board_mps3`: the peripheral map of `src/board` for the same targets as the memory map.
+    println!("cargo::rustc-check-cfg=cfg(board_mps3)");
+    if target.starts_with("thumbv8m.main") {
+        println!("cargo::rustc-cfg=board_mps3");
+    }
     println!("cargo:rerun-if-changed={memory}");
     println!("cargo:rerun-if-changed=build.rs");
 }

@@ -8,13 +8,19 @@
  * Data and stack live in the Secure alias of the 4 MiB SRAM 2 (0x31000000); MSPLIM is set to
  * the bottom of the stack (feature `set-msplim`), so a stack overflow faults instead of silently
  * overwriting .bss.
+ *
+ * MODEL is the model's own region (src/model_region.rs), the top 1 MiB of the QSPI flash.
  */
 MEMORY
 {
   BOOT  : ORIGIN = 0x10000000, LENGTH = 8
-  FLASH : ORIGIN = 0x38000000, LENGTH = 8M
+  FLASH : ORIGIN = 0x38000000, LENGTH = 7M
+  MODEL : ORIGIN = 0x38700000, LENGTH = 1M
   RAM   : ORIGIN = 0x31000000, LENGTH = 4M
 }
+
+__model_region_start = ORIGIN(MODEL);
+__model_region_end = ORIGIN(MODEL) + LENGTH(MODEL);
 
 SECTIONS
 {

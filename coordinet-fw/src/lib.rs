@@ -31,7 +31,11 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod board;
+pub mod clock;
 pub mod cpu;
+pub mod frames;
+pub mod model_region;
 pub mod semihosting;
 pub mod stack;
 

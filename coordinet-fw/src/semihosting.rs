@@ -41,6 +41,9 @@ pub enum ExitCode {
     HardFault,
     /// An exception or interrupt without a handler of its own fired.
     UnexpectedException,
+    /// The localizer application stopped on a fault: the fault's wire code
+    /// (`coordinet_app::boot::FaultCode::code`, 0x10 to 0x40).
+    AppFault(u8),
 }
 
 impl ExitCode {
@@ -52,6 +55,7 @@ impl ExitCode {
             ExitCode::Panic => 101,
             ExitCode::HardFault => 102,
             ExitCode::UnexpectedException => 103,
+            ExitCode::AppFault(code) => code as i32,
         }
     }
 }

@@ -25,6 +25,19 @@ pub trait OpHook {
     }
 }
 
+/// A borrowed hook is a hook (so a caller can keep its hook and lend it per run).
+impl<H: OpHook + ?Sized> OpHook for &mut H {
+    fn op_start(&mut self, index: usize, kind: OpCode) {
+        (**self).op_start(index, kind);
+    }
+    fn op_end(&mut self, index: usize, kind: OpCode) {
+        (**self).op_end(index, kind);
+    }
+    fn tensor_written(&mut self, index: usize, output: TensorData<'_>) {
+        (**self).tensor_written(index, output);
+    }
+}
+
 /// The contents of an activation tensor, as given to [`OpHook::tensor_written`].
 #[derive(Debug, Clone, Copy)]
 pub enum TensorData<'a> {
