@@ -31,11 +31,22 @@ fi
 cargo build --locked --release --target "$target" --bin localizer --features report-panics
 elf=$target_dir/$target/release/localizer
 objdump=${LLVM_OBJDUMP:-$(ls "$(rustc --print sysroot)"/lib/rustlib/*/bin/llvm-objdump 2>/dev/null | head -n1)}
+# Every call of a panic entry point, named by the innermost source line of this repository in its
+# inline chain (`addr2line -i`), so that a kernel inlined into the application's loop is still
+# named by its own file and line, with the function it was inlined into.
 "$objdump" -d -C --no-show-raw-insn "$elf" | awk '
     /^[0-9a-f]+ <.*>:$/ { fn = $0; sub(/^[0-9a-f]+ </, "", fn); sub(/>:$/, "", fn); next }
     /<core::panicking::|<core::slice::index::slice_index_fail|<core::slice::copy_from_slice_impl::len_mismatch_fail|<core::option::unwrap_failed|<core::result::unwrap_failed|<core::option::expect_failed/ {
         if (fn !~ /^core::(panicking|slice::index::slice_index_fail|slice::copy_from_slice_impl|option::|result::)/) {
-            t = $0; sub(/.*</, "", t); sub(/(\+0x[0-9a-f]+)?>.*/, "", t); n[fn " -> " t]++
+            addr = $1; sub(/:$/, "", addr); print "0x" addr
         }
+    }' | addr2line -i -f -C -a -e "$elf" | awk -v root="$(cd .. && pwd)/" '
+    function flush() { if (addr != "") { n[(ours != "" ? ours : first)]++ } }
+    /^0x[0-9a-f]+$/ { flush(); addr = $0; ours = ""; first = ""; expect_fn = 1; next }
+    expect_fn { f = $0; sub(/::h[0-9a-f]+$/, "", f); expect_fn = 0; next }
+    {
+        loc = $0; sub(/ \(discriminator [0-9]+\)/, "", loc); expect_fn = 1
+        if (first == "") first = loc "  " f
+        if (ours == "" && index(loc, root) == 1) { sub(root, "", loc); ours = loc "  " f }
     }
-    END { for (k in n) printf "%3d  %s\n", n[k], k }' | sort -k2
+    END { flush(); for (k in n) printf "%3d  %s\n", n[k], k }' | sort -k2

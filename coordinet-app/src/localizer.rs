@@ -18,7 +18,7 @@
 //! stated tolerance and the network output bit for bit.
 
 use coordinet_core::blob::Model;
-use coordinet_core::blob::format::DType;
+use coordinet_core::blob::format::{DType, header};
 use coordinet_core::geom::{Pose, quat_to_xyzw};
 use coordinet_core::model::{Input, NoHook, OpHook, Output, run_with_hook};
 use coordinet_core::nn::QuantParams;
@@ -123,8 +123,8 @@ impl<'a> Localizer<'a> {
         if arena.len() < round_up(in_bytes) + model.arena_bytes() {
             return Err(too_small);
         }
-        let (input, arena) = arena.split_at_mut(round_up(in_bytes));
-        let input = &mut input[..in_bytes];
+        let (input, arena) = arena.split_at_mut_checked(round_up(in_bytes)).ok_or(too_small)?;
+        let input = input.get_mut(..in_bytes).ok_or(too_small)?;
         let input = match int8 {
             true => InputTensor::I8(bytemuck::cast_slice_mut(input)),
             false => InputTensor::F32(bytemuck::try_cast_slice_mut(input).map_err(|_| too_small)?),
@@ -167,14 +167,14 @@ impl<'a> Localizer<'a> {
     /// The boot summary for this model, in a region of `region_bytes`.
     pub fn boot_record(&self, firmware: [u8; 3], region_bytes: usize, camera: CameraConfig) -> BootRecord {
         let bytes = self.model.bytes();
-        let rd16 = |o: usize| u16::from_le_bytes([bytes[o], bytes[o + 1]]);
-        let crc = u32::from_le_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+        let field = |o: usize| bytes.get(o..o + 4).map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+        let version = field(header::MAJOR);
         let [h, w, c] = self.model.metadata().input_hwc;
         BootRecord {
             firmware,
-            blob_version: [rd16(8), rd16(10)],
+            blob_version: [version as u16, (version >> 16) as u16],
             model_bytes: bytes.len() as u32,
-            model_crc: crc,
+            model_crc: field(header::CRC),
             region_bytes: region_bytes as u32,
             input_hwc: [h as u16, w as u16, c as u16],
             int8: matches!(self.input, InputTensor::I8(_)),
@@ -288,12 +288,9 @@ impl<'a> Localizer<'a> {
         record.position = [f64::from(t.x) + origin[0], f64::from(t.y) + origin[1], f64::from(t.z) + origin[2]];
         record.orientation = quat_to_xyzw(&pose.rotation);
         let cov = self.ekf.pose_covariance();
-        let mut k = 0;
-        for r in 0..6 {
-            for c in r..6 {
-                record.pose_covariance[k] = cov[(r, c)];
-                k += 1;
-            }
+        let upper = (0..6).flat_map(|r| (r..6).map(move |c| (r, c)));
+        for (slot, (r, c)) in record.pose_covariance.iter_mut().zip(upper) {
+            *slot = cov.get((r, c)).copied().unwrap_or(f32::NAN);
         }
     }
 }

@@ -56,9 +56,10 @@ impl Clock for NoClock {
 /// Two frame buffers and which one is in front: the bookkeeping of a double-buffered camera.
 #[derive(Debug)]
 pub struct DoubleBuffer<'a> {
-    buffers: [&'a mut [u8]; 2],
-    timestamps: [u64; 2],
-    front: usize,
+    a: (&'a mut [u8], u64),
+    b: (&'a mut [u8], u64),
+    /// `b` is in front.
+    b_in_front: bool,
 }
 
 impl<'a> DoubleBuffer<'a> {
@@ -66,24 +67,25 @@ impl<'a> DoubleBuffer<'a> {
     /// `None` if `storage` is too small.
     pub fn new(storage: &'a mut [u8], frame_bytes: usize) -> Option<Self> {
         let storage = storage.get_mut(..frame_bytes.checked_mul(2)?)?;
-        let (a, b) = storage.split_at_mut(frame_bytes);
-        Some(DoubleBuffer { buffers: [a, b], timestamps: [0; 2], front: 0 })
+        let (a, b) = storage.split_at_mut_checked(frame_bytes)?;
+        Some(DoubleBuffer { a: (a, 0), b: (b, 0), b_in_front: false })
     }
 
     /// The buffer the camera fills now, to be stamped with `timestamp_us` once full.
     pub fn back_mut(&mut self) -> (&mut [u8], &mut u64) {
-        let back = 1 - self.front;
-        (&mut *self.buffers[back], &mut self.timestamps[back])
+        let back = if self.b_in_front { &mut self.a } else { &mut self.b };
+        (&mut *back.0, &mut back.1)
     }
 
     /// Makes the back buffer the front one (the camera continues into the other).
     pub fn swap(&mut self) {
-        self.front = 1 - self.front;
+        self.b_in_front = !self.b_in_front;
     }
 
     /// The frame in front.
     pub fn front(&self) -> Frame<'_> {
-        Frame { timestamp_us: self.timestamps[self.front], bytes: &*self.buffers[self.front] }
+        let front = if self.b_in_front { &self.b } else { &self.a };
+        Frame { timestamp_us: front.1, bytes: &*front.0 }
     }
 }
 

@@ -6,8 +6,8 @@
 use coordinet_app::camera::CameraConfig;
 use coordinet_app::frame_file::{FrameFileError, FrameFileHeader};
 use coordinet_app::seams::{DoubleBuffer, Frame, FrameSource};
-use semihosting::fs::File;
-use semihosting::io::Read;
+
+use crate::hostio::HostFile;
 
 /// Why the frame file could not be read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, defmt::Format)]
@@ -27,7 +27,7 @@ pub enum FrameFileReadError {
 
 /// A frame file read frame by frame into two buffers.
 pub struct SemihostingFrames<'a> {
-    file: File,
+    file: HostFile,
     camera: CameraConfig,
     remaining: u32,
     buffers: DoubleBuffer<'a>,
@@ -44,9 +44,11 @@ impl<'a> SemihostingFrames<'a> {
         camera: CameraConfig,
         storage: &'a mut [u8],
     ) -> Result<Self, FrameFileReadError> {
-        let mut file = File::open(path).map_err(|_| FrameFileReadError::Open)?;
+        let file = HostFile::open_read(path).ok_or(FrameFileReadError::Open)?;
         let mut head = [0u8; 16];
-        file.read_exact(&mut head).map_err(|_| FrameFileReadError::Read)?;
+        if !file.read_exact(&mut head) {
+            return Err(FrameFileReadError::Read);
+        }
         let header = FrameFileHeader::parse(&head).map_err(FrameFileReadError::Header)?;
         if header.camera() != camera {
             return Err(FrameFileReadError::Camera);
@@ -70,9 +72,10 @@ impl FrameSource for SemihostingFrames<'_> {
         }
         self.remaining -= 1;
         let mut stamp = [0u8; 8];
-        self.file.read_exact(&mut stamp).map_err(|_| FrameFileReadError::Read)?;
         let (buf, timestamp) = self.buffers.back_mut();
-        self.file.read_exact(buf).map_err(|_| FrameFileReadError::Read)?;
+        if !(self.file.read_exact(&mut stamp) && self.file.read_exact(buf)) {
+            return Err(FrameFileReadError::Read);
+        }
         *timestamp = u64::from_le_bytes(stamp);
         self.buffers.swap();
         Ok(Some(self.buffers.front()))

@@ -35,6 +35,8 @@ pub mod board;
 pub mod clock;
 pub mod cpu;
 pub mod frames;
+pub mod hostio;
+pub mod logger;
 pub mod model_region;
 pub mod semihosting;
 pub mod stack;

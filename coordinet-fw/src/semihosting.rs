@@ -2,7 +2,7 @@
 //! one-line summary `N passed, M failed` and ends the QEMU run through semihosting with an exit
 //! code that tells the host what happened (see [`ExitCode`]).
 //!
-//! Output goes through the `defmt-semihosting` global logger (compact binary frames on the
+//! Output goes through the global logger of [`crate::logger`] (compact binary frames on the
 //! semihosting stdout, decoded on the host by `defmt-print`); the exit goes through the
 //! `semihosting` crate's `SYS_EXIT_EXTENDED` call, which lets QEMU exit with any code, not only the
 //! 0/1 that plain `SYS_EXIT` gives on 32-bit Arm. The lines printed here are the stable part of
@@ -22,8 +22,6 @@
 use core::sync::atomic::{AtomicBool, Ordering};
 
 use coordinet_tests::{Case, Failure};
-// Exit and defmt logging: use the semihosting-backed global logger (only linked, never called).
-use defmt_semihosting as _;
 
 use crate::cpu::CoreId;
 
