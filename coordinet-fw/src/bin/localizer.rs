@@ -23,12 +23,8 @@
 #![deny(unsafe_code)]
 
 use coordinet_app::LocalizerConfig;
-use coordinet_app::app::{self, Firmware, Observer, StatusPin};
+use coordinet_app::app::{self, Firmware, StatusPin};
 use coordinet_app::camera::{CameraConfig, PixelFormat};
-use coordinet_app::seams::Clock;
-use coordinet_app::wire::PoseRecord;
-use coordinet_core::blob::format::OpCode;
-use coordinet_core::model::OpHook;
 use coordinet_fw::board::{self, fpgaio::Led, timer::TimerClock, uart::CmsdkUart};
 use coordinet_fw::clock::{CycleClock, DwtClock};
 use coordinet_fw::frames::SemihostingFrames;
@@ -47,8 +43,6 @@ const ARENA_BYTES: usize = 384 * 1024;
 const FRAME_BUFFER_BYTES: usize = 2 * 112 * 64 * 3;
 /// UART0 baud rate.
 const BAUD: u32 = 921_600;
-/// Largest op count the per-op table holds.
-const MAX_OPS: usize = 64;
 
 static ARENA: ConstStaticCell<[u8; ARENA_BYTES]> = ConstStaticCell::new([0; ARENA_BYTES]);
 static FRAMES: ConstStaticCell<[u8; FRAME_BUFFER_BYTES]> = ConstStaticCell::new([0; FRAME_BUFFER_BYTES]);
@@ -58,10 +52,13 @@ const FRAMES_PATH: &core::ffi::CStr = match option_env!("LOCALIZER_FRAMES_C") {
     None => c"frames.cnf",
 };
 
+/// `defmt::println!` in a build with the `log` feature; nothing otherwise (the arguments are still
+/// type-checked, and the optimiser drops them).
 macro_rules! log {
     ($($t:tt)*) => {
-        #[cfg(feature = "log")]
-        defmt::println!($($t)*);
+        if cfg!(feature = "log") {
+            defmt::println!($($t)*);
+        }
     };
 }
 
@@ -114,68 +111,89 @@ fn run() -> Result<u32, ExitCode> {
             return Err(fault(f));
         }
     };
-    let mut observer = Log { clock: clock.clone(), ops: [0; MAX_OPS], start: 0, kinds: [None; MAX_OPS] };
-    let frames = app::run(&mut localizer, &config, &mut source, &mut uart, &mut pin, &mut clock, &mut observer)
-        .map_err(fault)?;
-    observer.print_ops(frames);
-    Ok(frames)
+    #[cfg(feature = "log")]
+    {
+        let mut observer = trace::Log::new(clock.clone());
+        let frames = app::run(&mut localizer, &config, &mut source, &mut uart, &mut pin, &mut clock, &mut observer)
+            .map_err(fault)?;
+        observer.print_ops(frames);
+        Ok(frames)
+    }
+    #[cfg(not(feature = "log"))]
+    app::run(&mut localizer, &config, &mut source, &mut uart, &mut pin, &mut clock, &mut app::NoObserver).map_err(fault)
 }
 
-/// Logs every record and sums the cost of every network op.
-struct Log {
-    clock: CycleClock,
-    ops: [u64; MAX_OPS],
-    kinds: [Option<OpCode>; MAX_OPS],
-    start: u32,
-}
+/// The observer of a logging build: every record over defmt, and per-op costs.
+#[cfg(feature = "log")]
+mod trace {
+    use coordinet_app::app::Observer;
+    use coordinet_app::seams::Clock;
+    use coordinet_app::wire::PoseRecord;
+    use coordinet_core::blob::format::OpCode;
+    use coordinet_core::model::OpHook;
+    use coordinet_fw::clock::CycleClock;
 
-impl Log {
-    fn print_ops(&self, frames: u32) {
-        let _ = frames;
-        for (i, (total, kind)) in self.ops.iter().zip(&self.kinds).enumerate() {
-            if let Some(kind) = kind {
-                let _ = (i, total, kind);
-                log!("op {=usize} {}: {=u64} per frame", i, kind, total / u64::from(frames.max(1)));
+    /// Largest op count the per-op table holds.
+    pub const MAX_OPS: usize = 64;
+
+    /// Logs every record and sums the cost of every network op.
+    pub struct Log {
+        clock: CycleClock,
+        ops: [u64; MAX_OPS],
+        kinds: [Option<OpCode>; MAX_OPS],
+        start: u32,
+    }
+
+    impl Log {
+        /// An empty table, timed with `clock`.
+        pub fn new(clock: CycleClock) -> Self {
+            Log { clock, ops: [0; MAX_OPS], kinds: [None; MAX_OPS], start: 0 }
+        }
+
+        pub fn print_ops(&self, frames: u32) {
+            for (i, (total, kind)) in self.ops.iter().zip(&self.kinds).enumerate() {
+                if let Some(kind) = kind {
+                    log!("op {=usize} {}: {=u64} per frame", i, kind, total / u64::from(frames.max(1)));
+                }
             }
         }
     }
-}
 
-impl OpHook for Log {
-    fn op_start(&mut self, _index: usize, _kind: OpCode) {
-        self.start = self.clock.now();
-    }
-    fn op_end(&mut self, index: usize, kind: OpCode) {
-        let dt = self.clock.now().wrapping_sub(self.start);
-        if let (Some(slot), Some(k)) = (self.ops.get_mut(index), self.kinds.get_mut(index)) {
-            *slot += u64::from(dt);
-            *k = Some(kind);
+    impl OpHook for Log {
+        fn op_start(&mut self, _index: usize, _kind: OpCode) {
+            self.start = self.clock.now();
+        }
+        fn op_end(&mut self, index: usize, kind: OpCode) {
+            let dt = self.clock.now().wrapping_sub(self.start);
+            if let (Some(slot), Some(k)) = (self.ops.get_mut(index), self.kinds.get_mut(index)) {
+                *slot += u64::from(dt);
+                *k = Some(kind);
+            }
         }
     }
-}
 
-impl Observer for Log {
-    fn op_hook(&mut self) -> impl OpHook {
-        &mut *self
-    }
-    fn record_sent(&mut self, r: &PoseRecord) {
-        let _ = r;
-        log!(
-            "frame {=u32} t={=u64} {} pos=[{=f64}, {=f64}, {=f64}] net_t=[{=f32}, {=f32}, {=f32}] cycles pre={=u32} net={=u32} ekf={=u32} out={=u32}",
-            r.frame,
-            r.timestamp_us,
-            r.outcome,
-            r.position[0],
-            r.position[1],
-            r.position[2],
-            r.net_t[0],
-            r.net_t[1],
-            r.net_t[2],
-            r.cycles.preprocess,
-            r.cycles.network,
-            r.cycles.ekf,
-            r.cycles.output
-        );
+    impl Observer for Log {
+        fn op_hook(&mut self) -> impl OpHook {
+            &mut *self
+        }
+        fn record_sent(&mut self, r: &PoseRecord) {
+            log!(
+                "frame {=u32} t={=u64} {} pos=[{=f64}, {=f64}, {=f64}] net_t=[{=f32}, {=f32}, {=f32}] cycles pre={=u32} net={=u32} ekf={=u32} out={=u32}",
+                r.frame,
+                r.timestamp_us,
+                r.outcome,
+                r.position[0],
+                r.position[1],
+                r.position[2],
+                r.net_t[0],
+                r.net_t[1],
+                r.net_t[2],
+                r.cycles.preprocess,
+                r.cycles.network,
+                r.cycles.ekf,
+                r.cycles.output
+            );
+        }
     }
 }
 
