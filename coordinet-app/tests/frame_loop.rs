@@ -1,0 +1,121 @@
+//! The frame loop on the host: boot, frames from memory, records into an in-memory writer, the
+//! status pin checked transaction by transaction with embedded-hal-mock.
+
+use coordinet_app::LocalizerConfig;
+use coordinet_app::app::{self, Firmware, NoObserver, StatusPin};
+use coordinet_app::boot::FaultCode;
+use coordinet_app::camera::{CameraConfig, PixelFormat};
+use coordinet_app::seams::{NoClock, SliceFrames};
+use coordinet_core::blob::AlignedBuf;
+use coordinet_tests::golden;
+use embedded_hal_mock::eh1::digital::{Mock as PinMock, State, Transaction as Pin};
+
+const CAM: CameraConfig = CameraConfig { format: PixelFormat::Rgb888, width: 24, height: 16 };
+const FIRMWARE: Firmware = Firmware { version: [0, 1, 0] };
+
+fn config() -> LocalizerConfig {
+    LocalizerConfig::road_vehicle(CAM, [16, 24, 3])
+}
+
+fn frames(n: usize) -> (Vec<u8>, Vec<u64>) {
+    let bytes = (0..n * 16 * 24 * 3).map(|i| (i * 31 % 253) as u8).collect();
+    let times = (0..n as u64).map(|i| 1_000_000 + i * 62_500).collect();
+    (bytes, times)
+}
+
+/// Records in a capture: one per `0x00` delimiter.
+fn records(out: &[u8]) -> usize {
+    out.iter().filter(|&&b| b == 0).count()
+}
+
+#[test]
+fn boot_then_one_record_per_frame_and_a_heartbeat_each() {
+    let region = AlignedBuf::from_bytes(&[golden::GOLDEN_I8, &[0xFF; 4096][..]].concat());
+    let mut arena = vec![0u8; 64 * 1024];
+    let mut expectations = vec![Pin::set(State::Low)];
+    for i in 0..3 {
+        expectations.push(Pin::set(if i % 2 == 0 { State::High } else { State::Low }));
+    }
+    let mut pin = StatusPin::new(PinMock::new(&expectations));
+    let mut out = Vec::new();
+    let mut loc = app::boot(FIRMWARE, region.as_bytes(), &mut arena, &config(), &mut out, &mut pin).unwrap();
+    assert_eq!(records(&out), 1, "the boot record");
+    let (bytes, times) = frames(3);
+    let mut source = SliceFrames::new(CAM, &bytes, &times).unwrap();
+    let n = app::run(&mut loc, &config(), &mut source, &mut out, &mut pin, &mut NoClock, &mut NoObserver).unwrap();
+    assert_eq!(n, 3);
+    assert_eq!(records(&out), 4);
+    pin.release().done();
+}
+
+#[test]
+fn an_empty_region_sends_a_fault_record_and_raises_the_pin() {
+    let region = AlignedBuf::from_bytes(&[0xFF; 8192]);
+    let mut arena = vec![0u8; 64 * 1024];
+    let mut pin = StatusPin::new(PinMock::new(&[Pin::set(State::Low), Pin::set(State::High)]));
+    let mut out = Vec::new();
+    let fault = app::boot(FIRMWARE, region.as_bytes(), &mut arena, &config(), &mut out, &mut pin).err().unwrap();
+    assert_eq!(fault.code, FaultCode::ModelRegionEmpty);
+    assert_eq!(records(&out), 1, "the fault record");
+    pin.release().done();
+}
+
+#[test]
+fn a_source_with_another_camera_is_a_fault_before_any_inference() {
+    let region = AlignedBuf::from_bytes(golden::GOLDEN_I8);
+    let mut arena = vec![0u8; 64 * 1024];
+    let mut pin = StatusPin::new(PinMock::new(&[Pin::set(State::Low), Pin::set(State::High)]));
+    let mut out = Vec::new();
+    let mut loc = app::boot(FIRMWARE, region.as_bytes(), &mut arena, &config(), &mut out, &mut pin).unwrap();
+    let other = CameraConfig { format: PixelFormat::Gray8, ..CAM };
+    let bytes = vec![0u8; 16 * 24];
+    let mut source = SliceFrames::new(other, &bytes, &[1]).unwrap();
+    let fault = app::run(&mut loc, &config(), &mut source, &mut out, &mut pin, &mut NoClock, &mut NoObserver)
+        .err()
+        .unwrap();
+    assert_eq!(fault.code, FaultCode::CameraConfig);
+    assert_eq!(loc.frames(), 0);
+    assert_eq!(records(&out), 2, "boot and fault");
+    pin.release().done();
+}
+
+/// A writer that takes `limit` bytes, then fails.
+struct FailingWriter {
+    limit: usize,
+}
+
+impl embedded_io::ErrorType for FailingWriter {
+    type Error = embedded_io::ErrorKind;
+}
+
+impl embedded_io::Write for FailingWriter {
+    fn write(&mut self, buf: &[u8]) -> Result<usize, Self::Error> {
+        if self.limit == 0 {
+            return Err(embedded_io::ErrorKind::BrokenPipe);
+        }
+        let n = buf.len().min(self.limit);
+        self.limit -= n;
+        Ok(n)
+    }
+    fn flush(&mut self) -> Result<(), Self::Error> {
+        Ok(())
+    }
+}
+
+#[test]
+fn a_broken_link_stops_the_loop_with_an_output_fault() {
+    let region = AlignedBuf::from_bytes(golden::GOLDEN_I8);
+    let mut arena = vec![0u8; 64 * 1024];
+    let mut pin = StatusPin::new(PinMock::new(&[Pin::set(State::Low), Pin::set(State::High)]));
+    let mut boot_out = Vec::new();
+    let mut loc = app::boot(FIRMWARE, region.as_bytes(), &mut arena, &config(), &mut boot_out, &mut pin).unwrap();
+    let (bytes, times) = frames(2);
+    let mut source = SliceFrames::new(CAM, &bytes, &times).unwrap();
+    let mut out = FailingWriter { limit: 10 };
+    let fault = app::run(&mut loc, &config(), &mut source, &mut out, &mut pin, &mut NoClock, &mut NoObserver)
+        .err()
+        .unwrap();
+    assert_eq!(fault.code, FaultCode::Output);
+    assert_eq!(loc.frames(), 1, "the frame was processed, its record not sent");
+    pin.release().done();
+}
