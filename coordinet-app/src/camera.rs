@@ -17,7 +17,8 @@ pub enum PixelFormat {
 
 impl PixelFormat {
     /// Every format, in code order.
-    pub const ALL: [PixelFormat; 4] = [PixelFormat::Gray8, PixelFormat::Rgb565, PixelFormat::Yuyv422, PixelFormat::Rgb888];
+    pub const ALL: [PixelFormat; 4] =
+        [PixelFormat::Gray8, PixelFormat::Rgb565, PixelFormat::Yuyv422, PixelFormat::Rgb888];
 
     /// The format's code on the wire and in frame files (`docs/pose-record.md`).
     pub const fn code(self) -> u8 {
@@ -69,7 +70,7 @@ impl CameraConfig {
         if self.width == 0 || self.height == 0 {
             return None;
         }
-        if matches!(self.format, PixelFormat::Yuyv422) && self.width % 2 != 0 {
+        if matches!(self.format, PixelFormat::Yuyv422) && !self.width.is_multiple_of(2) {
             return None;
         }
         Some(self.width as usize * self.height as usize * self.format.bytes_per_pixel())
