@@ -70,7 +70,7 @@ impl CameraConfig {
         if self.width == 0 || self.height == 0 {
             return None;
         }
-        if matches!(self.format, PixelFormat::Yuyv422) && self.width % 2 != 0 {
+        if matches!(self.format, PixelFormat::Yuyv422) && !self.width.is_multiple_of(2) {
             return None;
         }
         Some(self.width as usize * self.height as usize * self.format.bytes_per_pixel())
