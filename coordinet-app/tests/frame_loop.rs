@@ -70,9 +70,8 @@ fn a_source_with_another_camera_is_a_fault_before_any_inference() {
     let other = CameraConfig { format: PixelFormat::Gray8, ..CAM };
     let bytes = vec![0u8; 16 * 24];
     let mut source = SliceFrames::new(other, &bytes, &[1]).unwrap();
-    let fault = app::run(&mut loc, &config(), &mut source, &mut out, &mut pin, &mut NoClock, &mut NoObserver)
-        .err()
-        .unwrap();
+    let fault =
+        app::run(&mut loc, &config(), &mut source, &mut out, &mut pin, &mut NoClock, &mut NoObserver).err().unwrap();
     assert_eq!(fault.code, FaultCode::CameraConfig);
     assert_eq!(loc.frames(), 0);
     assert_eq!(records(&out), 2, "boot and fault");
@@ -112,9 +111,8 @@ fn a_broken_link_stops_the_loop_with_an_output_fault() {
     let (bytes, times) = frames(2);
     let mut source = SliceFrames::new(CAM, &bytes, &times).unwrap();
     let mut out = FailingWriter { limit: 10 };
-    let fault = app::run(&mut loc, &config(), &mut source, &mut out, &mut pin, &mut NoClock, &mut NoObserver)
-        .err()
-        .unwrap();
+    let fault =
+        app::run(&mut loc, &config(), &mut source, &mut out, &mut pin, &mut NoClock, &mut NoObserver).err().unwrap();
     assert_eq!(fault.code, FaultCode::Output);
     assert_eq!(loc.frames(), 1, "the frame was processed, its record not sent");
     pin.release().done();

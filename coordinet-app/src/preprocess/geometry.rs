@@ -54,7 +54,8 @@ impl Tap {
         let (d, n, s) = (u64::from(dst), u64::from(dst_len), u64::from(src_len));
         // (2 dst + 1) s - n >= 0 because s >= n >= 1; the position is num / 2n.
         let num = (2 * d + 1) * s - n;
-        let pos = ((num << FRAC_BITS) + n) / (2 * n);
+        // `n >= 1` (validated by `Preprocessor::new`); `checked_div` keeps the no-panic proof.
+        let pos = ((num << FRAC_BITS) + n).checked_div(2 * n).unwrap_or(0);
         let i0 = (pos >> FRAC_BITS).min(s - 1);
         let i1 = (i0 + 1).min(s - 1);
         let base = u64::from(offset);
@@ -68,7 +69,8 @@ impl Tap {
 #[inline(always)]
 pub(super) fn lerp(a: [u32; 3], b: [u32; 3], frac: u16) -> [u32; 3] {
     let (wb, wa) = (u32::from(frac), ONE - u32::from(frac));
-    [0, 1, 2].map(|i| (a[i] * wa + b[i] * wb + HALF) >> FRAC_BITS)
+    let mix = |a: u32, b: u32| (a * wa + b * wb + HALF) >> FRAC_BITS;
+    [mix(a[0], b[0]), mix(a[1], b[1]), mix(a[2], b[2])]
 }
 
 #[cfg(test)]
