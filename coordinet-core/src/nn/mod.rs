@@ -60,6 +60,7 @@ pub mod pack;
 mod pod;
 pub mod reference;
 pub mod requant;
+mod rows;
 pub mod shape;
 
 pub mod conv_f32;

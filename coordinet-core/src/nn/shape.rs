@@ -12,6 +12,7 @@
 //! |w| <= 128) inside `i32` with room for the bias.
 
 use core::fmt;
+use core::num::NonZeroUsize;
 
 /// Largest accepted size of any single dimension.
 pub const MAX_DIM: usize = 65_535;
@@ -219,7 +220,9 @@ impl Conv2dGeometry {
         if !g.in_c.is_multiple_of(g.groups) || !g.out_c.is_multiple_of(g.groups) {
             return Err(ShapeError::GroupsMismatch);
         }
-        let red = elements(&[g.k_h, g.k_w, g.in_c / g.groups])?;
+        // `groups` is non-zero (checked above); `checked_div` states it without a panic path.
+        let in_per_group = g.in_c.checked_div(g.groups).ok_or(ShapeError::ZeroDimension)?;
+        let red = elements(&[g.k_h, g.k_w, in_per_group])?;
         if red > MAX_REDUCTION {
             return Err(ShapeError::ReductionTooLong);
         }
@@ -383,7 +386,8 @@ impl PoolGeometry {
 }
 
 /// The valid range `[lo, hi)` of kernel taps along one axis for output coordinate `o`, i.e. the
-/// taps `t` with `0 <= o * stride + t * dilation - pad < input`.
+/// taps `t` with `0 <= o * stride + t * dilation - pad < input`. Total: a dilation of 0 (which
+/// validated geometries never have) puts every tap at the same place, so all or none are valid.
 pub(crate) fn valid_taps(
     o: usize,
     stride: usize,
@@ -393,11 +397,20 @@ pub(crate) fn valid_taps(
     input: usize,
 ) -> (usize, usize) {
     let origin = o * stride; // input coordinate + pad of tap 0
+    let Some(dilation) = NonZeroUsize::new(dilation) else {
+        return if origin >= pad && origin < input + pad { (0, kernel) } else { (0, 0) };
+    };
     // tap t is valid iff pad <= origin + t * dilation < input + pad
-    let lo = if origin >= pad { 0 } else { (pad - origin).div_ceil(dilation) };
+    let lo = if origin >= pad { 0 } else { div_ceil(pad - origin, dilation) };
     let limit = input + pad; // origin + t * d < limit
     let hi = if origin >= limit { 0 } else { ((limit - origin - 1) / dilation + 1).min(kernel) };
     (lo.min(hi), hi)
+}
+
+/// `a.div_ceil(d)` for a non-zero `d` (core's `usize::div_ceil` takes a plain `usize` and keeps
+/// a division-by-zero panic path).
+fn div_ceil(a: usize, d: NonZeroUsize) -> usize {
+    a / d + usize::from(a % d != 0)
 }
 
 #[cfg(test)]
@@ -442,7 +455,7 @@ mod tests {
         for input in 1..7 {
             for kernel in 1..5 {
                 for stride in 1..4 {
-                    for dil in 1..3 {
+                    for dil in 0..3 {
                         for pad in 0..4 {
                             for o in 0..8 {
                                 let (lo, hi) = valid_taps(o, stride, dil, pad, kernel, input);

@@ -589,7 +589,11 @@ pub fn widen_column(src: &[i8], cols: &mut [[u32; super::DOT_COLS]], j: usize) {
         }
     }
     if n % 2 == 1 {
-        super::widen_column_portable(&src[4 * (n - 1)..], &mut cols[n - 1..n], j);
+        // `n <= cols.len()` and `4 n <= src.len()`, so both ranges exist (`get` states it
+        // without a panic path).
+        if let (Some(src), Some(cols)) = (src.get(4 * (n - 1)..), cols.get_mut(n - 1..n)) {
+            super::widen_column_portable(src, cols, j);
+        }
     }
 }
 

@@ -20,7 +20,8 @@ use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{MAX_TAPS, TapTable, dw_pixel_ssat8, dw_quad, pack_i16x2};
 use crate::nn::requant::{FastRequant, PreparedRequant};
-use crate::nn::shape::{Conv2dGeometry, valid_taps};
+use crate::nn::shape::{Conv2dGeometry, ShapeError, valid_taps};
+use core::num::NonZeroUsize;
 
 /// `true` if [`depthwise_i8`] handles this geometry: one input channel per group (HWO weights),
 /// any channel multiplier.
@@ -34,20 +35,24 @@ pub(super) fn scratch_words(g: &Conv2dGeometry) -> usize {
 }
 
 /// The depthwise kernel; geometry, lengths and scratch size checked by the caller
-/// (the dispatcher, [`crate::nn::conv2d_i8`]).
-pub(super) fn depthwise_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Operands<'_>) {
+/// (the dispatcher, [`crate::nn::conv2d_i8`]). `Err` only for a geometry the validation
+/// rejects (a zero channel multiplier).
+pub(super) fn depthwise_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Operands<'_>) -> Result<(), ShapeError> {
+    // `out_c` is a positive multiple of `groups` in a validated geometry.
+    let mult = NonZeroUsize::new(g.out_per_group()).ok_or(ShapeError::GroupsMismatch)?;
     // One copy of the loop nest per activation kind and requantisation form, so the per-value
     // work is the requantisation, one clamp and one store.
     if fast_requant_applies(g, params, ops.bias) {
         // |acc| < 2^30 (checked), so `2 acc` is exact; `FastRequant` includes `zp_out`. With the
         // whole int8 range as the clamp, a pixel is one assembly block (`ssat_pixel`).
         let rq = |a: i32, w: &[u32; 3]| FastRequant::from_words(w).apply(a.wrapping_mul(2));
-        with_epilogue!(params, |finish, full| dw_impl(g, params, ops, true, full, |a, w| finish(rq(a, w))));
-        return;
+        with_epilogue!(params, |finish, full| dw_impl(g, mult, params, ops, true, full, |a, w| finish(rq(a, w))));
+        return Ok(());
     }
     let zp_out = params.output_zero_point;
     let rq = |a: i32, w: &[u32; 3]| PreparedRequant::from_words(w).apply(a).saturating_add(zp_out);
-    with_epilogue!(params, |finish, _full| dw_impl(g, params, ops, false, false, |a, w| finish(rq(a, w))))
+    with_epilogue!(params, |finish, _full| dw_impl(g, mult, params, ops, false, false, |a, w| finish(rq(a, w))));
+    Ok(())
 }
 
 /// `true` if every channel can use [`FastRequant`]: no position bias, a right shift in its
@@ -61,9 +66,11 @@ fn fast_requant_applies(g: &Conv2dGeometry, params: &ConvI8Params<'_>, bias: &[i
         && bias.iter().all(|&b| i64::from(b).abs() < limit)
 }
 
+/// `mult`: the channel multiplier `out_c / groups`.
 #[inline(always)]
 fn dw_impl(
     g: &Conv2dGeometry,
+    mult: NonZeroUsize,
     params: &ConvI8Params<'_>,
     ops: Operands<'_>,
     fast: bool,
@@ -73,7 +80,6 @@ fn dw_impl(
     let Operands { input, weights, bias, output, scratch } = ops;
     let c_all = g.out_c;
     let c_in = g.in_c;
-    let mult = g.out_per_group();
     let zp = params.input_zero_point;
     let zp_pair = pack_i16x2(zp as i16, zp as i16);
     let (acc_all, prepared) = scratch.split_at_mut(c_all.min(scratch.len()));
@@ -84,7 +90,7 @@ fn dw_impl(
             _ => PreparedRequant::new(r).to_words(),
         };
     }
-    let quads = if mult == 1 { c_all / 4 } else { 0 };
+    let quads = if mult.get() == 1 { c_all / 4 } else { 0 };
     for oy in 0..g.out_h {
         let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
         for ox in 0..g.out_w {

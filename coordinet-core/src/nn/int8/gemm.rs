@@ -34,7 +34,9 @@ use crate::nn::dsp::{
     RAW_ROWS_FAST, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, sxtb16, sxtb16_ror8,
 };
 use crate::nn::requant::PreparedRequant;
-use crate::nn::shape::{Conv2dGeometry, valid_taps};
+use crate::nn::rows::row_pairs;
+use crate::nn::shape::{Conv2dGeometry, ShapeError, valid_taps};
+use core::num::NonZeroUsize;
 
 /// Scratch words of [`gemm_conv`]: effective biases and prepared multipliers (`4 * out_c`),
 /// expanded weights and accumulators per chunk, one im2col block.
@@ -61,9 +63,8 @@ fn expand_row(row: &[i8], dst: &mut [[u32; 2]]) {
 /// Writes the 16-bit value `v` of reduction index `k`, pixel `j` into the im2col block.
 #[inline(always)]
 fn put_half(cols: &mut [[u32; COLS]], k: usize, j: usize, v: i32) {
-    if let Some(c) = cols.get_mut(k / 4) {
-        let r = k % 4;
-        let word = &mut c[2 * j + (r & 1)];
+    let r = k % 4;
+    if let Some(word) = cols.get_mut(k / 4).and_then(|c| c.get_mut(2 * j + (r & 1))) {
         let sh = 16 * (r >> 1);
         *word = (*word & !(0xffff << sh)) | (u32::from(v as i16 as u16) << sh);
     }
@@ -97,7 +98,20 @@ fn copy_run(px: &[i8], dst: &mut [[u32; COLS]], j: usize) {
 }
 
 /// Fills the im2col block for the pixels `start .. start + n` (n <= 4) of group `grp`.
-fn im2col(g: &Conv2dGeometry, zp: i32, input: &[i8], grp: usize, start: usize, n: usize, cols: &mut [[u32; COLS]]) {
+/// `out_w`: the output width.
+#[allow(clippy::too_many_arguments)]
+fn im2col(
+    g: &Conv2dGeometry,
+    out_w: NonZeroUsize,
+    zp: i32,
+    input: &[i8],
+    grp: usize,
+    start: usize,
+    n: usize,
+    cols: &mut [[u32; COLS]],
+) {
+    // A block has at most `N` pixels (this bounds the column index `2 j + 1 < COLS`).
+    let n = n.min(N);
     let ipg = g.in_per_group();
     let zp_pair = pack_i16x2(zp as i16, zp as i16);
     let fast = ipg.is_multiple_of(4);
@@ -108,7 +122,7 @@ fn im2col(g: &Conv2dGeometry, zp: i32, input: &[i8], grp: usize, start: usize, n
     let row_runs = fast && g.groups == 1 && g.dilation_w == 1;
     for j in 0..n {
         let p = start + j;
-        let (oy, ox) = (p / g.out_w, p % g.out_w);
+        let (oy, ox) = (p / out_w, p % out_w);
         if unpadded_1x1 {
             // Fast 1x1 path: the window is one input pixel, always inside the input.
             let src = (oy * g.stride_h * g.in_w + ox * g.stride_w) * g.in_c + grp * ipg;
@@ -224,10 +238,15 @@ fn store(
 }
 
 /// The general kernel; geometry, lengths and scratch size checked by the caller (the dispatcher).
-pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Operands<'_>) {
+/// `Err` only for a geometry the validation rejects (a zero reduction length or output width).
+pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Operands<'_>) -> Result<(), ShapeError> {
     let Operands { input, weights, bias, output, scratch } = ops;
-    let k = g.reduction_len();
-    let groups4 = k.div_ceil(4);
+    let dims = (NonZeroUsize::new(g.reduction_len()), NonZeroUsize::new(g.out_w));
+    let (Some(k_nz), Some(out_w)) = dims else { return Err(ShapeError::ZeroDimension) };
+    let k = k_nz.get();
+    // `k >= 1`, so `ceil(k / 4) >= 1`.
+    let groups4_nz = NonZeroUsize::new(k.div_ceil(4)).ok_or(ShapeError::ZeroDimension)?;
+    let groups4 = groups4_nz.get();
     let zp = params.input_zero_point;
     let chunk = chunk_channels(g);
     let (eff_bias, rest) = scratch.split_at_mut(g.out_c.min(scratch.len()));
@@ -265,7 +284,7 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
             let c1 = (c0 + chunk).min(group_end);
             let rows = weights.get(c0 * k..c1 * k).unwrap_or(&[]);
             if !raw {
-                for (row, dst) in rows.chunks_exact(k).zip(wexp.chunks_exact_mut(groups4)) {
+                for (dst, row) in row_pairs(&mut *wexp, groups4_nz, rows, k_nz) {
                     expand_row(row, dst);
                 }
             }
@@ -274,7 +293,7 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
             let mut start = 0;
             while start < npix {
                 let n = N.min(npix - start);
-                im2col(g, zp, input, grp, start, n, cols);
+                im2col(g, out_w, zp, input, grp, start, n, cols);
                 if raw {
                     let rows = rows.chunks_exact(k);
                     for (i, ((row, &eb), acc_out)) in rows.zip(ebs).zip(acc_buf.iter_mut()).enumerate() {
@@ -308,4 +327,5 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
             c0 = c1;
         }
     }
+    Ok(())
 }

@@ -56,9 +56,9 @@ pub fn conv2d_i8(
     };
     let mut ops = Operands { input, weights, bias, output, scratch };
     if depthwise::handles(g) {
-        depthwise::depthwise_i8(g, params, ops);
+        depthwise::depthwise_i8(g, params, ops)?;
     } else if !pointwise::conv1x1_i8(g, params, &mut ops) {
-        gemm::gemm_conv(g, params, ops);
+        gemm::gemm_conv(g, params, ops)?;
     }
     Ok(())
 }

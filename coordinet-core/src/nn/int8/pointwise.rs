@@ -40,7 +40,9 @@ use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{dot_groups_from, expand_weight_word, load_word, pointwise_block, sadd16, smlad, widen_column};
 use crate::nn::requant::FastRequant;
+use crate::nn::rows::row_pairs;
 use crate::nn::shape::Conv2dGeometry;
+use core::num::NonZeroUsize;
 
 /// Exclusive bound on `|accumulator|` (so that `2 x` fits in an `i32`).
 const ACC_LIMIT: i64 = 1 << 30;
@@ -73,10 +75,14 @@ pub(super) fn conv1x1_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: &mu
     if !handles(g) || g.in_c >= 1 << 14 || params.position_bias.is_some() || scratch.len() < scratch_words(g) {
         return false;
     }
+    // Non-zero by `handles` (`in_c` a positive multiple of 4) and the validated geometry
+    // (`out_w >= 1`); as `NonZeroUsize` the row splits and pixel divisions have no panic path.
+    let dims = (NonZeroUsize::new(g.in_c), NonZeroUsize::new(g.in_c / 4), NonZeroUsize::new(g.out_w));
+    let (Some(k), Some(groups4), Some(out_w)) = dims else { return false };
     // Accumulator bound without a pass over the weights: |w| <= 128, |x - zp| <= 255, so
     // |acc| <= |bias| + 128 * 255 * k < |bias| + 2^15 k.
     let limit = ACC_LIMIT - (1i64 << 15) * g.in_c as i64;
-    let (chan, rest) = scratch.split_at_mut(4 * g.out_c);
+    let Some((chan, rest)) = scratch.split_at_mut_checked(4 * g.out_c) else { return false };
     let chan = chan.as_chunks_mut::<4>().0;
     for (c, (&b, &r)) in chan.iter_mut().zip(bias.iter().zip(params.requant)) {
         let Some(fr) = FastRequant::new(r, params.output_zero_point) else { return false };
@@ -88,7 +94,8 @@ pub(super) fn conv1x1_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: &mu
         *c = [b as u32, m, a, e];
     }
     let zp_in = params.input_zero_point;
-    with_epilogue!(params, |finish, full| run(g, input, weights, output, chan, zp_in, rest, full, finish));
+    let dims = (k, groups4, out_w);
+    with_epilogue!(params, |finish, full| run(g, dims, input, weights, output, chan, zp_in, rest, full, finish));
     true
 }
 
@@ -108,10 +115,12 @@ fn expand_row_doubled(row: &[i8], dst: &mut [[u32; 2]]) -> i32 {
 }
 
 /// The loop nest, specialised per activation kind (`finish` clamps and maps to int8).
+/// `(k, groups4, out_w)`: `in_c`, `in_c / 4` and the output width.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn run(
     g: &Conv2dGeometry,
+    (k_nz, groups4_nz, out_w): (NonZeroUsize, NonZeroUsize, NonZeroUsize),
     input: &[i8],
     weights: &[i8],
     output: &mut [i8],
@@ -121,8 +130,7 @@ fn run(
     full_range: bool,
     finish: impl Fn(i32) -> i8,
 ) {
-    let k = g.in_c;
-    let groups4 = k / 4;
+    let (k, groups4) = (k_nz.get(), groups4_nz.get());
     let out_c = g.out_c;
     let chunk = chunk_channels(g);
     let (wexp, cols) = rest.split_at_mut((2 * groups4 * chunk).min(rest.len()));
@@ -138,8 +146,8 @@ fn run(
         let c1 = (c0 + chunk).min(out_c);
         let len = c1 - c0;
         let wrows = weights.get(c0 * k..c1 * k).unwrap_or(&[]);
-        let rows = wrows.chunks_exact(k).zip(wexp.chunks_exact_mut(groups4));
-        for ((row, dst), c) in rows.zip(chan.get_mut(c0..c1).unwrap_or(&mut [])) {
+        let rows = row_pairs(&mut *wexp, groups4_nz, wrows, k_nz);
+        for ((dst, row), c) in rows.zip(chan.get_mut(c0..c1).unwrap_or(&mut [])) {
             // The doubled effective bias 2 (bias - zp_in sum(w)), exact (|.| < 2^31 by the
             // accumulator bound).
             let sum2 = expand_row_doubled(row, dst);
@@ -152,7 +160,7 @@ fn run(
             let n = N.min(npix - start);
             for j in 0..n {
                 let p = start + j;
-                let (oy, ox) = (p / g.out_w, p % g.out_w);
+                let (oy, ox) = (p / out_w, p % out_w);
                 let src = (oy * g.stride_h * g.in_w + ox * g.stride_w) * g.in_c;
                 widen_column(input.get(src..src + k).unwrap_or(&[]), cols, j);
             }
