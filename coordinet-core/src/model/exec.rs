@@ -128,7 +128,12 @@ fn load_input(model: &Model<'_>, input: Input<'_>, arena: &mut [u8]) -> Result<(
             }
         }
         (Input::Quantized(q), DType::I8) => {
-            bytes.copy_from_slice(bytemuck::cast_slice(q));
+            // An int8 tensor of `n` elements has `n` bytes and `q.len() == n` (checked above).
+            let q: &[u8] = bytemuck::cast_slice(q);
+            if bytes.len() != q.len() {
+                return Err(internal);
+            }
+            bytes.copy_from_slice(q);
         }
         (Input::Quantized(_), _) => return Err(RunError::InputType),
     }

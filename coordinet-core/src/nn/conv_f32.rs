@@ -32,6 +32,7 @@
 
 use crate::nn::conv_params::ConvF32Params;
 use crate::nn::shape::{Conv2dGeometry, ShapeError, check_len, valid_taps};
+use core::num::NonZeroUsize;
 
 /// Output pixels per register block.
 #[cfg(target_arch = "arm")]
@@ -70,18 +71,23 @@ fn finish(s: [f32; 4], at: &[f32], bt: &[f32]) -> f32 {
 /// `len`): `out[j][c] = dot(w[c], x[j])`, bit-identical, with the chunk loop register-blocked.
 #[inline(always)]
 fn dot_block<const P: usize>(w: &[&[f32]; CHANNELS], x: &[&[f32]; P], len: usize) -> [[f32; CHANNELS]; P] {
-    let w4: [&[[f32; 4]]; CHANNELS] = core::array::from_fn(|c| w[c].get(..len).unwrap_or(&[]).as_chunks::<4>().0);
-    let x4: [&[[f32; 4]]; P] = core::array::from_fn(|j| x[j].get(..len).unwrap_or(&[]).as_chunks::<4>().0);
+    // `map`, not `from_fn` with an index: the closure may stay out of line, and an index into
+    // `w` there is a bounds check.
+    let w4: [&[[f32; 4]]; CHANNELS] = w.map(|r| r.get(..len).unwrap_or(&[]).as_chunks::<4>().0);
+    let x4: [&[[f32; 4]]; P] = x.map(|r| r.get(..len).unwrap_or(&[]).as_chunks::<4>().0);
     let mut s = [[[0.0f32; 4]; CHANNELS]; P];
     if len >= 4 {
         partial_sums(&w4, &x4, &mut s);
     }
     let tail = 4 * (len / 4);
-    core::array::from_fn(|j| {
-        core::array::from_fn(|c| {
-            finish(s[j][c], w[c].get(tail..len).unwrap_or(&[]), x[j].get(tail..len).unwrap_or(&[]))
-        })
-    })
+    // Loops over the arrays, not `from_fn` with indices (see `w4`).
+    let mut out = [[0.0f32; CHANNELS]; P];
+    for ((oj, sj), xj) in out.iter_mut().zip(&s).zip(x) {
+        for ((v, &sjc), wc) in oj.iter_mut().zip(sj).zip(w) {
+            *v = finish(sjc, wc.get(tail..len).unwrap_or(&[]), xj.get(tail..len).unwrap_or(&[]));
+        }
+    }
+    out
 }
 
 /// The four-lane partial sums of [`dot_block`] over the common length of the rows. Out of line
@@ -95,15 +101,26 @@ fn partial_sums<const P: usize>(
     out: &mut [[[f32; 4]; CHANNELS]; P],
 ) {
     let n = w.iter().chain(x).map(|r| r.len()).min().unwrap_or(0);
-    // Every row cut to `n`: the indexing below then needs no bounds checks.
-    let w: [&[[f32; 4]]; CHANNELS] = core::array::from_fn(|c| &w[c][..n]);
-    let x: [&[[f32; 4]]; P] = core::array::from_fn(|j| &x[j][..n]);
     let mut s = *out;
     for m in 0..n {
+        // Chunk `m` of every row (`m < n`, the shortest row's length, so `get` always finds
+        // it; it replaces the bounds checks of indexing, which the optimiser cannot drop).
+        let mut wm = [[0.0f32; 4]; CHANNELS];
+        for (d, r) in wm.iter_mut().zip(w) {
+            if let Some(v) = r.get(m) {
+                *d = *v;
+            }
+        }
+        let mut xm = [[0.0f32; 4]; P];
+        for (d, r) in xm.iter_mut().zip(x) {
+            if let Some(v) = r.get(m) {
+                *d = *v;
+            }
+        }
         for j in 0..P {
             for c in 0..CHANNELS {
                 for l in 0..4 {
-                    s[j][c][l] += w[c][m][l] * x[j][m][l];
+                    s[j][c][l] += wm[c][l] * xm[j][l];
                 }
             }
         }
@@ -156,7 +173,12 @@ fn conv2d_f32_paths(
     check_len("output", g.output_len(), output.len())?;
     params.validate(g)?;
     let c = g.out_c;
-    for (p, px) in output.chunks_exact_mut(c.max(1)).enumerate() {
+    // Both non-zero in a validated geometry (`out_c >= 1`, a positive multiple of `groups`).
+    let (Some(c_nz), Some(opg)) = (NonZeroUsize::new(c), NonZeroUsize::new(g.out_per_group())) else {
+        return Err(ShapeError::ZeroDimension);
+    };
+    for (p, px) in output.chunks_exact_mut(c_nz.get()).enumerate() {
+        // `bias.len() == out_c` (checked above).
         px.copy_from_slice(bias);
         if let Some(pb) = params.position_bias.and_then(|pb| pb.get(p * c..(p + 1) * c)) {
             for (y, b) in px.iter_mut().zip(pb) {
@@ -169,7 +191,7 @@ fn conv2d_f32_paths(
             for ox in 0..g.out_w {
                 let p = oy * g.out_w + ox;
                 if let Some(out) = output.get_mut(p * c..(p + 1) * c) {
-                    pixel(g, input, weights, oy, ox, out);
+                    pixel(g, opg, input, weights, oy, ox, out);
                 }
             }
         }
@@ -363,8 +385,9 @@ fn single_channel(
 /// Adds all taps of output pixel `(oy, ox)` for every channel (`out` = that pixel), taps outer:
 /// the depthwise path (one pass over the contiguous HWO channels per tap) and the unblocked
 /// reference order of the tests.
-fn pixel(g: &Conv2dGeometry, input: &[f32], weights: &[f32], oy: usize, ox: usize, out: &mut [f32]) {
-    let (ipg, opg, k) = (g.in_per_group(), g.out_per_group(), g.reduction_len());
+/// `opg`: the output channels per group.
+fn pixel(g: &Conv2dGeometry, opg: NonZeroUsize, input: &[f32], weights: &[f32], oy: usize, ox: usize, out: &mut [f32]) {
+    let (ipg, k) = (g.in_per_group(), g.reduction_len());
     let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
     let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
     for ky in ky0..ky1 {
@@ -375,7 +398,7 @@ fn pixel(g: &Conv2dGeometry, input: &[f32], weights: &[f32], oy: usize, ox: usiz
             let tap = ky * g.k_w + kx;
             if g.is_depthwise() {
                 let Some(wt) = weights.get(tap * g.out_c..(tap + 1) * g.out_c) else { continue };
-                if opg == 1 {
+                if opg.get() == 1 {
                     for ((y, w), x) in out.iter_mut().zip(wt).zip(px) {
                         *y += w * x;
                     }

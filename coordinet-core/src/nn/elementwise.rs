@@ -8,7 +8,9 @@
 
 use crate::nn::activation::{Activation, QuantParams};
 use crate::nn::requant::Requant;
+use crate::nn::rows::row_pairs;
 use crate::nn::shape::{ShapeError, check_len, elements};
+use core::num::NonZeroUsize;
 
 /// Residual add, f32: `out = act(a + b)`; all slices the same length.
 pub fn add_f32(a: &[f32], b: &[f32], activation: Activation, out: &mut [f32]) -> Result<(), ShapeError> {
@@ -97,11 +99,19 @@ pub fn add_i8(p: &AddI8Params, a: &[i8], b: &[i8], out: &mut [i8]) -> Result<(),
     Ok(())
 }
 
-fn check_broadcast(positions: usize, channels: usize, a: usize, b: usize, out: usize) -> Result<(), ShapeError> {
+/// Checks the lengths of a channel broadcast; returns the (non-zero) channel count.
+fn check_broadcast(
+    positions: usize,
+    channels: usize,
+    a: usize,
+    b: usize,
+    out: usize,
+) -> Result<NonZeroUsize, ShapeError> {
     elements(&[positions, channels])?;
     check_len("a", positions * channels, a)?;
     check_len("b", channels, b)?;
-    check_len("out", positions * channels, out)
+    check_len("out", positions * channels, out)?;
+    NonZeroUsize::new(channels).ok_or(ShapeError::ZeroDimension)
 }
 
 /// Channel-broadcast multiply, f32: `out[p][c] = act(a[p][c] * b[c])` (`[H,W,C] * [1,1,C]`).
@@ -113,8 +123,8 @@ pub fn mul_channel_broadcast_f32(
     activation: Activation,
     out: &mut [f32],
 ) -> Result<(), ShapeError> {
-    check_broadcast(positions, channels, a.len(), b.len(), out.len())?;
-    for (orow, arow) in out.chunks_exact_mut(channels).zip(a.chunks_exact(channels)) {
+    let ch = check_broadcast(positions, channels, a.len(), b.len(), out.len())?;
+    for (orow, arow) in row_pairs(out, ch, a, ch) {
         for ((o, x), s) in orow.iter_mut().zip(arow).zip(b) {
             *o = activation.apply(x * s);
         }
@@ -166,14 +176,14 @@ pub fn mul_channel_broadcast_i8(
     b: &[i8],
     out: &mut [i8],
 ) -> Result<(), ShapeError> {
-    check_broadcast(positions, channels, a.len(), b.len(), out.len())?;
+    let ch = check_broadcast(positions, channels, a.len(), b.len(), out.len())?;
     let zp_ok = |z: i32| (-128..=127).contains(&z);
     if !(zp_ok(p.a_zero_point) && zp_ok(p.b_zero_point) && zp_ok(p.out_zero_point) && p.requant.is_valid())
         || p.act_min > p.act_max
     {
         return Err(ShapeError::BadQuantization);
     }
-    for (orow, arow) in out.chunks_exact_mut(channels).zip(a.chunks_exact(channels)) {
+    for (orow, arow) in row_pairs(out, ch, a, ch) {
         for ((o, &x), &s) in orow.iter_mut().zip(arow).zip(b) {
             let prod = (i32::from(x) - p.a_zero_point) * (i32::from(s) - p.b_zero_point);
             *o = crate::nn::requant::requantize_to_i8(prod, p.requant, p.out_zero_point, p.act_min, p.act_max);
@@ -206,12 +216,23 @@ pub fn concat_channels<T: Copy>(
         check_len("concat input", positions * inp.channels, inp.data.len())?;
     }
     check_len("out", positions * total, out.len())?;
-    for (p, orow) in out.chunks_exact_mut(total).enumerate() {
-        let mut off = 0;
+    // `total >= 1` (`elements` rejects 0).
+    let total = NonZeroUsize::new(total).ok_or(ShapeError::ZeroDimension)?;
+    for (p, orow) in out.chunks_exact_mut(total.get()).enumerate() {
+        let mut rest = orow;
         for inp in inputs {
             let c = inp.channels;
-            orow[off..off + c].copy_from_slice(&inp.data[p * c..(p + 1) * c]);
-            off += c;
+            // Both exist (the lengths were checked above); `get` states it without a panic path.
+            let src = inp.data.get(p * c..).and_then(|s| s.get(..c));
+            let Some(((dst, tail), src)) = rest.split_at_mut_checked(c).zip(src) else {
+                return Err(ShapeError::LengthMismatch {
+                    what: "concat input",
+                    expected: (p + 1) * c,
+                    actual: inp.data.len(),
+                });
+            };
+            dst.copy_from_slice(src);
+            rest = tail;
         }
     }
     Ok(())
@@ -252,8 +273,14 @@ pub fn slice_channels<T: Copy>(
     }
     check_len("input", positions * in_channels, input.len())?;
     check_len("out", positions * len, out.len())?;
-    for (orow, irow) in out.chunks_exact_mut(len).zip(input.chunks_exact(in_channels)) {
-        orow.copy_from_slice(&irow[start..start + len]);
+    // Both non-zero (`elements` and the range check above).
+    let (Some(len_nz), Some(in_nz)) = (NonZeroUsize::new(len), NonZeroUsize::new(in_channels)) else {
+        return Err(ShapeError::ZeroDimension);
+    };
+    for (orow, irow) in row_pairs(out, len_nz, input, in_nz) {
+        // `start + len <= in_channels` (checked above).
+        let src = irow.get(start..).and_then(|s| s.get(..len)).ok_or(ShapeError::ChannelOutOfRange)?;
+        orow.copy_from_slice(src);
     }
     Ok(())
 }

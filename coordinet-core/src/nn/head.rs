@@ -10,6 +10,7 @@
 
 use crate::nn::activation::QuantParams;
 use crate::nn::shape::{ShapeError, check_len, elements};
+use core::num::NonZeroUsize;
 
 /// How CWAP turns confidences into weights.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -62,35 +63,66 @@ impl CwapGeometry {
     }
 }
 
-fn cwap_generic(
+/// The CWAP of both element types: `est_val` / `conf_val` map a stored value to f32. Walks the
+/// `positions` rows of both tensors in order (lengths checked by the caller).
+fn cwap_generic<E: Copy, C: Copy>(
     g: &CwapGeometry,
     weighting: CwapWeighting,
-    conf_at: impl Fn(usize) -> f32,
-    est_at: impl Fn(usize, usize) -> f32,
+    (est, est_val): (&[E], impl Fn(E) -> f32),
+    (conf, conf_val): (&[C], impl Fn(C) -> f32),
     out: &mut [f32],
 ) -> Result<(), ShapeError> {
-    let n = g.positions;
-    let (shift, uniform) = match weighting {
-        CwapWeighting::Softmax => ((0..n).map(&conf_at).fold(f32::NEG_INFINITY, f32::max), false),
-        CwapWeighting::Normalized => (0.0, (0..n).all(|p| conf_at(p) <= 0.0)),
+    let (Some(est_channels), Some(conf_channels)) =
+        (NonZeroUsize::new(g.est_channels), NonZeroUsize::new(g.conf_channels))
+    else {
+        return Err(ShapeError::ZeroDimension);
     };
-    let weight = |p: usize| -> f32 {
-        if uniform {
-            1.0
-        } else {
-            match weighting {
-                CwapWeighting::Softmax => libm::expf(conf_at(p) - shift),
-                _ => conf_at(p).max(0.0),
+    // The confidence of a position (its row): `conf_index < conf_channels` (validated).
+    let conf_at = |row: &[C]| row.get(g.conf_index).map(|&c| conf_val(c)).ok_or(ShapeError::ChannelOutOfRange);
+    let conf_rows = || conf.chunks_exact(conf_channels.get());
+    let (shift, uniform) = match weighting {
+        CwapWeighting::Softmax => {
+            let mut m = f32::NEG_INFINITY;
+            for row in conf_rows() {
+                m = f32::max(m, conf_at(row)?);
             }
+            (m, false)
+        }
+        CwapWeighting::Normalized => {
+            let mut all = true;
+            for row in conf_rows() {
+                if conf_at(row)? > 0.0 {
+                    all = false;
+                    break;
+                }
+            }
+            (0.0, all)
+        }
+    };
+    let weight = |c: f32| -> f32 {
+        match weighting {
+            CwapWeighting::Softmax => libm::expf(c - shift),
+            _ => c.max(0.0),
         }
     };
     out.fill(0.0);
     let mut total = 0.0f32;
-    for p in 0..n {
-        let w = weight(p);
+    let mut est_rows = est;
+    for crow in conf_rows() {
+        let w = if uniform { 1.0 } else { weight(conf_at(crow)?) };
         total += w;
-        for (k, o) in out.iter_mut().enumerate() {
-            *o += w * est_at(p, k);
+        // `est_first + k <= est_channels` (validated) and one estimate row per position.
+        let Some((erow, rest)) = est_rows.split_at_checked(est_channels.get()) else {
+            return Err(ShapeError::LengthMismatch {
+                what: "estimates",
+                expected: g.positions * g.est_channels,
+                actual: est.len(),
+            });
+        };
+        est_rows = rest;
+        let vals = erow.get(g.est_first..).and_then(|r| r.get(..out.len())).ok_or(ShapeError::ChannelOutOfRange)?;
+        for (o, &e) in out.iter_mut().zip(vals) {
+            *o += w * est_val(e);
         }
     }
     // total >= 1 for softmax (the max position contributes exp(0)), > 0 otherwise.
@@ -109,13 +141,7 @@ pub fn cwap_f32(
     out: &mut [f32],
 ) -> Result<(), ShapeError> {
     g.check(est.len(), conf.len(), out.len())?;
-    cwap_generic(
-        g,
-        weighting,
-        |p| conf[p * g.conf_channels + g.conf_index],
-        |p, k| est[p * g.est_channels + g.est_first + k],
-        out,
-    )
+    cwap_generic(g, weighting, (est, |e| e), (conf, |c| c), out)
 }
 
 /// CWAP over int8 tensors, dequantised (f32 result).
@@ -131,13 +157,8 @@ pub fn cwap_i8(
     g.check(est.len(), conf.len(), out.len())?;
     est_quant.validate()?;
     conf_quant.validate()?;
-    cwap_generic(
-        g,
-        weighting,
-        |p| conf_quant.dequantize(conf[p * g.conf_channels + g.conf_index]),
-        |p, k| est_quant.dequantize(est[p * g.est_channels + g.est_first + k]),
-        out,
-    )
+    let (est_val, conf_val) = (|e| est_quant.dequantize(e), |c| conf_quant.dequantize(c));
+    cwap_generic(g, weighting, (est, est_val), (conf, conf_val), out)
 }
 
 /// Unit quaternion from a raw 4-vector (any component order): `q / |q|`, or `None` when `|q|`

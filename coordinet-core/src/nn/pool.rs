@@ -9,6 +9,7 @@
 use crate::nn::activation::QuantParams;
 use crate::nn::requant::Requant;
 use crate::nn::shape::{PoolGeometry, ShapeError, check_len, elements, valid_taps};
+use core::num::NonZeroUsize;
 
 fn check(g: &PoolGeometry, input: usize, output: usize) -> Result<(), ShapeError> {
     g.validate()?;
@@ -16,10 +17,19 @@ fn check(g: &PoolGeometry, input: usize, output: usize) -> Result<(), ShapeError
     check_len("output", g.output_len(), output)
 }
 
+/// The error of an index outside a slice whose length was checked (so never returned for a
+/// validated geometry; it replaces the bounds-check panic).
+fn out_of_range(what: &'static str, expected: usize, actual: usize) -> ShapeError {
+    ShapeError::LengthMismatch { what, expected, actual }
+}
+
 /// Calls `f(out_index_base, in_pixel_indices)` style: for every output pixel, the in-bounds
-/// window rows `[y0, y1)` and columns `[x0, x1)`.
+/// window rows `[y0, y1)` and columns `[x0, x1)`; stops at the first error of `f`.
 #[inline(always)]
-fn windows(g: &PoolGeometry, mut f: impl FnMut(usize, (usize, usize), (usize, usize))) {
+fn windows(
+    g: &PoolGeometry,
+    mut f: impl FnMut(usize, (usize, usize), (usize, usize)) -> Result<(), ShapeError>,
+) -> Result<(), ShapeError> {
     for oy in 0..g.out_h {
         let (ty0, ty1) = valid_taps(oy, g.stride_h, 1, g.pad_top, g.k_h, g.in_h);
         let y0 = oy * g.stride_h + ty0 - g.pad_top;
@@ -28,29 +38,33 @@ fn windows(g: &PoolGeometry, mut f: impl FnMut(usize, (usize, usize), (usize, us
             let (tx0, tx1) = valid_taps(ox, g.stride_w, 1, g.pad_left, g.k_w, g.in_w);
             let x0 = ox * g.stride_w + tx0 - g.pad_left;
             let x1 = ox * g.stride_w + tx1 - g.pad_left;
-            f((oy * g.out_w + ox) * g.channels, (y0, y1), (x0, x1));
+            f((oy * g.out_w + ox) * g.channels, (y0, y1), (x0, x1))?;
         }
     }
+    Ok(())
 }
 
 fn max_pool<T: Copy + PartialOrd>(g: &PoolGeometry, input: &[T], output: &mut [T]) -> Result<(), ShapeError> {
     check(g, input.len(), output.len())?;
+    let (n_in, n_out) = (input.len(), output.len());
+    let at = |i: usize| input.get(i).copied().ok_or(out_of_range("input", g.input_len(), n_in));
     windows(g, |base, (y0, y1), (x0, x1)| {
-        for c in 0..g.channels {
-            let mut m = input[(y0 * g.in_w + x0) * g.channels + c];
+        let out = output.get_mut(base..base + g.channels).ok_or(out_of_range("output", g.output_len(), n_out))?;
+        for (c, o) in out.iter_mut().enumerate() {
+            let mut m = at((y0 * g.in_w + x0) * g.channels + c)?;
             for y in y0..y1 {
                 for x in x0..x1 {
-                    let v = input[(y * g.in_w + x) * g.channels + c];
+                    let v = at((y * g.in_w + x) * g.channels + c)?;
                     // NaN propagates as in PyTorch (a NaN is never replaced).
                     if v > m || v.partial_cmp(&v).is_none() {
                         m = v;
                     }
                 }
             }
-            output[base + c] = m;
+            *o = m;
         }
-    });
-    Ok(())
+        Ok(())
+    })
 }
 
 /// Max pooling, f32. Lengths: `input` `g.input_len()`, `output` `g.output_len()`.
@@ -75,19 +89,22 @@ pub fn avg_pool_f32(
     output: &mut [f32],
 ) -> Result<(), ShapeError> {
     check(g, input.len(), output.len())?;
+    let (n_in, n_out) = (input.len(), output.len());
+    let at = |i: usize| input.get(i).copied().ok_or(out_of_range("input", g.input_len(), n_in));
     windows(g, |base, y, x| {
         let n = window_count(g, count_include_pad, y, x) as f64;
-        for c in 0..g.channels {
+        let out = output.get_mut(base..base + g.channels).ok_or(out_of_range("output", g.output_len(), n_out))?;
+        for (c, o) in out.iter_mut().enumerate() {
             let mut s = 0.0f64;
             for yy in y.0..y.1 {
                 for xx in x.0..x.1 {
-                    s += f64::from(input[(yy * g.in_w + xx) * g.channels + c]);
+                    s += f64::from(at((yy * g.in_w + xx) * g.channels + c)?);
                 }
             }
-            output[base + c] = (s / n) as f32;
+            *o = (s / n) as f32;
         }
-    });
-    Ok(())
+        Ok(())
+    })
 }
 
 /// Average pooling, int8, quantisation kept; `zero_point` is the tensor's zero point. Lengths
@@ -104,27 +121,34 @@ pub fn avg_pool_i8(
         return Err(ShapeError::BadQuantization);
     }
     // A window has at most MAX_DIM^2 elements of |x - zp| <= 255: use i64 to stay exact.
+    let (n_in, n_out) = (input.len(), output.len());
+    let at = |i: usize| input.get(i).copied().ok_or(out_of_range("input", g.input_len(), n_in));
     windows(g, |base, y, x| {
+        // A window overlaps the input (validated), so `n >= 1`.
         let n = window_count(g, count_include_pad, y, x) as i64;
-        for c in 0..g.channels {
+        let out = output.get_mut(base..base + g.channels).ok_or(out_of_range("output", g.output_len(), n_out))?;
+        for (c, o) in out.iter_mut().enumerate() {
             let mut s = 0i64;
             for yy in y.0..y.1 {
                 for xx in x.0..x.1 {
-                    s += i64::from(input[(yy * g.in_w + xx) * g.channels + c]) - i64::from(zero_point);
+                    s += i64::from(at((yy * g.in_w + xx) * g.channels + c)?) - i64::from(zero_point);
                 }
             }
-            let q = if s >= 0 { (s + n / 2) / n } else { (s - n / 2) / n };
-            output[base + c] = (q + i64::from(zero_point)).clamp(-128, 127) as i8;
+            let q = if s >= 0 { (s + n / 2).checked_div(n) } else { (s - n / 2).checked_div(n) };
+            let q = q.ok_or(ShapeError::ZeroDimension)?;
+            *o = (q + i64::from(zero_point)).clamp(-128, 127) as i8;
         }
-    });
-    Ok(())
+        Ok(())
+    })
 }
 
-/// Validates a global pooling shape: `positions = h * w`, `channels`.
-fn check_global(positions: usize, channels: usize, input: usize, output: usize) -> Result<(), ShapeError> {
+/// Validates a global pooling shape: `positions = h * w`, `channels`; returns the (non-zero)
+/// channel count.
+fn check_global(positions: usize, channels: usize, input: usize, output: usize) -> Result<NonZeroUsize, ShapeError> {
     elements(&[positions, channels])?;
     check_len("input", positions * channels, input)?;
-    check_len("output", channels, output)
+    check_len("output", channels, output)?;
+    NonZeroUsize::new(channels).ok_or(ShapeError::ZeroDimension)
 }
 
 /// Global average pooling, f32: `[positions, channels] -> [channels]` (sums in f64).
@@ -134,9 +158,12 @@ pub fn global_avg_pool_f32(
     input: &[f32],
     output: &mut [f32],
 ) -> Result<(), ShapeError> {
-    check_global(positions, channels, input.len(), output.len())?;
+    let step = check_global(positions, channels, input.len(), output.len())?;
+    let n_in = input.len();
     for (c, out) in output.iter_mut().enumerate() {
-        let s: f64 = (0..positions).map(|p| f64::from(input[p * channels + c])).sum();
+        // Channel `c < channels` of every position: `input[p * channels + c]`, `p < positions`.
+        let column = input.get(c..).ok_or(out_of_range("input", positions * channels, n_in))?;
+        let s: f64 = column.iter().step_by(step.get()).map(|&x| f64::from(x)).sum();
         *out = (s / positions as f64) as f32;
     }
     Ok(())
@@ -151,10 +178,13 @@ pub fn global_avg_pool_i8_to_f32(
     input: &[i8],
     output: &mut [f32],
 ) -> Result<(), ShapeError> {
-    check_global(positions, channels, input.len(), output.len())?;
+    let step = check_global(positions, channels, input.len(), output.len())?;
     quant.validate()?;
+    let n_in = input.len();
     for (c, out) in output.iter_mut().enumerate() {
-        let s: i64 = (0..positions).map(|p| i64::from(input[p * channels + c]) - i64::from(quant.zero_point)).sum();
+        // `input[p * channels + c]` for `p < positions`, as in `global_avg_pool_f32`.
+        let column = input.get(c..).ok_or(out_of_range("input", positions * channels, n_in))?;
+        let s: i64 = column.iter().step_by(step.get()).map(|&x| i64::from(x) - i64::from(quant.zero_point)).sum();
         *out = (f64::from(quant.scale) * s as f64 / positions as f64) as f32;
     }
     Ok(())
@@ -173,7 +203,7 @@ pub fn global_avg_pool_i8(
     input: &[i8],
     output: &mut [i8],
 ) -> Result<(), ShapeError> {
-    check_global(positions, channels, input.len(), output.len())?;
+    let step = check_global(positions, channels, input.len(), output.len())?;
     if positions > (1 << 23)
         || !(-128..=127).contains(&input_zero_point)
         || !(-128..=127).contains(&output_zero_point)
@@ -181,8 +211,11 @@ pub fn global_avg_pool_i8(
     {
         return Err(ShapeError::BadQuantization);
     }
+    let n_in = input.len();
     for (c, out) in output.iter_mut().enumerate() {
-        let s: i32 = (0..positions).map(|p| i32::from(input[p * channels + c]) - input_zero_point).sum();
+        // `input[p * channels + c]` for `p < positions`, as in `global_avg_pool_f32`.
+        let column = input.get(c..).ok_or(out_of_range("input", positions * channels, n_in))?;
+        let s: i32 = column.iter().step_by(step.get()).map(|&x| i32::from(x) - input_zero_point).sum();
         *out = crate::nn::requant::requantize_to_i8(s, requant, output_zero_point, -128, 127);
     }
     Ok(())
