@@ -54,6 +54,23 @@ const POSE_INDICES: [usize; 6] = [X, Y, Z, ROLL, PITCH, YAW];
 /// The measured states in planar mode.
 const PLANAR_INDICES: [usize; 3] = [X, Y, YAW];
 
+/// `true` if every index is a state index.
+const fn all_states(indices: &[usize]) -> bool {
+    let mut k = 0;
+    while k < indices.len() {
+        if indices[k] >= STATE_SIZE {
+            return false;
+        }
+        k += 1;
+    }
+    true
+}
+
+// The index sets are state indices, checked at compile time. The loops over them still test
+// `i < STATE_SIZE` (or use `get`): the optimiser does not see this assertion, and the test is
+// what removes the bounds-check panics (it never fails).
+const _: () = assert!(all_states(&PLANAR_FIXED) && all_states(&POSE_INDICES) && all_states(&PLANAR_INDICES));
+
 /// What a prediction did.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -418,9 +435,14 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
         let r = self.measurement_covariance(m);
         let z = measured_vector(m);
         for (a, &i) in POSE_INDICES.iter().enumerate() {
+            if i >= STATE_SIZE {
+                continue; // never (compile-time check above)
+            }
             x[i] = z[a];
             for (b, &k) in POSE_INDICES.iter().enumerate() {
-                p[(i, k)] = r[(a, b)];
+                if k < STATE_SIZE {
+                    p[(i, k)] = r[(a, b)];
+                }
             }
         }
         normalise(&self.config, &mut x, &mut p);
@@ -436,7 +458,11 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
         let r = self.measurement_covariance(m);
         let z = measured_vector(m);
         let x = self.core.state();
-        let mut nu = SVector::<T, 6>::from_fn(|a, _| z[a] - x[POSE_INDICES[a]]);
+        let mut nu = SVector::<T, 6>::zeros();
+        for ((n, &za), &i) in nu.iter_mut().zip(&z).zip(&POSE_INDICES) {
+            // `i < STATE_SIZE` (compile-time check above); `get` states it without a panic path.
+            *n = za - x.get(i).copied().unwrap_or_else(T::zero);
+        }
         for a in 3..6 {
             nu[a] = wrap_angle(nu[a]);
         }
@@ -445,8 +471,13 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
         if config.planar {
             let threshold = config.gate.threshold(3);
             let nu3 = SVector::<T, 3>::new(nu[0], nu[1], nu[5]);
-            let sel = [0, 1, 5];
-            let r3 = SMatrix::<T, 3, 3>::from_fn(|a, b| r[(sel[a], sel[b])]);
+            // Rows and columns 0, 1, 5 (x, y, yaw) of `r`.
+            #[rustfmt::skip]
+            let r3 = SMatrix::<T, 3, 3>::new(
+                r[(0, 0)], r[(0, 1)], r[(0, 5)],
+                r[(1, 0)], r[(1, 1)], r[(1, 5)],
+                r[(5, 0)], r[(5, 1)], r[(5, 5)],
+            );
             Ok((self.core.update_selected_with(&nu3, &PLANAR_INDICES, &r3, threshold, post)?, threshold))
         } else {
             let threshold = config.gate.threshold(6);
@@ -500,6 +531,9 @@ fn normalise<T: RealField + Copy>(
     cap_variances(p, &[ROLL, PITCH, YAW], config.max_angle_variance);
     if config.planar {
         for &i in PLANAR_FIXED.iter() {
+            if i >= STATE_SIZE {
+                continue; // never (compile-time check above)
+            }
             x[i] = T::zero();
             for k in 0..STATE_SIZE {
                 p[(i, k)] = T::zero();
@@ -512,8 +546,13 @@ fn normalise<T: RealField + Copy>(
 
 /// Scales row and column `i` of the symmetric matrix `m` by `sqrt(cap / m[i, i])` wherever
 /// `m[i, i] > cap`: a congruence `D·m·Dᵀ` with positive diagonal `D`, so definiteness is kept.
+/// Every index is `< N` (constant index sets); the test below only removes the panic path.
 fn cap_variances<T: RealField + Copy, const N: usize>(m: &mut SMatrix<T, N, N>, indices: &[usize], cap: T) {
     for &i in indices {
+        debug_assert!(i < N, "index {i} outside the {N}x{N} matrix");
+        if i >= N {
+            continue;
+        }
         let v = m[(i, i)];
         if v > cap {
             let d = (cap / v).sqrt();

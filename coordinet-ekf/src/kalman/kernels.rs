@@ -177,7 +177,8 @@ pub(crate) struct SelectedUpdate<T: RealField + Copy, const N: usize> {
 }
 
 /// The Joseph-form update for a measurement of states `idx` (`H` a selection matrix), see
-/// [`Ekf::update_selected`](crate::Ekf::update_selected). `None` if `S` is not positive definite.
+/// [`Ekf::update_selected`](crate::Ekf::update_selected). `None` if `S` is not positive definite
+/// (or an index is not below `N`, which the caller rules out).
 ///
 /// With `C = P·Hᵀ` (rows `C[j] = P[j, idx]`), `K = C·S⁻¹`, `A = P − K·Cᵀ = (I − K·H)·P`:
 /// `P⁺ = A·(I − K·H)ᵀ + K·R·Kᵀ = A + (K·R − A·Hᵀ)·Kᵀ`, which is symmetric for any `K`, so only its
@@ -193,19 +194,26 @@ pub(crate) fn selected_update<T: RealField + Copy, const N: usize, const M: usiz
 ) -> Option<SelectedUpdate<T, N>> {
     let pd = &p.data.0;
     let rd = &r.data.0;
-    // C rows: c[j][m] = P[j, idx[m]] = column idx[m], row j.
+    // C rows: c[j][m] = P[j, idx[m]] = column idx[m], row j. Every `idx[m] < N` (the caller
+    // checks it; `None` here replaces the bounds-check panic).
     let mut c = [[T::zero(); M]; N];
     for (m, &i) in idx.iter().enumerate() {
+        let col = pd.get(i)?;
         for j in 0..N {
-            c[j][m] = pd[i][j];
+            c[j][m] = col[j];
         }
+    }
+    // The rows C[idx[a]] (= (H·P·Hᵀ)[a]), read where `c[idx[a]]` is needed.
+    let mut hc = [[T::zero(); M]; M];
+    for (h, &i) in hc.iter_mut().zip(idx) {
+        *h = *c.get(i)?;
     }
     // S = H·P·Hᵀ + R, lower triangle (symmetrised R).
     let mut s = SMatrix::<T, M, M>::zeros();
     let half: T = nalgebra::convert(0.5);
     for a in 0..M {
         for b in 0..=a {
-            let v = c[idx[a]][b] + (rd[b][a] + rd[a][b]) * half;
+            let v = hc[a][b] + (rd[b][a] + rd[a][b]) * half;
             s.data.0[b][a] = v;
             s.data.0[a][b] = v;
         }
@@ -238,7 +246,7 @@ pub(crate) fn selected_update<T: RealField + Copy, const N: usize, const M: usiz
         for m in 0..M {
             let mut a_im = c[i][m];
             for l2 in 0..M {
-                a_im -= k[i][l2] * c[idx[m]][l2];
+                a_im -= k[i][l2] * hc[m][l2];
             }
             let mut kr = T::zero();
             for l2 in 0..M {
