@@ -68,6 +68,11 @@ run_step "conformance suite on Cortex-M7 + Cortex-M4F (qemu mps2-an500, mps2-an3
     fw env MACHINES="mps2-an500 mps2-an386" ./check-output.sh
 run_step "conformance suite on Cortex-M55 (qemu mps3-an547)" \
     fw env TARGET=thumbv8m.main-none-eabihf MACHINES=mps3-an547 ./check-output.sh
+# The localizer application: the no-panic link check, then camera frames -> CoordiNet int8 -> EKF
+# -> framed records on UART0 under QEMU, decoded and compared with `coordinet replay` of the same
+# blob and frames, and the boot refusing empty, erased, corrupted and shape-mismatched models.
+run_step "localizer application on Cortex-M7 + Cortex-M4F (no-panic link, UART vs coordinet replay, boot faults)" \
+    fw env MACHINES="mps2-an500 mps2-an386" COORDINET="$root/target/debug/coordinet" ./localizer-check.sh
 for machine in mps2-an500 mps2-an386; do
     run_step "int8 kernels optimised == reference, bit for bit, on $machine" \
         fw env KERNEL_BENCH_CASE=check QEMU_MACHINE=$machine cargo run --locked -q --release --bin kernel_bench

@@ -243,7 +243,8 @@ fn name(m: &Module) -> String {
 }
 
 /// Every crate's `src/`, from the repository root.
-const CRATES: [&str; 7] = [
+const CRATES: [&str; 8] = [
+    "coordinet-app/src",
     "coordinet-core/src",
     "coordinet-ekf/src",
     "coordinet-fw/src",
