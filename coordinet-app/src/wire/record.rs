@@ -1,4 +1,5 @@
-//! The records the application sends, as Rust values (HELPER A: add the codec; keep the fields).
+//! The records the application sends, as Rust values, and their stable codes. The byte layout
+//! is [`super::payload`] (framing: [`super::frame`]; documented in `docs/pose-record.md`).
 
 use crate::boot::FaultCode;
 
@@ -20,6 +21,57 @@ pub enum Outcome {
     RejectedInvalid,
     /// The network produced a non-finite output; the state was predicted to the frame's time.
     NetworkFailed,
+}
+
+impl Outcome {
+    /// Every outcome, in code order.
+    pub const ALL: [Outcome; 6] = [
+        Outcome::Initialised,
+        Outcome::Accepted,
+        Outcome::RejectedGate,
+        Outcome::Uninformative,
+        Outcome::RejectedInvalid,
+        Outcome::NetworkFailed,
+    ];
+
+    /// The outcome's code on the wire (stable; `docs/pose-record.md`).
+    pub const fn code(self) -> u8 {
+        match self {
+            Outcome::Initialised => 1,
+            Outcome::Accepted => 2,
+            Outcome::RejectedGate => 3,
+            Outcome::Uninformative => 4,
+            Outcome::RejectedInvalid => 5,
+            Outcome::NetworkFailed => 6,
+        }
+    }
+
+    /// The outcome with wire code `code`.
+    pub const fn from_code(code: u8) -> Option<Self> {
+        match code {
+            1 => Some(Outcome::Initialised),
+            2 => Some(Outcome::Accepted),
+            3 => Some(Outcome::RejectedGate),
+            4 => Some(Outcome::Uninformative),
+            5 => Some(Outcome::RejectedInvalid),
+            6 => Some(Outcome::NetworkFailed),
+            _ => None,
+        }
+    }
+
+    /// The name in the vocabulary of the host's filter report (`coordinet filter`/`replay`
+    /// `*.updates.csv`, outcome column before any `:reason`): `initialised`, `accepted`,
+    /// `rejected-gate`, `rejected-uninformative`, `rejected-invalid`; and `network-failed`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Outcome::Initialised => "initialised",
+            Outcome::Accepted => "accepted",
+            Outcome::RejectedGate => "rejected-gate",
+            Outcome::Uninformative => "rejected-uninformative",
+            Outcome::RejectedInvalid => "rejected-invalid",
+            Outcome::NetworkFailed => "network-failed",
+        }
+    }
 }
 
 /// Per-stage costs of one frame, in clock cycles of the [`crate::seams::Clock`] (on hardware:
@@ -122,4 +174,19 @@ pub enum Record {
     Pose(PoseRecord),
     /// A fault.
     Fault(FaultRecord),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn outcome_codes_round_trip() {
+        for (i, o) in Outcome::ALL.into_iter().enumerate() {
+            assert_eq!(usize::from(o.code()), i + 1);
+            assert_eq!(Outcome::from_code(o.code()), Some(o));
+        }
+        assert_eq!(Outcome::from_code(0), None);
+        assert_eq!(Outcome::from_code(7), None);
+    }
 }
