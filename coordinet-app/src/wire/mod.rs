@@ -7,7 +7,7 @@
 //! - [`payload`]: each kind's fixed payload layout;
 //! - [`frame`]: version, CRC and COBS framing ([`Record::encode`], [`write_record`]);
 //! - [`decoder`]: the streaming [`Decoder`] that resynchronises on every delimiter;
-//! - [`error`]: [`DecodeError`].
+//! - [`error`], [`DecodeError`] and [`BufferTooSmall`].
 //!
 //! Nothing allocates: a frame is encoded in a [`MAX_FRAME_LEN`] stack buffer and the decoder
 //! owns one such buffer.
