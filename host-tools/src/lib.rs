@@ -17,16 +17,21 @@
 //!   nothing numerical is re-implemented here.
 //! - [`replay`]: the work behind `replay` and `calibrate`: a blob over a rendered set, the EKF per
 //!   covariance configuration, metrics, coverage, variance calibration and plots.
+//! - [`firmware`]: the work behind `decode`: the firmware's records (`coordinet_app::wire`) as
+//!   the host's trajectories, measurements and reports, and their comparison with a replay;
+//!   [`camera_frames`]: rendered RGB frames in the camera formats, for `frames`.
 //! - [`progress`]: progress bars that stay silent off a terminal; [`output`]: the one path for
 //!   stdout and stderr (no panic when a stream fails).
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod camera_frames;
 pub mod cli;
 pub mod cmd;
 pub mod evaluation;
 pub mod exit;
 pub mod filtering;
+pub mod firmware;
 pub mod io;
 pub mod output;
 pub mod progress;

@@ -2,7 +2,8 @@
 //!
 //! Each module holds one subcommand's clap arguments (`NAMEArgs`) and its `run`. Command modules
 //! only glue the library together (read with [`crate::io`], compute with [`crate::simulation`],
-//! [`crate::filtering`], [`crate::evaluation`], [`crate::replay`] or `coordinet_convert`, print
+//! [`crate::filtering`], [`crate::evaluation`], [`crate::replay`], [`crate::firmware`],
+//! [`crate::camera_frames`] or `coordinet_convert`, print
 //! through [`crate::output`], write atomically); they hold no file format and no numerical logic
 //! of their own. Shared value parsing is [`crate::values`]; errors and exit codes are
 //! [`crate::exit`]. Nothing here depends on [`crate::cli`], which wraps [`Command`] in the
@@ -14,10 +15,13 @@
 
 pub mod bench;
 pub mod calibrate;
+pub mod decode;
 pub mod demo;
 pub mod eval;
 pub mod export;
 pub mod filter;
+pub mod frames;
+pub mod image;
 pub mod inspect;
 pub mod onnx_common;
 pub mod replay;
@@ -30,10 +34,13 @@ use crate::exit::CliError;
 use bench::BenchArgs;
 use calibrate::CalibrateArgs;
 use clap::Subcommand;
+use decode::DecodeArgs;
 use demo::DemoArgs;
 use eval::EvalArgs;
 use export::ExportArgs;
 use filter::FilterArgs;
+use frames::FramesArgs;
+use image::ImageArgs;
 use inspect::InspectArgs;
 use replay::ReplayArgs;
 use run_model::RunArgs;
@@ -69,6 +76,12 @@ pub enum Command {
     Replay(ReplayArgs),
     /// Fit per-axis variance factors on a rendered set and write them into a copy of the blob.
     Calibrate(CalibrateArgs),
+    /// Decode a UART capture of the firmware's records: TUM, measurements, report; compare with a replay.
+    Decode(DecodeArgs),
+    /// Write a model blob as a flash image for the model region (raw or Intel HEX).
+    Image(ImageArgs),
+    /// Pack a rendered set into a frame file for a QEMU run (RGB888, RGB565, YUYV, gray).
+    Frames(FramesArgs),
 }
 
 /// Runs a parsed subcommand.
@@ -86,5 +99,8 @@ pub fn run(command: &Command) -> Result<(), CliError> {
         Command::Bench(args) => bench::run(args),
         Command::Replay(args) => replay::run(args),
         Command::Calibrate(args) => calibrate::run(args),
+        Command::Decode(args) => decode::run(args),
+        Command::Image(args) => image::run(args),
+        Command::Frames(args) => frames::run(args),
     }
 }

@@ -220,6 +220,16 @@ fn read_frames_csv(path: &Path) -> Result<Vec<FrameRow>, DatasetError> {
     Ok(rows)
 }
 
+/// The frame times of a set's `frames.csv` (validated as [`read_dataset`] does), each with its
+/// 1-based line; `n` is the number of frames in `frames.npy` (the row count must equal it).
+pub fn read_frame_times(path: &Path, n: usize) -> Result<Vec<(f64, u64)>, DatasetError> {
+    let rows = read_frames_csv(path)?;
+    if rows.len() != n {
+        return Err(DatasetError::invalid(path, None, format!("{} rows, but frames.npy holds {n} frames", rows.len())));
+    }
+    Ok(rows.iter().map(|r| (r.t, r.line)).collect())
+}
+
 /// The set's own `poses.tum`: one pose per frame, at the frame's time.
 fn poses_line_by_line(path: &Path, rows: &[FrameRow]) -> Result<Vec<StampedPose>, DatasetError> {
     let poses = super::tum::parse_tum(super::read_bytes(path)?.as_slice(), path)?;

@@ -90,3 +90,9 @@ impl RowStream {
 pub(crate) fn micros_to_seconds(us: i64) -> f64 {
     us as f64 * 1e-6
 }
+
+/// Converts unsigned integer microseconds (the firmware's records and frame files) to seconds:
+/// the same `us as f64 * 1e-6` as [`micros_to_seconds`], so the times agree bit for bit.
+pub(crate) fn unsigned_micros_to_seconds(us: u64) -> f64 {
+    us as f64 * 1e-6
+}

@@ -9,6 +9,9 @@
 //! | RobotCar `ins.csv` | [`robotcar`] | ground truth for `simulate` and `eval` |
 //! | RobotCar `*.timestamps` | [`camera_times`] | `simulate` |
 //! | filter update report CSV | [`update_report`] | `filter` output, `eval --only-accepted` |
+//! | UART capture of the firmware's records | [`capture`] | `decode` input |
+//! | per-frame report of a capture | [`pose_report`] | `decode --report` output |
+//! | raw binary / Intel HEX flash image | [`flash_image`] | `image` output |
 //!
 //! [`read_trajectory`] recognises the three trajectory formats by their first line, so `eval` and
 //! `simulate` take any of them wherever a trajectory is expected.
@@ -22,12 +25,15 @@
 
 pub mod atomic;
 pub mod camera_times;
+pub mod capture;
 pub mod clash;
 mod csv_columns;
 pub mod dataset;
 pub mod error;
 mod fields;
+pub mod flash_image;
 pub mod measurements;
+pub mod pose_report;
 pub mod render_set;
 pub mod robotcar;
 pub mod spill;
@@ -36,6 +42,7 @@ pub mod tum;
 pub mod update_report;
 
 pub use error::{FileError, IoErrorKind};
+pub(crate) use fields::unsigned_micros_to_seconds;
 
 use crate::trajectory::{Measurement, StampedPose, Trajectory};
 use std::fs::File;

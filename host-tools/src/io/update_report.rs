@@ -137,6 +137,36 @@ pub fn parse_accepted_times(input: impl Read, path: &Path) -> Result<Vec<f64>, F
     AcceptedTimes::new(input, path)?.collect()
 }
 
+/// One row's time and outcome name (the outcome column before any `:reason`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OutcomeRow {
+    /// Measurement time (s).
+    pub t: f64,
+    /// The outcome without its reason (`accepted`, `rejected-invalid`, ...).
+    pub outcome: String,
+    /// The row's 1-based line in the file.
+    pub line: u64,
+}
+
+/// Reads every row's time and outcome from a report (times must strictly increase).
+pub fn parse_outcomes(input: impl Read, path: &Path) -> Result<Vec<OutcomeRow>, FileError> {
+    let mut csv = ColumnCsv::open(input, path, &["t", "outcome"], ExtraColumns::Ignore)?;
+    let mut order = IncreasingTime::default();
+    let mut rows = Vec::new();
+    while let Some(row) = csv.next_with(|place, f| {
+        let t = place.finite("t", f[0])?;
+        order.check(place, t)?;
+        let outcome = f[1].split(':').next().unwrap_or_default().to_string();
+        Ok(OutcomeRow { t, outcome, line: place.line })
+    })? {
+        rows.push(row);
+    }
+    if rows.is_empty() {
+        return Err(FileError::file(path, IoErrorKind::Empty));
+    }
+    Ok(rows)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -160,5 +190,9 @@ mod tests {
         assert_eq!(parse_accepted_times(out.as_slice(), Path::new("r")).unwrap(), vec![rows[0].t, rows[2].t]);
         let e = parse_accepted_times("t,accepted\n1,yes\n".as_bytes(), Path::new("r.csv")).unwrap_err();
         assert_eq!(e.to_string(), "r.csv:2: column `accepted`: `yes` is not a valid flag (0 or 1)");
+        let outcomes = parse_outcomes(text.as_bytes(), Path::new("r")).unwrap();
+        let names: Vec<&str> = outcomes.iter().map(|o| o.outcome.as_str()).collect();
+        assert_eq!(names, ["accepted", "rejected-invalid", "accepted"]);
+        assert_eq!((outcomes[1].t, outcomes[1].line), (rows[1].t, 3));
     }
 }
