@@ -108,7 +108,10 @@ fn read_capture(args: &DecodeArgs) -> Result<Decoded, CliError> {
 /// The boot record, needed for the calibration factors.
 fn boot<'d>(args: &DecodeArgs, d: &'d Decoded, why: &str) -> Result<&'d coordinet_app::wire::BootRecord, CliError> {
     d.boot().ok_or_else(|| {
-        CliError::input(format!("{}: no boot record (its calibration factors are needed for {why})", args.capture.display()))
+        CliError::input(format!(
+            "{}: no boot record (its calibration factors are needed for {why})",
+            args.capture.display()
+        ))
     })
 }
 
@@ -124,7 +127,10 @@ fn read_replay(dir: &Path) -> Result<ReplayFiles, CliError> {
     Ok(ReplayFiles { measurements, outcomes, poses })
 }
 
-fn pending(path: &Path, write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>) -> Result<PendingFile, CliError> {
+fn pending(
+    path: &Path,
+    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> Result<PendingFile, CliError> {
     let mut f = PendingFile::create(path).map_err(CliError::writing)?;
     write(f.writer()).map_err(|e| CliError::writing(f.wrap(e)))?;
     Ok(f)

@@ -96,11 +96,15 @@ pub fn run(args: &FramesArgs) -> Result<(), CliError> {
     }
     let format = args.format.pixel_format();
     let size = |v: usize, name: &str| {
-        u16::try_from(v).map_err(|_| CliError::input(format!("{}: frame {name} {v} does not fit a frame file", csv.display())))
+        u16::try_from(v)
+            .map_err(|_| CliError::input(format!("{}: frame {name} {v} does not fit a frame file", csv.display())))
     };
     let camera = CameraConfig { format, width: size(frames.w, "width")?, height: size(frames.h, "height")? };
     if camera.frame_bytes().is_none() {
-        return Err(CliError::input(format!("--format {:?}: the frames' width {} must be even", args.format, frames.w)));
+        return Err(CliError::input(format!(
+            "--format {:?}: the frames' width {} must be even",
+            args.format, frames.w
+        )));
     }
     let mut packed = Vec::with_capacity(count);
     for (k, &(t, line)) in times.iter().enumerate().skip(args.first).take(count) {

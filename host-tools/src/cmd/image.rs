@@ -73,7 +73,8 @@ fn read_blob(args: &ImageArgs) -> Result<AlignedBuf, CliError> {
 
 /// Runs `coordinet image`.
 pub fn run(args: &ImageArgs) -> Result<(), CliError> {
-    check_outputs(&[Named::new("MODEL.cnb", &args.blob)], &[Named::new("-o", &args.output)]).map_err(CliError::input)?;
+    check_outputs(&[Named::new("MODEL.cnb", &args.blob)], &[Named::new("-o", &args.output)])
+        .map_err(CliError::input)?;
     let blob = read_blob(args)?;
     let bytes = blob.as_bytes();
     let content = match args.format {

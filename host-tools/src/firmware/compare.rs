@@ -129,7 +129,13 @@ fn rows_check<A, B>(a: &[A], b: &[B], differ: impl Fn(usize, &A, &B) -> Option<S
     if a.len() != b.len() && first_mismatch.is_none() {
         first_mismatch = Some(format!("{} rows decoded, {} in the replay", a.len(), b.len()));
     }
-    RowsCheck { decoded: a.len(), replay: b.len(), mismatches, first_mismatch, equal: a.len() == b.len() && mismatches == 0 }
+    RowsCheck {
+        decoded: a.len(),
+        replay: b.len(),
+        mismatches,
+        first_mismatch,
+        equal: a.len() == b.len() && mismatches == 0,
+    }
 }
 
 /// Compares the network measurements bit for bit.
@@ -215,7 +221,8 @@ impl Comparison {
         let mut s = String::new();
         let _ = writeln!(s, "{:<22} {:>9} {:>9} {:>10}  result", "check", "capture", "replay", "mismatches");
         for (name, c) in [("network measurements", &self.network), ("EKF outcomes", &self.outcomes)] {
-            let _ = writeln!(s, "{name:<22} {:>9} {:>9} {:>10}  {}", c.decoded, c.replay, c.mismatches, verdict(c.equal));
+            let _ =
+                writeln!(s, "{name:<22} {:>9} {:>9} {:>10}  {}", c.decoded, c.replay, c.mismatches, verdict(c.equal));
             if let Some(m) = &c.first_mismatch {
                 let _ = writeln!(s, "  first difference: {m}");
             }
@@ -262,7 +269,11 @@ mod tests {
             .poses
             .iter()
             .enumerate()
-            .map(|(i, p)| OutcomeRow { t: super::super::seconds(p), outcome: p.outcome.name().into(), line: i as u64 + 2 })
+            .map(|(i, p)| OutcomeRow {
+                t: super::super::seconds(p),
+                outcome: p.outcome.name().into(),
+                line: i as u64 + 2,
+            })
             .collect();
         ReplayFiles { measurements: m, outcomes, poses }
     }
@@ -282,7 +293,10 @@ mod tests {
         assert!(c.network.first_mismatch.as_deref().unwrap().contains("column `var_r`"));
         assert!(c.table().contains("comparison: FAILED"));
         replay.poses[0].pose.translation.x += 1e-3;
-        assert!(!compare_poses(&super::super::filtered_poses(&d.poses), &replay.poses, Tolerance::default()).within_tolerance);
+        assert!(
+            !compare_poses(&super::super::filtered_poses(&d.poses), &replay.poses, Tolerance::default())
+                .within_tolerance
+        );
         replay.poses.pop();
         let p = compare_poses(&super::super::filtered_poses(&d.poses), &replay.poses, Tolerance::default());
         assert!(!p.within_tolerance && !p.bit_identical);

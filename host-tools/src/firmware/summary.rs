@@ -185,7 +185,8 @@ mod tests {
             Record::Pose(pose(1, Outcome::Accepted)),
             Record::Fault(FaultRecord { code: FaultCode::FrameSource, detail: 9, frames: 2 }),
         ];
-        capture.records = recs.iter().enumerate().map(|(i, &record)| CapturedRecord { offset: i as u64, record }).collect();
+        capture.records =
+            recs.iter().enumerate().map(|(i, &record)| CapturedRecord { offset: i as u64, record }).collect();
         let d = Decoded::new(capture);
         let s = summary(&d);
         assert_eq!(s.records["pose"], 2);
