@@ -78,6 +78,8 @@ mod tests {
     fn sizes() {
         assert_eq!(MAX_RAW_LEN, 212);
         assert_eq!(MAX_FRAME_LEN, 214);
+        // The documented CRC: CRC-32/ISO-HDLC's check value.
+        assert_eq!(CRC.checksum(b"123456789"), 0xCBF4_3926);
     }
 
     #[test]

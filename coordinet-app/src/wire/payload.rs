@@ -233,6 +233,49 @@ mod tests {
         assert_eq!(MAX_PAYLOAD_LEN, POSE_LEN);
     }
 
+    /// The offsets of `docs/pose-record.md`, spot-checked on a record with marker values.
+    #[test]
+    fn documented_offsets() {
+        let mut r = PoseRecord {
+            frame: 0x0403_0201,
+            timestamp_us: 0x0C0B_0A09_0807_0605,
+            outcome: Outcome::Uninformative,
+            variances_adjusted: true,
+            d2: f32::from_bits(0x1111_1111),
+            gate_threshold: f32::from_bits(0x2222_2222),
+            position: [f64::from_bits(0x3333_3333_3333_3333), 0.0, 0.0],
+            orientation: [f32::from_bits(0x4444_4444), 0.0, 0.0, 0.0],
+            pose_covariance: [0.0; 21],
+            net_t: [f32::from_bits(0x5555_5555), 0.0, 0.0],
+            net_q: [f32::from_bits(0x6666_6666), 0.0, 0.0, 0.0],
+            net_log_var: [f32::from_bits(0x7777_7777), 0.0, 0.0, 0.0],
+            cycles: StageCycles { preprocess: 0x8888_8888, network: 0, ekf: 0, output: 0x9999_9999 },
+        };
+        r.pose_covariance[20] = f32::from_bits(0xAAAA_AAAA);
+        let mut p = [0u8; MAX_PAYLOAD_LEN];
+        assert_eq!(encode(&Record::Pose(r), &mut p), POSE_LEN);
+        assert_eq!((p[0], p[4], p[12], p[13], p[14], p[18]), (1, 5, 4, 1, 0x11, 0x22));
+        assert_eq!((p[22], p[46], p[62 + 20 * 4], p[146], p[158], p[174]), (0x33, 0x44, 0xAA, 0x55, 0x66, 0x77));
+        assert_eq!((p[190], p[202], p[205]), (0x88, 0x99, 0x99));
+        let b = BootRecord {
+            firmware: [1, 2, 3],
+            blob_version: [0x0504, 0x0706],
+            model_bytes: 0x0B0A_0908,
+            model_crc: 0x0F0E_0D0C,
+            region_bytes: 0x1312_1110,
+            input_hwc: [0x1514, 0x1716, 0x1918],
+            int8: true,
+            ops: 0x1B1A,
+            arena_needed: 0x1F1E_1D1C,
+            arena_reserved: 0x2322_2120,
+            calibration: [f32::from_bits(0x2726_2524), 0.0, 0.0, 0.0],
+            camera: [0x3534, 0, 0x3B3A],
+        };
+        assert_eq!(encode(&Record::Boot(b), &mut p), BOOT_LEN);
+        let at = [0, 3, 7, 11, 15, 19, 25, 26, 28, 32, 36, 52, 56];
+        assert_eq!(at.map(|o| p[o]), [1, 4, 8, 0x0C, 0x10, 0x14, 1, 0x1A, 0x1C, 0x20, 0x24, 0x34, 0x3A]);
+    }
+
     #[test]
     fn invalid_codes_name_their_offset() {
         let mut p = [0u8; POSE_LEN];
