@@ -43,8 +43,8 @@ pub fn yuv_limited(r: u8, g: u8, b: u8) -> (u8, i32, i32) {
 /// `rgb.len()` must be a multiple of `3 * width` (and `width` even for YUYV); returns `false`
 /// (and appends nothing) otherwise.
 pub fn convert(rgb: &[u8], width: usize, format: PixelFormat, out: &mut Vec<u8>) -> bool {
-    let odd_yuyv = matches!(format, PixelFormat::Yuyv422) && width % 2 != 0;
-    if width == 0 || rgb.len() % (3 * width) != 0 || odd_yuyv {
+    let odd_yuyv = matches!(format, PixelFormat::Yuyv422) && !width.is_multiple_of(2);
+    if width == 0 || !rgb.len().is_multiple_of(3 * width) || odd_yuyv {
         return false;
     }
     let px = rgb.chunks_exact(3);

@@ -17,7 +17,12 @@ Examples (model conversion):
 Example (RobotCar, see docs/robotcar.md):
   coordinet simulate --gt ins.csv --times stereo.timestamps -o meas.csv --outliers 0.05 --seed 1
   coordinet filter meas.csv -o ekf.tum
-  coordinet eval meas.csv ekf.tum --gt ins.csv --interpolate";
+  coordinet eval meas.csv ekf.tum --gt ins.csv --interpolate
+
+Example (the firmware under QEMU, see docs/pose-record.md):
+  coordinet image model.cnb --format ihex --address 0x08040000 -o model.hex
+  coordinet frames --frames test/ --format rgb888 -o test.cnf
+  coordinet decode capture.bin --compare replay/";
 
 /// CoordiNet-rs host tools: ONNX-to-blob conversion and verification, measurement simulation, EKF
 /// filtering and evaluation of pose trajectories.

@@ -165,7 +165,7 @@ fn exit_codes() {
 #[test]
 fn help_has_examples_and_exit_codes() {
     coordinet().arg("--help").assert().success().stdout(predicate::str::contains("Exit codes: 0 success"));
-    for cmd in ["simulate", "filter", "eval"] {
+    for cmd in ["simulate", "filter", "eval", "decode", "image", "frames"] {
         coordinet().args([cmd, "--help"]).assert().success().stdout(predicate::str::contains("Examples:"));
     }
 }
