@@ -146,6 +146,15 @@ impl Summary {
                 b.camera[2]
             );
         }
+        if d.boots.len() > 1 {
+            let offsets: Vec<String> = d.boots.iter().map(|(o, _)| o.to_string()).collect();
+            let _ = writeln!(
+                s,
+                "note: {} boot records (at bytes {}): the firmware restarted; the first one's calibration is used",
+                d.boots.len(),
+                offsets.join(", ")
+            );
+        }
         for (offset, f) in &d.faults {
             let _ = writeln!(
                 s,
