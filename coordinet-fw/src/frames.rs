@@ -55,7 +55,7 @@ impl<'a> SemihostingFrames<'a> {
         }
         let size = camera.frame_bytes().ok_or(FrameFileReadError::Camera)?;
         let buffers = DoubleBuffer::new(storage, size).ok_or(FrameFileReadError::Buffers)?;
-        Ok(SemihostingFrames { file, camera, remaining: header.count, buffers })
+        Ok(SemihostingFrames { file, camera, remaining: header.count(), buffers })
     }
 }
 

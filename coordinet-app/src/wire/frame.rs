@@ -65,7 +65,7 @@ impl Record {
 pub fn write_record<W: embedded_io::Write>(w: &mut W, r: &Record) -> Result<(), W::Error> {
     let mut buf = [0u8; MAX_FRAME_LEN];
     let n = r.encode(&mut buf);
-    w.write_all(&buf[..n])
+    w.write_all(buf.get(..n).unwrap_or(&buf))
 }
 
 #[cfg(test)]

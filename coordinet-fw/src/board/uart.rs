@@ -90,6 +90,16 @@ impl embedded_io::Write for CmsdkUart {
         Ok(sent)
     }
 
+    /// Sends every byte, waiting whenever the buffer is full. (Overrides the provided method, which
+    /// panics on a `write` that returns 0: this UART never does, but the no-panic check cannot know.)
+    fn write_all(&mut self, buf: &[u8]) -> Result<(), Self::Error> {
+        for &byte in buf {
+            while self.tx_full() {}
+            self.write_reg(DATA, u32::from(byte));
+        }
+        Ok(())
+    }
+
     /// Waits until the transmit buffer has taken the last byte.
     fn flush(&mut self) -> Result<(), Self::Error> {
         while self.tx_full() {}
