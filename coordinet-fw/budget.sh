@@ -59,12 +59,18 @@ qemu "$work/localizer-quiet" frames.cnf quiet.uart >/dev/null
 qemu "$work/localizer-log" frames.cnf log.uart >"$work/log.txt"
 "$coordinet" decode "$work/quiet.uart" --json >"$work/quiet.json"
 
-mean_stage() { sed -n "s/.*\"$1\": *\([0-9.]*\).*/\1/p" "$work/quiet.json" | head -n1; }
-pre=$(mean_stage preprocess_mean)
-net=$(mean_stage network_mean)
-ekf=$(mean_stage ekf_mean)
-out=$(mean_stage output_mean)
-macs=$("$coordinet" inspect "$blob" --json | awk -F: '/"macs"/ { gsub(/[ ,]/, "", $2); s += $2 } END { print s }')
+# The mean of stage $1 in decode's JSON (`"cycles": { "network": { "max": …, "mean": …, … } }`).
+mean_stage() {
+    awk -v k="\"$1\":" '$1 == k && /\{/ { inside = 1; next }
+        inside && $1 == "\"mean\":" { v = $2; sub(/,$/, "", v); print v; exit }' "$work/quiet.json"
+}
+pre=$(mean_stage preprocess)
+net=$(mean_stage network)
+ekf=$(mean_stage ekf)
+out=$(mean_stage output)
+# Per-op MACs are indented under "ops"; the top-level "macs" (two spaces) is the network's total.
+"$coordinet" inspect "$blob" --json >"$work/inspect.json"
+macs=$(awk -F: '/^  "macs"/ { gsub(/[ ,]/, "", $2); print $2 }' "$work/inspect.json")
 
 exact=""
 if [[ -n ${PLUGIN:-} ]]; then
@@ -98,7 +104,7 @@ printf '%s\n' "$snapshot"
 echo
 echo "| op | kind | MACs | instructions/frame | instructions/MAC |"
 echo "|---:|---|---:|---:|---:|"
-"$coordinet" inspect "$blob" --json | awk -F: '/"macs"/ { gsub(/[ ,]/, "", $2); print $2 }' >"$work/macs.txt"
+awk -F: '/^      "macs"/ { gsub(/[ ,]/, "", $2); print $2 }' "$work/inspect.json" >"$work/macs.txt"
 sed -n 's/^op \([0-9]*\) \([A-Za-z0-9]*\): \([0-9]*\) per frame$/\1 \2 \3/p' "$work/log.txt" |
     paste -d' ' - "$work/macs.txt" | awk '{ printf "| %d | %s | %d | %d | %s |\n", $1, $2, $4, $3, ($4 > 0 ? sprintf("%.2f", $3 / $4) : "–") }'
 if [[ ${BLESS:-0} == 1 ]]; then
