@@ -77,15 +77,17 @@ for machine in mps2-an500 mps2-an386; do
     run_step "int8 kernels optimised == reference, bit for bit, on $machine" \
         fw env KERNEL_BENCH_CASE=check QEMU_MACHINE=$machine cargo run --locked -q --release --bin kernel_bench
 done
-# A short fuzzing smoke run of the blob parser (the seeds plus 30 s of mutations), as smoltcp does
-# in CI; long runs are in fuzz/README.md. RUSTC_BOOTSTRAP lets stable accept the sanitizer flags.
+# A short fuzzing smoke run of each parser (the seeds plus 30 s of mutations), as smoltcp does in
+# CI; long runs are in fuzz/README.md. RUSTC_BOOTSTRAP lets stable accept the sanitizer flags.
 fuzz_smoke() {
-    (cd "$root/fuzz" && mkdir -p corpus/parse_blob &&
-        RUSTC_BOOTSTRAP=1 cargo fuzz run parse_blob corpus/parse_blob seeds/parse_blob -- \
+    local target=$1
+    (cd "$root/fuzz" && mkdir -p "corpus/$target" &&
+        RUSTC_BOOTSTRAP=1 cargo fuzz run "$target" "corpus/$target" "seeds/$target" -- \
             -max_total_time=30 -rss_limit_mb=4096 2>&1 | grep -E "^(#[0-9]+ +DONE|Done|==|SUMMARY|.*panicked)" ;
         exit "${PIPESTATUS[0]}")
 }
-run_step "fuzz smoke: blob parser, seeds + 30 s (cargo fuzz, libFuzzer + ASan)" fuzz_smoke
+run_step "fuzz smoke: blob parser, seeds + 30 s (cargo fuzz, libFuzzer + ASan)" fuzz_smoke parse_blob
+run_step "fuzz smoke: pose-record decoder and frame-file header, seeds + 30 s" fuzz_smoke wire_decoder
 
 echo
 echo "=== summary"

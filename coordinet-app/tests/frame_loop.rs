@@ -6,6 +6,7 @@ use coordinet_app::app::{self, Firmware, NoObserver, StatusPin};
 use coordinet_app::boot::FaultCode;
 use coordinet_app::camera::{CameraConfig, PixelFormat};
 use coordinet_app::seams::{NoClock, SliceFrames};
+use coordinet_app::wire::{Decoder, Outcome, Record};
 use coordinet_core::blob::AlignedBuf;
 use coordinet_tests::golden;
 use embedded_hal_mock::eh1::digital::{Mock as PinMock, State, Transaction as Pin};
@@ -23,9 +24,14 @@ fn frames(n: usize) -> (Vec<u8>, Vec<u64>) {
     (bytes, times)
 }
 
-/// Records in a capture: one per `0x00` delimiter.
+/// The records of a capture, decoded (every frame must decode).
+fn decode(out: &[u8]) -> Vec<Record> {
+    let mut decoder = Decoder::new();
+    out.iter().filter_map(|&b| decoder.push(b)).map(|r| r.expect("a valid frame")).collect()
+}
+
 fn records(out: &[u8]) -> usize {
-    out.iter().filter(|&&b| b == 0).count()
+    decode(out).len()
 }
 
 #[test]
@@ -44,7 +50,15 @@ fn boot_then_one_record_per_frame_and_a_heartbeat_each() {
     let mut source = SliceFrames::new(CAM, &bytes, &times).unwrap();
     let n = app::run(&mut loc, &config(), &mut source, &mut out, &mut pin, &mut NoClock, &mut NoObserver).unwrap();
     assert_eq!(n, 3);
-    assert_eq!(records(&out), 4);
+    let recs = decode(&out);
+    assert_eq!(recs.len(), 4);
+    let Record::Boot(boot) = recs[0] else { panic!("{:?}", recs[0]) };
+    assert_eq!((boot.input_hwc, boot.ops, boot.int8), ([16, 24, 3], 21, true));
+    for (i, r) in recs[1..].iter().enumerate() {
+        let Record::Pose(p) = r else { panic!("{r:?}") };
+        assert_eq!((p.frame, p.timestamp_us), (i as u32, times[i]));
+        assert_eq!(p.outcome == Outcome::Initialised, i == 0, "{p:?}");
+    }
     pin.release().done();
 }
 
@@ -56,7 +70,10 @@ fn an_empty_region_sends_a_fault_record_and_raises_the_pin() {
     let mut out = Vec::new();
     let fault = app::boot(FIRMWARE, region.as_bytes(), &mut arena, &config(), &mut out, &mut pin).err().unwrap();
     assert_eq!(fault.code, FaultCode::ModelRegionEmpty);
-    assert_eq!(records(&out), 1, "the fault record");
+    match decode(&out)[..] {
+        [Record::Fault(f)] => assert_eq!((f.code, f.frames), (FaultCode::ModelRegionEmpty, 0)),
+        ref other => panic!("{other:?}"),
+    }
     pin.release().done();
 }
 
