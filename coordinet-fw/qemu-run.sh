@@ -11,6 +11,12 @@
 #   QEMU_TIMEOUT  seconds before a hung run is killed (default 300; exit code 124)
 #   QEMU_EXTRA    extra QEMU arguments, word-split (e.g. "-plugin /path/libinsn.so -d plugin -D log")
 #   DEFMT_PRINT   the defmt decoder (default: defmt-print on PATH)
+#   QEMU_SERIAL   where UART0 goes (default none; for the localizer file:localizer.uart)
+#   LOCALIZER_MODEL  for the localizer: a model image (`coordinet image`) loaded into the model
+#                 region (0x00300000 on MPS2, 0x38700000 on MPS3); without it the region is empty
+#                 and the boot is refused (exit 16). The localizer also runs with -icount shift=0
+#                 (its stage clock counts instructions) and reads frames.cnf from the current
+#                 directory (docs/firmware.md).
 #
 # The exit code is QEMU's (the firmware's semihosting exit code: 0 pass, 1 failures, 101 panic,
 # 102 HardFault, 103 unexpected exception), 124 on timeout, or the decoder's if QEMU succeeded but
@@ -51,16 +57,28 @@ if ! command -v "$defmt_print" >/dev/null; then
     exit 2
 fi
 
+serial=${QEMU_SERIAL:-none}
+app_args=()
+if [[ $(basename "$elf") == localizer ]]; then
+    serial=${QEMU_SERIAL:-file:localizer.uart}
+    app_args=(-icount shift=0)
+    if [[ -n ${LOCALIZER_MODEL:-} ]]; then
+        region=0x00300000
+        [[ $machine == mps3-an547 ]] && region=0x38700000
+        app_args+=(-device "loader,file=$LOCALIZER_MODEL,addr=$region")
+    fi
+fi
+
 echo "qemu-run.sh: $machine ($cpu), timeout ${timeout_s}s: $elf" >&2
-# QEMU's stdout carries only the semihosting output (the binary defmt stream); the monitor and the
-# UARTs are disabled so that nothing else is interleaved with it.
+# QEMU's stdout carries only the semihosting output (the binary defmt stream); the monitor is
+# disabled and UART0 goes to QEMU_SERIAL, so that nothing else is interleaved with it.
 # shellcheck disable=SC2086 # QEMU_EXTRA is deliberately word-split
 timeout --foreground --kill-after=10 "$timeout_s" \
     qemu-system-arm \
     -machine "$machine" -cpu "$cpu" \
-    -nographic -monitor none -serial none \
+    -nographic -monitor none -serial "$serial" \
     -semihosting-config enable=on,target=native \
-    ${QEMU_EXTRA:-} \
+    "${app_args[@]}" ${QEMU_EXTRA:-} \
     -kernel "$elf" \
     | "$defmt_print" -e "$elf" "$@"
 status=("${PIPESTATUS[@]}")
