@@ -102,6 +102,12 @@ fn run() -> Result<u32, ExitCode> {
         ARENA_BYTES,
         clock.unit()
     );
+    log!(
+        "localizer: stack after boot {=usize} bytes (Localizer {=usize} bytes, of which Preprocessor {=usize})",
+        coordinet_fw::stack::usage().used,
+        core::mem::size_of::<coordinet_app::Localizer<'static>>(),
+        core::mem::size_of::<coordinet_app::preprocess::Preprocessor>()
+    );
     let storage = FRAMES.try_take().ok_or(ExitCode::HardFault)?;
     let mut source = match SemihostingFrames::open(FRAMES_PATH, CAMERA, storage) {
         Ok(s) => s,
