@@ -90,13 +90,27 @@ pub fn add_i8(p: &AddI8Params, a: &[i8], b: &[i8], out: &mut [i8]) -> Result<(),
     check_len("b", a.len(), b.len())?;
     check_len("out", a.len(), out.len())?;
     p.validate()?;
+    // Each input's rescaled term depends on its own byte only: two 256-entry tables (2 KiB of
+    // stack, 512 multiplier applications per call) replace two of the three multiplier
+    // applications per element, with the same values (Cortex-M7, sample model's adds: 97 → 42
+    // instructions per element).
+    let (ta, tb) = (add_term_table(p, p.a_requant, p.a_zero_point), add_term_table(p, p.b_requant, p.b_zero_point));
     for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
-        let xa = (i32::from(x) - p.a_zero_point) << p.left_shift;
-        let yb = (i32::from(y) - p.b_zero_point) << p.left_shift;
-        let sum = p.a_requant.apply(xa) + p.b_requant.apply(yb);
+        let sum = ta[table_index(x)] + tb[table_index(y)];
         *o = crate::nn::requant::requantize_to_i8(sum, p.out_requant, p.out_zero_point, p.act_min, p.act_max);
     }
     Ok(())
+}
+
+/// `requant.apply((q - zero_point) << left_shift)` for every int8 `q`, at [`table_index`]`(q)`.
+fn add_term_table(p: &AddI8Params, requant: Requant, zero_point: i32) -> [i32; 256] {
+    core::array::from_fn(|i| requant.apply((i as i32 - 128 - zero_point) << p.left_shift))
+}
+
+/// The table slot of an int8 value: `q + 128`, as a `u8` so that no bounds check is needed.
+#[inline(always)]
+fn table_index(q: i8) -> usize {
+    usize::from((q as u8) ^ 0x80)
 }
 
 /// Checks the lengths of a channel broadcast; returns the (non-zero) channel count.
@@ -306,6 +320,33 @@ mod tests {
             assert!((f64::from(o[i]) - want).abs() <= 1.0, "{i}: {} vs {want}", o[i]);
         }
         assert_eq!(o, [-30, 1, -22, 43, 98]);
+    }
+
+    extern crate std;
+
+    proptest::proptest! {
+        /// The table form of `add_i8` equals TFLite's per-element formula (three multiplier
+        /// applications per element) for every pair of int8 values and random quantisations.
+        #[test]
+        fn add_i8_tables_equal_the_per_element_formula(
+            sa in 1e-3f32..1.0, sb in 1e-3f32..1.0, so in 1e-3f32..1.0,
+            za in -128i32..=127, zb in -128i32..=127, zo in -128i32..=127,
+            lo in -128i8..=0, hi in 0i8..=127,
+        ) {
+            let q = |scale, zero_point| QuantParams { scale, zero_point };
+            let Some(p) = AddI8Params::from_quant(q(sa, za), q(sb, zb), q(so, zo), lo, hi) else { return Ok(()) };
+            let a: std::vec::Vec<i8> = (-128..=127).flat_map(|x| [x; 256]).collect();
+            let b: std::vec::Vec<i8> = (0..256).flat_map(|_| -128..=127).collect();
+            let mut o = std::vec![0i8; a.len()];
+            add_i8(&p, &a, &b, &mut o).unwrap();
+            for ((&x, &y), &got) in a.iter().zip(&b).zip(&o) {
+                let xa = (i32::from(x) - p.a_zero_point) << p.left_shift;
+                let yb = (i32::from(y) - p.b_zero_point) << p.left_shift;
+                let sum = p.a_requant.apply(xa) + p.b_requant.apply(yb);
+                let want = crate::nn::requant::requantize_to_i8(sum, p.out_requant, p.out_zero_point, p.act_min, p.act_max);
+                proptest::prop_assert_eq!(got, want, "a {} b {}", x, y);
+            }
+        }
     }
 
     #[test]
