@@ -66,10 +66,14 @@ pub struct Firmware {
 /// Checks the model region and builds the pipeline: sends the boot record, or on a fault the fault
 /// record (and raises the pin).
 ///
+/// Not inlined: its temporaries (the pipeline is 6.5 KiB, built and moved a few times) stay in
+/// its own stack frame, which is gone when the frame loop runs, instead of in the caller's.
+///
 /// # Errors
 /// The [`Fault`] that stopped the boot: the model region's ([`check_model_region`]) or the
 /// configuration's ([`Localizer::new`]), or [`FaultCode::Output`] if the boot record could not be
 /// sent.
+#[inline(never)]
 pub fn boot<'a, W: Write, P: OutputPin>(
     firmware: Firmware,
     region: &'a [u8],

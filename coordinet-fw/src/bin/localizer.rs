@@ -30,7 +30,7 @@ use coordinet_fw::clock::{CycleClock, DwtClock};
 use coordinet_fw::frames::SemihostingFrames;
 use coordinet_fw::model_region::model_region;
 use coordinet_fw::semihosting::{ExitCode, exit};
-use static_cell::ConstStaticCell;
+use static_cell::{ConstStaticCell, StaticCell};
 
 /// The camera: RGB888 at the sample model's input size.
 const CAMERA: CameraConfig = CameraConfig { format: PixelFormat::Rgb888, width: 112, height: 64 };
@@ -45,6 +45,8 @@ const FRAME_BUFFER_BYTES: usize = 2 * 112 * 64 * 3;
 const BAUD: u32 = 921_600;
 
 static ARENA: ConstStaticCell<[u8; ARENA_BYTES]> = ConstStaticCell::new([0; ARENA_BYTES]);
+/// The pipeline (6.5 KiB) lives in `.bss`, not in `main`'s frame.
+static LOCALIZER: StaticCell<coordinet_app::Localizer<'static>> = StaticCell::new();
 static FRAMES: ConstStaticCell<[u8; FRAME_BUFFER_BYTES]> = ConstStaticCell::new([0; FRAME_BUFFER_BYTES]);
 
 const FRAMES_PATH: &core::ffi::CStr = match option_env!("LOCALIZER_FRAMES_C") {
@@ -92,7 +94,8 @@ fn run() -> Result<u32, ExitCode> {
     let region = model_region();
     let arena = ARENA.try_take().ok_or(ExitCode::HardFault)?;
     let firmware = Firmware { version: [0, 1, 0] };
-    let mut localizer = app::boot(firmware, region, arena, &config, &mut uart, &mut pin).map_err(fault)?;
+    let slot = LOCALIZER.try_uninit().ok_or(ExitCode::HardFault)?;
+    let localizer = slot.write(app::boot(firmware, region, arena, &config, &mut uart, &mut pin).map_err(fault)?);
     log!(
         "localizer: model {=usize} bytes in a {=usize}-byte region, {=usize} ops, arena {=u32} of {=usize} bytes, clock in {=str}",
         localizer.model().bytes().len(),
@@ -120,13 +123,13 @@ fn run() -> Result<u32, ExitCode> {
     #[cfg(feature = "log")]
     {
         let mut observer = trace::Log::new(clock.clone());
-        let frames = app::run(&mut localizer, &config, &mut source, &mut uart, &mut pin, &mut clock, &mut observer)
-            .map_err(fault)?;
+        let frames =
+            app::run(localizer, &config, &mut source, &mut uart, &mut pin, &mut clock, &mut observer).map_err(fault)?;
         observer.print_ops(frames);
         Ok(frames)
     }
     #[cfg(not(feature = "log"))]
-    app::run(&mut localizer, &config, &mut source, &mut uart, &mut pin, &mut clock, &mut app::NoObserver).map_err(fault)
+    app::run(localizer, &config, &mut source, &mut uart, &mut pin, &mut clock, &mut app::NoObserver).map_err(fault)
 }
 
 /// The observer of a logging build: every record over defmt, and per-op costs.
