@@ -58,7 +58,7 @@ pub fn load(path: &Path) -> Result<Loaded> {
         .map(|o| o.version)
         .unwrap_or(0);
     let producer = format!("{} {}", proto.producer_name, proto.producer_version).trim().to_string();
-    let inference = onnx.model_for_proto_model(&proto).map_err(|e| load_err(path, format!("{e:#}")))?;
+    let inference = parse_with_external_data(&onnx, &proto, path)?;
     let inputs = inference.input_outlets().map_err(|e| load_err(path, e))?.len();
     if inputs != 1 {
         return Err(ConvertError::Interface(format!("the model has {inputs} inputs, expected 1 image")));
@@ -79,6 +79,26 @@ pub fn load(path: &Path) -> Result<Loaded> {
         }
     };
     Ok(Loaded { model, onnx_ops, input_chw, output_names, opset, producer })
+}
+
+/// tract's parse of `proto` with the model's directory as the parsing context, so that tensors
+/// stored outside the file (`model.onnx` + `model.onnx.data`, the dynamo exporter's layout for
+/// large models, and `onnx.save(..., save_as_external_data=True)`) are read from next to it.
+fn parse_with_external_data(
+    onnx: &tract_onnx::Onnx,
+    proto: &tract_onnx::pb::ModelProto,
+    path: &Path,
+) -> Result<InferenceModel> {
+    let dir = path.parent().map(|d| d.to_str().ok_or_else(|| load_err(path, "the directory is not UTF-8")));
+    let dir = dir.transpose()?;
+    let parsed = onnx.parse(proto, dir).map_err(|e| load_err(path, format!("{e:#}")))?;
+    if !parsed.unresolved_inputs.is_empty() {
+        return Err(load_err(
+            path,
+            format!("inputs that no node or initializer provides: {:?}", parsed.unresolved_inputs),
+        ));
+    }
+    Ok(parsed.model)
 }
 
 impl Loaded {

@@ -34,7 +34,8 @@ fn reference(model: &str) -> Vec<Vec<f32>> {
 }
 
 fn export_to(model: &str, out_dir: &Path, precision: ExportPrecision) -> (Vec<u8>, String) {
-    let out = out_dir.join(format!("{model}.{precision:?}.cnb"));
+    let name = Path::new(model).file_name().unwrap().to_string_lossy();
+    let out = out_dir.join(format!("{name}.{precision:?}.cnb"));
     let mut opts = ExportOptions::new(dir().join(format!("{model}.onnx")), &out);
     opts.precision = precision;
     if precision == ExportPrecision::Int8 {
@@ -46,10 +47,15 @@ fn export_to(model: &str, out_dir: &Path, precision: ExportPrecision) -> (Vec<u8
 
 /// f32 blob vs onnxruntime: relative error of t, q, s at most 1e-4 on every input.
 fn check_f32(model: &str) {
+    check_f32_against(model, model);
+}
+
+/// [`check_f32`] with the onnxruntime outputs of `reference_model` (the same weights).
+fn check_f32_against(model: &str, reference_model: &str) {
     let tmp = tempfile::tempdir().unwrap();
     let (bytes, _) = export_to(model, tmp.path(), ExportPrecision::F32);
     let mut engine = Engine::new(&bytes).unwrap();
-    for (x, r) in inputs().iter().zip(reference(model)) {
+    for (x, r) in inputs().iter().zip(reference(reference_model)) {
         let o = engine.run_normalized(x).unwrap().output;
         let (et, eq, es) = (rel_l2(&o.t, &r[0..3]), rel_l2(&o.q, &r[3..7]), rel_l2(&o.log_var, &r[7..11]));
         eprintln!("{model} f32: relative error t {et:.2e} q {eq:.2e} s {es:.2e}");
@@ -147,6 +153,37 @@ fn every_form_lowers_to_the_same_ops() {
     for model in ["micro_hs_module_dynamo", "micro_hs_hardsigmoid", "micro_hs_relu6_div", "micro_hs_relu6_mul"] {
         assert_eq!(op_names(model), reference, "{model}");
     }
+}
+
+/// ONNX as shipped (issue 13, fixtures of `host-tools/python/make_layout_fixtures.py`): the dynamo
+/// export with its weights in an external-data file next to it (`model.onnx` + `model.onnx.data`)
+/// converts to the same network as the embedded file, output for output.
+#[test]
+fn external_data_converts_to_the_network_of_the_embedded_file() {
+    let external = "../external/micro_hs_dynamo_external";
+    check_f32_against(external, "micro_hs_module_dynamo");
+    check_int8(external);
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, _) = export_to(external, tmp.path(), ExportPrecision::F32);
+    let (b, _) = export_to("micro_hs_module_dynamo", tmp.path(), ExportPrecision::F32);
+    let (mut ea, mut eb) = (Engine::new(&a).unwrap(), Engine::new(&b).unwrap());
+    for x in &inputs() {
+        let (oa, ob) = (ea.run_normalized(x).unwrap().output, eb.run_normalized(x).unwrap().output);
+        assert_eq!(format!("{oa:?}"), format!("{ob:?}"));
+    }
+}
+
+/// An external-data model whose data file is missing is refused with the model's path.
+#[test]
+fn a_missing_external_data_file_is_a_load_error_naming_the_model() {
+    let tmp = tempfile::tempdir().unwrap();
+    let model = tmp.path().join("micro_hs_dynamo_external.onnx");
+    std::fs::copy(dir().join("../external/micro_hs_dynamo_external.onnx"), &model).unwrap();
+    let out = tmp.path().join("out.cnb");
+    let err = export(&ExportOptions::new(&model, &out)).expect_err("the data file is missing");
+    let msg = err.to_string();
+    assert!(matches!(err, ConvertError::Load { .. }) && msg.contains("micro_hs_dynamo_external.onnx"), "{msg}");
+    assert!(!out.exists());
 }
 
 /// Exports a wrong-constant look-alike; the error must name `node` and nothing may be written.

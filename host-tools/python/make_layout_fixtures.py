@@ -1,0 +1,74 @@
+#!/usr/bin/env python3
+"""Converter test fixture for ONNX *as it is shipped* (issue 13): the same micro CoordiNet as
+``make_hardswish_fixtures.py``'s ``micro_hs_module_dynamo.onnx`` (dynamo exporter, opset 18),
+re-saved in the layout the dynamo exporter uses for large models:
+
+- ``external/micro_hs_dynamo_external.onnx`` + ``micro_hs_dynamo_external.onnx.data``: every
+  initializer above 1 KiB (onnx's default threshold; small shape tensors stay inline, as the
+  exporters leave them) in one external-data file next to the model (the dynamo exporter's layout for
+  models above 2 GiB, and ``onnx.save(..., save_as_external_data=True)``); same weights, so the
+  converter must produce the very blob of the embedded file.
+
+Command (repository root)::
+
+    /work/venv/bin/python host-tools/python/make_layout_fixtures.py host-tools/convert/tests/fixtures
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+from onnx import TensorProto, numpy_helper
+
+
+def external(src: Path, out: Path, threshold: int = 1024) -> None:
+    """The initializers above ``threshold`` bytes (onnx's default) appended to ``OUT.data``, back
+    to back (``onnx.save_model(save_as_external_data=True)`` would pad each to 4 KiB)."""
+    model = onnx.load(src)
+    data = bytearray()
+    for init in model.graph.initializer:
+        raw = numpy_helper.to_array(init).tobytes()
+        if len(raw) <= threshold:
+            continue
+        offset = len(data)
+        data += raw
+        init.ClearField("raw_data")
+        del init.float_data[:], init.int64_data[:], init.int32_data[:]
+        init.data_location = TensorProto.EXTERNAL
+        del init.external_data[:]
+        for key, value in (("location", out.name + ".data"), ("offset", str(offset)), ("length", str(len(raw)))):
+            init.external_data.add(key=key, value=value)
+    onnx.save_model(model, out)
+    (out.parent / (out.name + ".data")).write_bytes(bytes(data))
+
+
+def reference(model: Path, inputs: list[Path]) -> np.ndarray:
+    sess = ort.InferenceSession(str(model), providers=["CPUExecutionProvider"])
+    name = sess.get_inputs()[0].name
+    rows = []
+    for p in inputs:
+        t, q, s = sess.run(["t", "q", "s"], {name: np.load(p)})
+        rows.append(np.concatenate([t[0], q[0], s[0]]).astype(np.float32))
+    return np.stack(rows)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("fixtures", type=Path, help="host-tools/convert/tests/fixtures")
+    args = ap.parse_args()
+    src = args.fixtures / "hardswish" / "micro_hs_module_dynamo.onnx"
+    out = args.fixtures / "external"
+    out.mkdir(exist_ok=True)
+    external(src, out / "micro_hs_dynamo_external.onnx")
+    inputs = [args.fixtures / "hardswish" / f"input_{i}.npy" for i in range(4)]
+    ext = reference(out / "micro_hs_dynamo_external.onnx", inputs)
+    emb = reference(src, inputs)
+    print("external vs embedded, onnxruntime, max |diff|:", float(np.abs(ext - emb).max()))
+
+
+if __name__ == "__main__":
+    main()
