@@ -8,6 +8,11 @@ re-saved in the layout the dynamo exporter uses for large models:
   exporters leave them) in one external-data file next to the model (the dynamo exporter's layout for
   models above 2 GiB, and ``onnx.save(..., save_as_external_data=True)``); same weights, so the
   converter must produce the very blob of the embedded file.
+- ``external/micro_hs_op13.onnx``, ``external/micro_hs_op18.onnx``: the micro CoordiNet
+  (``micro_hs_module`` encoder, 40 Adam steps from seed 7) exported by the TorchScript exporter at
+  opset 13 and 18, the ends of the range the converter accepts (Squeeze/Unsqueeze/ReduceMean axes
+  as attributes or inputs, Softmax's opset-13 semantics). The Rust test compares the blob with
+  tract on the same file, so no reference outputs are stored.
 
 Command (repository root)::
 
@@ -46,6 +51,21 @@ def external(src: Path, out: Path, threshold: int = 1024) -> None:
     (out.parent / (out.name + ".data")).write_bytes(bytes(data))
 
 
+def opsets(out: Path) -> None:
+    import sys
+
+    import torch
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from export import OUTPUT_NAMES, prepare_model
+
+    model, _ = prepare_model("micro_hs_module", (32, 64), 7, 40, 8, 1e-3)
+    example = torch.zeros(1, 3, 32, 64)
+    for opset in (13, 18):
+        torch.onnx.export(model, (example,), str(out / f"micro_hs_op{opset}.onnx"), opset_version=opset,
+                          input_names=["image"], output_names=OUTPUT_NAMES, do_constant_folding=True, dynamo=False)
+
+
 def reference(model: Path, inputs: list[Path]) -> np.ndarray:
     sess = ort.InferenceSession(str(model), providers=["CPUExecutionProvider"])
     name = sess.get_inputs()[0].name
@@ -64,6 +84,7 @@ def main() -> None:
     out = args.fixtures / "external"
     out.mkdir(exist_ok=True)
     external(src, out / "micro_hs_dynamo_external.onnx")
+    opsets(out)
     inputs = [args.fixtures / "hardswish" / f"input_{i}.npy" for i in range(4)]
     ext = reference(out / "micro_hs_dynamo_external.onnx", inputs)
     emb = reference(src, inputs)
