@@ -13,6 +13,9 @@ re-saved in the layout the dynamo exporter uses for large models:
   opset 13 and 18, the ends of the range the converter accepts (Squeeze/Unsqueeze/ReduceMean axes
   as attributes or inputs, Softmax's opset-13 semantics). The Rust test compares the blob with
   tract on the same file, so no reference outputs are stored.
+- ``external/micro_hs_fnormalize.onnx``, ``external/micro_hs_rsqrt.onnx``: the same network and
+  weights as ``micro_hs_op13`` (opset 17), the quaternion normalised by ``F.normalize(q, dim=1)``
+  (``Div`` by an ``Expand`` of the clamped norm) and by ``q * rsqrt(sum(q²))``.
 
 Command (repository root)::
 
@@ -27,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import onnx
 import onnxruntime as ort
+import torch
 from onnx import TensorProto, numpy_helper
 
 
@@ -54,16 +58,38 @@ def external(src: Path, out: Path, threshold: int = 1024) -> None:
 def opsets(out: Path) -> None:
     import sys
 
-    import torch
-
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from export import OUTPUT_NAMES, prepare_model
 
     model, _ = prepare_model("micro_hs_module", (32, 64), 7, 40, 8, 1e-3)
     example = torch.zeros(1, 3, 32, 64)
+
+    def save(m, name: str, opset: int = 17) -> None:
+        torch.onnx.export(m, (example,), str(out / name), opset_version=opset, input_names=["image"],
+                          output_names=OUTPUT_NAMES, do_constant_folding=True, dynamo=False)
+
     for opset in (13, 18):
-        torch.onnx.export(model, (example,), str(out / f"micro_hs_op{opset}.onnx"), opset_version=opset,
-                          input_names=["image"], output_names=OUTPUT_NAMES, do_constant_folding=True, dynamo=False)
+        save(model, f"micro_hs_op{opset}.onnx", opset)
+    for name, normalise in QUATERNION_FORMS.items():
+        save(QuaternionForm(model, normalise), f"micro_hs_{name}.onnx")
+
+
+class QuaternionForm(torch.nn.Module):
+    """``model`` with another spelling of the quaternion normalisation."""
+
+    def __init__(self, model, normalise):
+        super().__init__()
+        self.model, self.normalise = model, normalise
+
+    def forward(self, image):
+        pose, s = self.model.forward_raw(image)
+        return pose[:, 0:3], self.normalise(pose[:, 3:7]), s
+
+
+QUATERNION_FORMS = {
+    "fnormalize": lambda q: torch.nn.functional.normalize(q, dim=1),
+    "rsqrt": lambda q: q * torch.rsqrt((q * q).sum(dim=1, keepdim=True)),
+}
 
 
 def reference(model: Path, inputs: list[Path]) -> np.ndarray:

@@ -16,7 +16,7 @@
 //! | `x * Sigmoid(conv(...))` with a `[C, 1, 1]` gate | sigmoid fused into the gate conv, `MulChannel` (squeeze-excitation) |
 //! | `x * HardSigmoid(conv(...))` / `x * (Clip(conv(...) + 3, 0, 6) / 6)`, `[C, 1, 1]` gate | `Clip(0, 1)` fused into the gate conv (its affine part folded into the weights), `MulChannel` |
 //! | `Slice(est) → Reshape [N, K, HW]`, `Slice(conf) → Reshape → Softmax(2)`, `Mul`, `ReduceSum(2)` | `Cwap` |
-//! | `q / Clip(ReduceL2(q), eps)` with `q = pose[3..7]` | quaternion normalisation (the blob's output head) |
+//! | `q / Clip(ReduceL2(q), eps)` with `q = pose[3..7]`; `F.normalize(q)` (the clamped norm `Expand`ed); `q * rsqrt(sum(q²))` (`Div(1, Sqrt(ReduceSum(q * q)))`) | quaternion normalisation (the blob's output head) |
 //!
 //! Anything else is an error naming the ONNX node, its op type and why; the converter writes
 //! nothing in that case.
@@ -422,6 +422,10 @@ impl<'a> Lowerer<'a> {
                 {
                     Sym::Unit { v, start, len }
                 }
+                // `1 / sqrt(sum(q²))`, as the exporters write `rsqrt`.
+                (Sym::Const(c), Sym::Norm { v, start, len }) if scalar(&c) == Some(1.0) => {
+                    Sym::InvNorm { v, start, len }
+                }
                 (Sym::Val(v), Sym::Const(c)) => self.scalar_or_affine(node, v, &c, ScalarOp::Div)?,
                 (Sym::Chain(ch), Sym::Const(c)) => self.extend_chain(node, ch, &c, ScalarOp::Div)?,
                 (Sym::SelfGated(ch), Sym::Const(c)) => match scalar(&c) {
@@ -438,6 +442,15 @@ impl<'a> Lowerer<'a> {
             "Recip" => match self.sym(node, 0)? {
                 Sym::Norm { v, start, len } => Sym::InvNorm { v, start, len },
                 _ => return self.fail(node, "reciprocal is only supported of a norm"),
+            },
+            "Rsqrt" => match self.sym(node, 0)? {
+                Sym::SumSquares { v, start, len } => Sym::InvNorm { v, start, len },
+                _ => return self.fail(node, "rsqrt is only supported of the quaternion's sum of squares"),
+            },
+            // `Expand` of the norm to the quaternion's shape (`F.normalize`): the division broadcasts.
+            "MultiBroadcastTo" => match self.sym(node, 0)? {
+                s @ (Sym::Norm { .. } | Sym::InvNorm { .. }) => s,
+                _ => return self.fail(node, "Expand is only supported of the quaternion's norm (F.normalize)"),
             },
             "Sigmoid" => match self.sym(node, 0)? {
                 Sym::Val(v) => Sym::Sigmoid(v),
@@ -542,6 +555,12 @@ impl<'a> Lowerer<'a> {
                 if (v, start, len) == (v2, s2, l2) =>
             {
                 Sym::Unit { v, start, len }
+            }
+            // `q * q` of the quaternion, the first step of `q * rsqrt(sum(q²))`.
+            (Sym::Vector { v, start, len }, Sym::Vector { v: v2, start: s2, len: l2 })
+                if (v, start, len) == (v2, s2, l2) =>
+            {
+                Sym::Squares { v, start, len }
             }
             (a, b) => {
                 let (x, g) = (self.value(node, &a)?, self.value(node, &b)?);
@@ -829,7 +848,7 @@ impl<'a> Lowerer<'a> {
 }
 
 /// ONNX op types the lowering knows (after constant folding only these may remain).
-pub const SUPPORTED_ONNX_OPS: [&str; 32] = [
+pub const SUPPORTED_ONNX_OPS: [&str; 34] = [
     "Add",
     "AveragePool",
     "BatchNormalization",
@@ -852,11 +871,13 @@ pub const SUPPORTED_ONNX_OPS: [&str; 32] = [
     "ReduceMean",
     "ReduceSum",
     "Relu",
+    "Reciprocal",
     "Reshape",
     "Shape",
     "Sigmoid",
     "Slice",
     "Softmax",
+    "Sqrt",
     "Squeeze",
     "Sub",
     "Unsqueeze",

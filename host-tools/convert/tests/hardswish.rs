@@ -186,25 +186,36 @@ fn a_missing_external_data_file_is_a_load_error_naming_the_model() {
     assert!(!out.exists());
 }
 
-/// Opsets 13 and 18, the ends of the accepted range (TorchScript exporter): the f32 blob agrees
-/// with tract on the same file (relative error of t, q, s at most 1e-4), and the int8 blob holds the
-/// int8 bounds.
+/// The f32 blob of `model` agrees with tract on the same file (relative error of t, q, s at most
+/// 1e-4 on every input), and its int8 blob holds the int8 bounds.
+fn check_against_tract(model: &str) {
+    let path = dir().join(format!("{model}.onnx"));
+    let tract = coordinet_convert::reference::TractReference::new(&path).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let (bytes, _) = export_to(model, tmp.path(), ExportPrecision::F32);
+    let mut engine = Engine::new(&bytes).unwrap();
+    for x in &inputs() {
+        let (o, r) = (engine.run_normalized(x).unwrap().output, tract.run(x).unwrap());
+        let (et, eq, es) = (rel_l2(&o.t, &r.t), rel_l2(&o.q, &r.q), rel_l2(&o.log_var, &r.s));
+        eprintln!("{model} f32 vs tract: relative error t {et:.2e} q {eq:.2e} s {es:.2e}");
+        assert!(et <= 1e-4 && eq <= 1e-4 && es <= 1e-4, "{model}: t {et} q {eq} s {es}");
+    }
+    check_int8(model);
+}
+
+/// Opsets 13 and 18, the ends of the accepted range (TorchScript exporter).
 #[test]
 fn opsets_13_and_18_convert() {
-    for model in ["../external/micro_hs_op13", "../external/micro_hs_op18"] {
-        let path = dir().join(format!("{model}.onnx"));
-        let tract = coordinet_convert::reference::TractReference::new(&path).unwrap();
-        let tmp = tempfile::tempdir().unwrap();
-        let (bytes, _) = export_to(model, tmp.path(), ExportPrecision::F32);
-        let mut engine = Engine::new(&bytes).unwrap();
-        for x in &inputs() {
-            let (o, r) = (engine.run_normalized(x).unwrap().output, tract.run(x).unwrap());
-            let (et, eq, es) = (rel_l2(&o.t, &r.t), rel_l2(&o.q, &r.q), rel_l2(&o.log_var, &r.s));
-            eprintln!("{model} f32 vs tract: relative error t {et:.2e} q {eq:.2e} s {es:.2e}");
-            assert!(et <= 1e-4 && eq <= 1e-4 && es <= 1e-4, "{model}: t {et} q {eq} s {es}");
-        }
-        check_int8(model);
-    }
+    check_against_tract("../external/micro_hs_op13");
+    check_against_tract("../external/micro_hs_op18");
+}
+
+/// The quaternion normalised by `F.normalize(q, dim=1)` (a `Div` by an `Expand` of the clamped
+/// norm) and by `q * rsqrt(sum(q²))` (`Div(1, Sqrt(ReduceSum(Mul(q, q))))`), issue 13.
+#[test]
+fn quaternion_normalised_by_f_normalize_or_rsqrt() {
+    check_against_tract("../external/micro_hs_fnormalize");
+    check_against_tract("../external/micro_hs_rsqrt");
 }
 
 /// Exports a wrong-constant look-alike; the error must name `node` and nothing may be written.
