@@ -16,6 +16,8 @@ re-saved in the layout the dynamo exporter uses for large models:
 - ``external/micro_hs_fnormalize.onnx``, ``external/micro_hs_rsqrt.onnx``: the same network and
   weights as ``micro_hs_op13`` (opset 17), the quaternion normalised by ``F.normalize(q, dim=1)``
   (``Div`` by an ``Expand`` of the clamped norm) and by ``q * rsqrt(sum(q²))``.
+- ``external/micro_hs_cwap_viewas.onnx``: the same, CWAP written as
+  ``(est * softmax(conf.flatten(2), 2).view_as(conf)).sum(dim=(2, 3))``.
 
 Command (repository root)::
 
@@ -72,6 +74,13 @@ def opsets(out: Path) -> None:
         save(model, f"micro_hs_op{opset}.onnx", opset)
     for name, normalise in QUATERNION_FORMS.items():
         save(QuaternionForm(model, normalise), f"micro_hs_{name}.onnx")
+    import coordinet
+
+    original = coordinet.cwap
+    for name, form in CWAP_FORMS.items():
+        coordinet.cwap = form  # PoseDecoder.forward calls the module-level name
+        save(model, f"micro_hs_{name}.onnx")
+    coordinet.cwap = original
 
 
 class QuaternionForm(torch.nn.Module):
@@ -85,6 +94,12 @@ class QuaternionForm(torch.nn.Module):
         pose, s = self.model.forward_raw(image)
         return pose[:, 0:3], self.normalise(pose[:, 3:7]), s
 
+
+CWAP_FORMS = {
+    "cwap_viewas": lambda est, conf: (
+        est * torch.softmax(conf.flatten(2), 2).view_as(conf)
+    ).sum(dim=(2, 3)),
+}
 
 QUATERNION_FORMS = {
     "fnormalize": lambda q: torch.nn.functional.normalize(q, dim=1),

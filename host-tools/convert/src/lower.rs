@@ -15,7 +15,7 @@
 //! | `GlobalAveragePool` / `ReduceMean(2, 3)` / `ReduceSum(2, 3) / (H W)` | `GlobalAvgPool` |
 //! | `x * Sigmoid(conv(...))` with a `[C, 1, 1]` gate | sigmoid fused into the gate conv, `MulChannel` (squeeze-excitation) |
 //! | `x * HardSigmoid(conv(...))` / `x * (Clip(conv(...) + 3, 0, 6) / 6)`, `[C, 1, 1]` gate | `Clip(0, 1)` fused into the gate conv (its affine part folded into the weights), `MulChannel` |
-//! | `Slice(est) → Reshape [N, K, HW]`, `Slice(conf) → Reshape → Softmax(2)`, `Mul`, `ReduceSum(2)` | `Cwap` |
+//! | `Slice(est) → Reshape [N, K, HW]`, `Slice(conf) → Reshape → Softmax(2)`, `Mul`, `ReduceSum(2)`; or the softmax reshaped back to `[N, 1, H, W]` times `est`, `ReduceSum(2, 3)` | `Cwap` |
 //! | `q / Clip(ReduceL2(q), eps)` with `q = pose[3..7]`; `F.normalize(q)` (the clamped norm `Expand`ed); `q * rsqrt(sum(q²))` (`Div(1, Sqrt(ReduceSum(q * q)))`) | quaternion normalisation (the blob's output head) |
 //!
 //! Anything else is an error naming the ONNX node, its op type and why; the converter writes
@@ -65,13 +65,19 @@ enum Sym {
         v: ValueId,
         index: usize,
     },
-    /// `Flat * Softmax`.
+    /// The same softmax reshaped back to `[1, 1, H, W]` (`softmax(c.flatten(2), 2).view_as(c)`).
+    SoftmaxMap {
+        v: ValueId,
+        index: usize,
+    },
+    /// `Flat * Softmax`, or with `map` `[K, H, W] * SoftmaxMap` (summed over axes 2 and 3, not 2).
     Weighted {
         est: ValueId,
         est_first: usize,
         k: usize,
         conf: ValueId,
         conf_index: usize,
+        map: bool,
     },
     /// Spatial sum of `v` (waiting for the division by H*W).
     SpatialSum(ValueId),
@@ -503,7 +509,9 @@ impl<'a> Lowerer<'a> {
                 self.gap(v, here)
             }
             (Reducer::Sum, [2, 3], s @ (Sym::Val(_) | Sym::ChanSlice { .. })) => Sym::SpatialSum(self.value(node, &s)?),
-            (Reducer::Sum, [2], Sym::Weighted { est, est_first, k, conf, conf_index }) => {
+            (Reducer::Sum, axes, Sym::Weighted { est, est_first, k, conf, conf_index, map })
+                if axes == if map { &[2, 3][..] } else { &[2][..] } =>
+            {
                 let op = Op::Cwap { est, est_first, k, conf, conf_index, weighting: CwapWeighting::Softmax };
                 Sym::Vector { v: self.push(op, [k, 1, 1], here), start: 0, len: k }
             }
@@ -548,8 +556,16 @@ impl<'a> Lowerer<'a> {
             },
             (Sym::Flat { v, start, len }, Sym::Softmax { v: cv, index })
             | (Sym::Softmax { v: cv, index }, Sym::Flat { v, start, len }) => {
-                Sym::Weighted { est: v, est_first: start, k: len, conf: cv, conf_index: index }
+                Sym::Weighted { est: v, est_first: start, k: len, conf: cv, conf_index: index, map: false }
             }
+            (Sym::ChanSlice { v, start, len }, Sym::SoftmaxMap { v: cv, index })
+            | (Sym::SoftmaxMap { v: cv, index }, Sym::ChanSlice { v, start, len }) => {
+                self.weighted_map(node, (v, start, len), cv, index)?
+            }
+            (Sym::Val(v), Sym::SoftmaxMap { v: cv, index }) | (Sym::SoftmaxMap { v: cv, index }, Sym::Val(v)) => {
+                self.weighted_map(node, (v, 0, self.shapes[v][0]), cv, index)?
+            }
+
             (Sym::Vector { v, start, len }, Sym::InvNorm { v: v2, start: s2, len: l2 })
             | (Sym::InvNorm { v: v2, start: s2, len: l2 }, Sym::Vector { v, start, len })
                 if (v, start, len) == (v2, s2, l2) =>
@@ -572,6 +588,15 @@ impl<'a> Lowerer<'a> {
                 Sym::Val(self.push(Op::MulChannel { x, gate: g }, [c, h, w], here))
             }
         })
+    }
+
+    /// Channels `start .. start + len` of `v` times the softmax map of channel `index` of `cv`.
+    fn weighted_map(&self, node: &TypedNode, est: (ValueId, usize, usize), cv: ValueId, index: usize) -> Result<Sym> {
+        let (v, start, len) = est;
+        if self.shapes[v][1..] != self.shapes[cv][1..] {
+            return self.fail(node, "CWAP estimates and confidence of different spatial sizes");
+        }
+        Ok(Sym::Weighted { est: v, est_first: start, k: len, conf: cv, conf_index: index, map: true })
     }
 
     fn concat(&mut self, node: &TypedNode) -> Result<Sym> {
@@ -720,6 +745,9 @@ impl<'a> Lowerer<'a> {
                 }
             }
             Sym::Vector { v, start, len } if out.iter().product::<usize>() == len => Sym::Vector { v, start, len },
+            Sym::Softmax { v, index } if out[..] == [1, 1, self.shapes[v][1], self.shapes[v][2]] => {
+                Sym::SoftmaxMap { v, index }
+            }
             other => return self.fail(node, format!("reshape of this value ({other:?}) to {out:?} is not supported")),
         })
     }

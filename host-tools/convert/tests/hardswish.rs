@@ -218,6 +218,12 @@ fn quaternion_normalised_by_f_normalize_or_rsqrt() {
     check_against_tract("../external/micro_hs_rsqrt");
 }
 
+/// CWAP as `(est * softmax(conf.flatten(2), 2).view_as(conf)).sum(dim=(2, 3))`, issue 13.
+#[test]
+fn cwap_with_the_softmax_reshaped_back_to_the_map() {
+    check_against_tract("../external/micro_hs_cwap_viewas");
+}
+
 /// Exports a wrong-constant look-alike; the error must name `node` and nothing may be written.
 fn rejected(fixture: &str, node: &str) -> String {
     let tmp = tempfile::tempdir().unwrap();
