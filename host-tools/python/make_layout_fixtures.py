@@ -16,8 +16,9 @@ re-saved in the layout the dynamo exporter uses for large models:
 - ``external/micro_hs_fnormalize.onnx``, ``external/micro_hs_rsqrt.onnx``: the same network and
   weights as ``micro_hs_op13`` (opset 17), the quaternion normalised by ``F.normalize(q, dim=1)``
   (``Div`` by an ``Expand`` of the clamped norm) and by ``q * rsqrt(sum(q²))``.
-- ``external/micro_hs_cwap_viewas.onnx``: the same, CWAP written as
-  ``(est * softmax(conf.flatten(2), 2).view_as(conf)).sum(dim=(2, 3))``.
+- ``external/micro_hs_cwap_viewas.onnx``, ``external/micro_hs_cwap_bmm.onnx``: the same, CWAP written
+  as ``(est * softmax(conf.flatten(2), 2).view_as(conf)).sum(dim=(2, 3))`` and as
+  ``torch.bmm(est.flatten(2), softmax(conf.flatten(2), 2).transpose(1, 2))``.
 
 Command (repository root)::
 
@@ -99,6 +100,9 @@ CWAP_FORMS = {
     "cwap_viewas": lambda est, conf: (
         est * torch.softmax(conf.flatten(2), 2).view_as(conf)
     ).sum(dim=(2, 3)),
+    "cwap_bmm": lambda est, conf: torch.bmm(
+        est.flatten(2), torch.softmax(conf.flatten(2), 2).transpose(1, 2)
+    ).squeeze(2),
 }
 
 QUATERNION_FORMS = {

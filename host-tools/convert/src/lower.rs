@@ -15,7 +15,7 @@
 //! | `GlobalAveragePool` / `ReduceMean(2, 3)` / `ReduceSum(2, 3) / (H W)` | `GlobalAvgPool` |
 //! | `x * Sigmoid(conv(...))` with a `[C, 1, 1]` gate | sigmoid fused into the gate conv, `MulChannel` (squeeze-excitation) |
 //! | `x * HardSigmoid(conv(...))` / `x * (Clip(conv(...) + 3, 0, 6) / 6)`, `[C, 1, 1]` gate | `Clip(0, 1)` fused into the gate conv (its affine part folded into the weights), `MulChannel` |
-//! | `Slice(est) → Reshape [N, K, HW]`, `Slice(conf) → Reshape → Softmax(2)`, `Mul`, `ReduceSum(2)`; or the softmax reshaped back to `[N, 1, H, W]` times `est`, `ReduceSum(2, 3)` | `Cwap` |
+//! | `Slice(est) → Reshape [N, K, HW]`, `Slice(conf) → Reshape → Softmax(2)`, `Mul`, `ReduceSum(2)`; or the softmax reshaped back to `[N, 1, H, W]` times `est`, `ReduceSum(2, 3)`; or `MatMul(Reshape(est) [N, K, HW], Transpose(Softmax) [N, HW, 1])` | `Cwap` |
 //! | `q / Clip(ReduceL2(q), eps)` with `q = pose[3..7]`; `F.normalize(q)` (the clamped norm `Expand`ed); `q * rsqrt(sum(q²))` (`Div(1, Sqrt(ReduceSum(q * q)))`) | quaternion normalisation (the blob's output head) |
 //!
 //! Anything else is an error naming the ONNX node, its op type and why; the converter writes
@@ -67,6 +67,11 @@ enum Sym {
     },
     /// The same softmax reshaped back to `[1, 1, H, W]` (`softmax(c.flatten(2), 2).view_as(c)`).
     SoftmaxMap {
+        v: ValueId,
+        index: usize,
+    },
+    /// The softmax's positions moved to axis 1 (`[1, HW, 1]`: `softmax(...).transpose(1, 2)`).
+    SoftmaxColumn {
         v: ValueId,
         index: usize,
     },
@@ -469,6 +474,14 @@ impl<'a> Lowerer<'a> {
             "Concat" => self.concat(node)?,
             "StridedSlice" | "Slice" => self.slice(node)?,
             "Reshape" | "RmAxis" | "AddAxis" => self.reshape(node)?,
+            // `[1, 1, HW] -> [1, HW, 1]`: the softmax as a column for a matrix product (bmm CWAP).
+            "EinSum" => self.einsum(node)?,
+            "MoveAxis" => match (self.sym(node, 0)?, self.out_shape(node)?.as_slice()) {
+                (Sym::Softmax { v, index }, [1, n, 1]) if *n == self.shapes[v][1] * self.shapes[v][2] => {
+                    Sym::SoftmaxColumn { v, index }
+                }
+                _ => return self.fail(node, "Transpose is only supported of the CWAP softmax, to [N, HW, 1]"),
+            },
             "Softmax" => {
                 let Some(op) = node.op_as::<Softmax>() else { return self.fail(node, "unexpected op") };
                 match (self.sym(node, 0)?, op.axes.as_slice(), &op.kind) {
@@ -490,7 +503,7 @@ impl<'a> Lowerer<'a> {
                 Sym::SumSquares { v, start, len } => Sym::Norm { v, start, len },
                 _ => return self.fail(node, "Sqrt is only supported in ReduceL2 of the quaternion"),
             },
-            _ => return self.fail(node, "op not supported by the blob format"),
+            other => return self.fail(node, format!("op not supported by the blob format (tract: {other})")),
         }))
     }
 
@@ -588,6 +601,52 @@ impl<'a> Lowerer<'a> {
                 Sym::Val(self.push(Op::MulChannel { x, gate: g }, [c, h, w], here))
             }
         })
+    }
+
+    /// A matrix product `[1, K, HW] x [1, HW, 1]` of the flattened estimates and the softmax column
+    /// (`torch.bmm` CWAP): the CWAP itself.
+    fn einsum(&mut self, node: &TypedNode) -> Result<Sym> {
+        let Some(op) = node.op_as::<tract_onnx::tract_core::ops::einsum::EinSum>() else {
+            return self.fail(node, "unexpected einsum op");
+        };
+        let expr = op.axes.to_string();
+        let matmul = match expr.split_once("->").map(|(i, o)| (i.split(',').collect::<Vec<_>>(), o)) {
+            Some((ins, out)) if ins.len() == 2 && op.q_params.is_none() => {
+                let (a, b, z): (Vec<char>, Vec<char>, Vec<char>) =
+                    (ins[0].chars().collect(), ins[1].chars().collect(), out.chars().collect());
+                a.len() == 3
+                    && b.len() == 3
+                    && z.len() == 3
+                    && a[0] == b[0]
+                    && a[0] == z[0]
+                    && a[1] == z[1]
+                    && a[2] == b[1]
+                    && b[2] == z[2]
+                    && !z.contains(&a[2])
+            }
+            _ => false,
+        };
+        let here = OutletId::new(node.id, 0);
+        match (matmul, self.sym(node, 0)?, self.sym(node, 1)?) {
+            (true, Sym::Flat { v, start, len }, Sym::SoftmaxColumn { v: cv, index }) => {
+                if self.shapes[v][1..] != self.shapes[cv][1..] {
+                    return self.fail(node, "CWAP estimates and confidence of different spatial sizes");
+                }
+                let op = Op::Cwap {
+                    est: v,
+                    est_first: start,
+                    k: len,
+                    conf: cv,
+                    conf_index: index,
+                    weighting: CwapWeighting::Softmax,
+                };
+                Ok(Sym::Vector { v: self.push(op, [len, 1, 1], here), start: 0, len })
+            }
+            _ => self.fail(
+                node,
+                format!("MatMul/einsum ({expr}) is only supported as the CWAP product estimates x softmax column"),
+            ),
+        }
     }
 
     /// Channels `start .. start + len` of `v` times the softmax map of channel `index` of `cv`.
@@ -876,7 +935,7 @@ impl<'a> Lowerer<'a> {
 }
 
 /// ONNX op types the lowering knows (after constant folding only these may remain).
-pub const SUPPORTED_ONNX_OPS: [&str; 34] = [
+pub const SUPPORTED_ONNX_OPS: [&str; 36] = [
     "Add",
     "AveragePool",
     "BatchNormalization",
@@ -893,6 +952,7 @@ pub const SUPPORTED_ONNX_OPS: [&str; 34] = [
     "HardSigmoid",
     "HardSwish",
     "Identity",
+    "MatMul",
     "MaxPool",
     "Mul",
     "ReduceL2",
@@ -908,6 +968,7 @@ pub const SUPPORTED_ONNX_OPS: [&str; 34] = [
     "Sqrt",
     "Squeeze",
     "Sub",
+    "Transpose",
     "Unsqueeze",
     "Where",
     "Flatten",

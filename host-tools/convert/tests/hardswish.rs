@@ -218,10 +218,12 @@ fn quaternion_normalised_by_f_normalize_or_rsqrt() {
     check_against_tract("../external/micro_hs_rsqrt");
 }
 
-/// CWAP as `(est * softmax(conf.flatten(2), 2).view_as(conf)).sum(dim=(2, 3))`, issue 13.
+/// CWAP as `(est * softmax(conf.flatten(2), 2).view_as(conf)).sum(dim=(2, 3))` and as
+/// `torch.bmm(est.flatten(2), softmax(conf.flatten(2), 2).transpose(1, 2))`, issue 13.
 #[test]
-fn cwap_with_the_softmax_reshaped_back_to_the_map() {
+fn cwap_written_with_view_as_or_bmm() {
     check_against_tract("../external/micro_hs_cwap_viewas");
+    check_against_tract("../external/micro_hs_cwap_bmm");
 }
 
 /// Exports a wrong-constant look-alike; the error must name `node` and nothing may be written.
