@@ -19,6 +19,8 @@ re-saved in the layout the dynamo exporter uses for large models:
 - ``external/micro_hs_cwap_viewas.onnx``, ``external/micro_hs_cwap_bmm.onnx``: the same, CWAP written
   as ``(est * softmax(conf.flatten(2), 2).view_as(conf)).sum(dim=(2, 3))`` and as
   ``torch.bmm(est.flatten(2), softmax(conf.flatten(2), 2).transpose(1, 2))``.
+- ``external/micro_hs_coords_arange_yx.onnx``: the same, the CoordConv channels built with
+  ``torch.meshgrid(arange(h), arange(w))`` in the order y, x (pixel coordinates, not [-1, 1]).
 
 Command (repository root)::
 
@@ -82,6 +84,18 @@ def opsets(out: Path) -> None:
         coordinet.cwap = form  # PoseDecoder.forward calls the module-level name
         save(model, f"micro_hs_{name}.onnx")
     coordinet.cwap = original
+    forward = coordinet.CoordConv2d.forward
+    coordinet.CoordConv2d.forward = coordconv_arange_yx
+    save(model, "micro_hs_coords_arange_yx.onnx")
+    coordinet.CoordConv2d.forward = forward
+
+
+def coordconv_arange_yx(self, x):
+    """CoordConv with pixel-coordinate channels from ``meshgrid(arange)``, y first."""
+    n, _, h, w = x.shape
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=x.dtype), torch.arange(w, dtype=x.dtype), indexing="ij")
+    grid = torch.stack([ys, xs]).unsqueeze(0).expand(n, 2, h, w)
+    return self.conv(torch.cat([x, grid], dim=1))
 
 
 class QuaternionForm(torch.nn.Module):

@@ -11,7 +11,7 @@
 //! | `x * Sigmoid(x)` | fused SiLU |
 //! | `HardSwish(x)`; `x * HardSigmoid(x)` (alpha 1/6, beta 0.5); `x * Clip(x + 3, 0, 6) / 6` or `* (1/6)` | fused hard-swish ([`chain`]: other constants are an error) |
 //! | scalar `Mul`/`Div` by `k > 0` after a ReLU/ReLU6/clip conv, e.g. `Clip(x + 3, 0, 6) / 6` | folded: weights and bias `* k`, `Clip(k lo, k hi)` |
-//! | `Concat(x, X, Y)` with constant `X`, `Y` = `linspace(-1, 1)` grids, then `Conv` | `CoordConv` (values verified) |
+//! | `Concat(x, X, Y)` or `Concat(x, Y, X)` with constant linear ramps (`linspace(lo, hi)` of any range, `arange`, their `meshgrid`s), then `Conv` | `CoordConv` with those ranges (values verified) |
 //! | `GlobalAveragePool` / `ReduceMean(2, 3)` / `ReduceSum(2, 3) / (H W)` | `GlobalAvgPool` |
 //! | `x * Sigmoid(conv(...))` with a `[C, 1, 1]` gate | sigmoid fused into the gate conv, `MulChannel` (squeeze-excitation) |
 //! | `x * HardSigmoid(conv(...))` / `x * (Clip(conv(...) + 3, 0, 6) / 6)`, `[C, 1, 1]` gate | `Clip(0, 1)` fused into the gate conv (its affine part folded into the weights), `MulChannel` |
@@ -171,6 +171,31 @@ fn uniform(t: &Tensor) -> Option<f32> {
 }
 
 /// `torch.linspace(-1, 1, n)` evaluated as the exporters do (f32).
+/// The axis a coordinate plane ramps along.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Axis2 {
+    X,
+    Y,
+}
+
+/// `Some((lo, hi))` when the `h × w` plane `p` is `linspace(lo, hi, n)` along `axis` (`n` = `w`
+/// for x, `h` for y) and constant across the other, within `1e-6 (1 + |lo| + |hi|)`; a ramp must
+/// rise or fall (`lo != hi`) unless `n == 1`.
+fn grid(p: &[f32], h: usize, w: usize, axis: Axis2) -> Option<(f64, f64)> {
+    let at = |i: usize| if axis == Axis2::X { i % w } else { i / w };
+    let (n, last) = match axis {
+        Axis2::X => (w, w.checked_sub(1)?),
+        Axis2::Y => (h, h.checked_sub(1)? * w),
+    };
+    let (lo, hi) = (f64::from(*p.first()?), f64::from(*p.get(last)?));
+    if lo == hi && n > 1 {
+        return None;
+    }
+    let tol = 1e-6 * (1.0 + lo.abs() + hi.abs());
+    let ramp = |i: usize| coordinet_core::nn::coordconv::linspace_at(lo, hi, n, at(i));
+    (p.len() == h * w && p.iter().enumerate().all(|(i, &v)| (f64::from(v) - ramp(i)).abs() <= tol)).then_some((lo, hi))
+}
+
 fn linspace(n: usize) -> Vec<f64> {
     (0..n).map(|i| coordinet_core::nn::coordconv::linspace_at(-1.0, 1.0, n, i)).collect()
 }
@@ -646,26 +671,30 @@ impl<'a> Lowerer<'a> {
             return self
                 .fail(node, format!("{} constant channels appended: CoordConv needs exactly 2 (x, y)", planes.len()));
         }
-        let (xs, ys) = (linspace(w), linspace(h));
-        let dev = |p: &[f32], f: &dyn Fn(usize, usize) -> f64| -> f64 {
-            (0..h * w).map(|i| (f64::from(p[i]) - f(i / w, i % w)).abs()).fold(0.0, f64::max)
+        // Each plane must be a linear ramp along x (the same on every row) or along y (the same in
+        // every column): `linspace(lo, hi, n)` for any `lo`, `hi`, which covers `linspace(-1, 1)`,
+        // `arange(n)` and their `meshgrid`s; the blob's CoordConv takes the ranges.
+        let spec = match (grid(&planes[0], h, w, Axis2::X), grid(&planes[1], h, w, Axis2::Y)) {
+            (Some(x), Some(y)) => Some((CoordOrder::XY, x, y)),
+            _ => match (grid(&planes[0], h, w, Axis2::Y), grid(&planes[1], h, w, Axis2::X)) {
+                (Some(y), Some(x)) => Some((CoordOrder::YX, x, y)),
+                _ => None,
+            },
         };
-        let is_x = |p: &[f32]| dev(p, &|_, x| xs[x]) <= 1e-6;
-        let is_y = |p: &[f32]| dev(p, &|y, _| ys[y]) <= 1e-6;
-        let order = if is_x(&planes[0]) && is_y(&planes[1]) {
-            CoordOrder::XY
-        } else if is_y(&planes[0]) && is_x(&planes[1]) {
-            CoordOrder::YX
-        } else {
+        let Some((order, (x_min, x_max), (y_min, y_max))) = spec else {
+            let (xs, ys) = (linspace(w), linspace(h));
+            let dev = |p: &[f32], f: &dyn Fn(usize, usize) -> f64| -> f64 {
+                (0..h * w).map(|i| (f64::from(p[i]) - f(i / w, i % w)).abs()).fold(0.0, f64::max)
+            };
             let worst = dev(&planes[0], &|_, x| xs[x]).max(dev(&planes[1], &|y, _| ys[y]));
             return self.fail(
                 node,
                 format!(
-                    "the 2 constant channels are not the coordinate grids x = linspace(-1, 1, {w}), y = linspace(-1, 1, {h}) (max deviation {worst:.3e})"
+                    "the 2 constant channels are not coordinate grids (linear ramps along x and y, e.g. x = linspace(-1, 1, {w}), y = linspace(-1, 1, {h}); max deviation from those {worst:.3e})"
                 ),
             );
         };
-        Ok(Sym::Coord { v, spec: CoordSpec { order, ..CoordSpec::default() } })
+        Ok(Sym::Coord { v, spec: CoordSpec { x_min, x_max, y_min, y_max, order } })
     }
 
     fn slice(&mut self, node: &TypedNode) -> Result<Sym> {

@@ -226,6 +226,13 @@ fn cwap_written_with_view_as_or_bmm() {
     check_against_tract("../external/micro_hs_cwap_bmm");
 }
 
+/// CoordConv channels from `meshgrid(arange(h), arange(w))`, y first: pixel coordinates instead of
+/// `linspace(-1, 1)`, in the other order (issue 13).
+#[test]
+fn coordinate_channels_from_arange_in_yx_order() {
+    check_against_tract("../external/micro_hs_coords_arange_yx");
+}
+
 /// Exports a wrong-constant look-alike; the error must name `node` and nothing may be written.
 fn rejected(fixture: &str, node: &str) -> String {
     let tmp = tempfile::tempdir().unwrap();
