@@ -21,6 +21,8 @@ re-saved in the layout the dynamo exporter uses for large models:
   ``torch.bmm(est.flatten(2), softmax(conf.flatten(2), 2).transpose(1, 2))``.
 - ``external/micro_hs_coords_arange_yx.onnx``: the same, the CoordConv channels built with
   ``torch.meshgrid(arange(h), arange(w))`` in the order y, x (pixel coordinates, not [-1, 1]).
+- ``external/micro_hs_unc_adaptive.onnx``: the same, the uncertainty pooled by
+  ``F.adaptive_avg_pool2d(x, 1).flatten(1)`` (``GlobalAveragePool`` + ``Flatten``).
 
 Command (repository root)::
 
@@ -88,6 +90,16 @@ def opsets(out: Path) -> None:
     coordinet.CoordConv2d.forward = coordconv_arange_yx
     save(model, "micro_hs_coords_arange_yx.onnx")
     coordinet.CoordConv2d.forward = forward
+    pool = coordinet.UncertaintyDecoder.forward
+    coordinet.UncertaintyDecoder.forward = uncertainty_adaptive_pool
+    save(model, "micro_hs_unc_adaptive.onnx")
+    coordinet.UncertaintyDecoder.forward = pool
+
+
+def uncertainty_adaptive_pool(self, x):
+    """The uncertainty decoder pooled with ``AdaptiveAvgPool2d(1)`` + ``flatten``."""
+    x = self.head(torch.nn.functional.relu(self.bn1(self.conv1(x))))
+    return torch.nn.functional.adaptive_avg_pool2d(x, 1).flatten(1)
 
 
 def coordconv_arange_yx(self, x):

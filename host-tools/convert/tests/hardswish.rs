@@ -233,6 +233,12 @@ fn coordinate_channels_from_arange_in_yx_order() {
     check_against_tract("../external/micro_hs_coords_arange_yx");
 }
 
+/// The uncertainty pooled by `F.adaptive_avg_pool2d(x, 1).flatten(1)` instead of `mean(dim=(2, 3))`.
+#[test]
+fn uncertainty_pooled_by_adaptive_avg_pool_and_flatten() {
+    check_against_tract("../external/micro_hs_unc_adaptive");
+}
+
 /// Exports a wrong-constant look-alike; the error must name `node` and nothing may be written.
 fn rejected(fixture: &str, node: &str) -> String {
     let tmp = tempfile::tempdir().unwrap();
