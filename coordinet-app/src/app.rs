@@ -48,15 +48,17 @@ impl<P: OutputPin> StatusPin<P> {
     }
 }
 
-/// Sends the fault record and raises the pin; returns the fault.
-fn stop<W: Write, P: OutputPin>(fault: Fault, frames: u32, out: &mut W, pin: &mut StatusPin<P>) -> Fault {
+/// Sends the fault record (best effort) and raises the pin; returns the fault. [`boot`] and [`run`]
+/// call it on their own faults; firmware calls it for a fault of its own (a camera that cannot be
+/// opened), so that every stop looks the same on the link and the pin.
+pub fn report_fault<W: Write, P: OutputPin>(fault: Fault, frames: u32, out: &mut W, pin: &mut StatusPin<P>) -> Fault {
     let record = FaultRecord { code: fault.code, detail: fault.detail, frames };
     let _ = write_record(out, &Record::Fault(record)).and_then(|()| out.flush());
     pin.fault();
     fault
 }
 
-/// What the firmware is and has reserved, for the boot record.
+/// What the firmware is, for the boot record.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Firmware {
     /// Version `[major, minor, patch]`.
@@ -84,11 +86,11 @@ pub fn boot<'a, W: Write, P: OutputPin>(
 ) -> Result<Localizer<'a>, Fault> {
     let localizer = check_model_region(region)
         .and_then(|model| Localizer::new(model, arena, config))
-        .map_err(|f| stop(f, 0, out, pin))?;
+        .map_err(|f| report_fault(f, 0, out, pin))?;
     let record = localizer.boot_record(firmware.version, region.len(), config.camera);
     write_record(out, &Record::Boot(record))
         .and_then(|()| out.flush())
-        .map_err(|_| stop(Fault::new(FaultCode::Output), 0, out, pin))?;
+        .map_err(|_| report_fault(Fault::new(FaultCode::Output), 0, out, pin))?;
     Ok(localizer)
 }
 
@@ -120,15 +122,15 @@ impl Observer for NoObserver {
 /// [`FaultCode::FrameSource`], [`FaultCode::FrameSize`] or [`FaultCode::Output`].
 pub fn run<S: FrameSource, W: Write, P: OutputPin>(
     localizer: &mut Localizer<'_>,
-    camera: &LocalizerConfig,
+    config: &LocalizerConfig,
     source: &mut S,
     out: &mut W,
     pin: &mut StatusPin<P>,
     clock: &mut impl Clock,
     observer: &mut impl Observer,
 ) -> Result<u32, Fault> {
-    if source.camera() != camera.camera {
-        return Err(stop(Fault::new(FaultCode::CameraConfig), 0, out, pin));
+    if source.camera() != config.camera {
+        return Err(report_fault(Fault::new(FaultCode::CameraConfig), 0, out, pin));
     }
     let mut output_cycles = 0;
     loop {
@@ -136,16 +138,16 @@ pub fn run<S: FrameSource, W: Write, P: OutputPin>(
         let frame = match source.next_frame() {
             Ok(Some(frame)) => frame,
             Ok(None) => return Ok(frames),
-            Err(_) => return Err(stop(Fault::new(FaultCode::FrameSource), frames, out, pin)),
+            Err(_) => return Err(report_fault(Fault::new(FaultCode::FrameSource), frames, out, pin)),
         };
         let len = frame.bytes.len() as u32;
         let record = localizer
             .process_with_hook(frame, clock, output_cycles, &mut observer.op_hook())
-            .map_err(|_| stop(Fault::with_detail(FaultCode::FrameSize, len), frames, out, pin))?;
+            .map_err(|_| report_fault(Fault::with_detail(FaultCode::FrameSize, len), frames, out, pin))?;
         let start = clock.now();
         write_record(out, &Record::Pose(record))
             .and_then(|()| out.flush())
-            .map_err(|_| stop(Fault::new(FaultCode::Output), frames, out, pin))?;
+            .map_err(|_| report_fault(Fault::new(FaultCode::Output), frames, out, pin))?;
         output_cycles = clock.now().wrapping_sub(start);
         observer.record_sent(&record);
         pin.heartbeat();

@@ -117,7 +117,7 @@ fn run() -> Result<u32, ExitCode> {
         Err(e) => {
             log!("localizer: frame file: {}", e);
             let f = coordinet_app::boot::Fault::new(coordinet_app::boot::FaultCode::FrameSource);
-            return Err(fault(f));
+            return Err(fault(app::report_fault(f, 0, &mut uart, &mut pin)));
         }
     };
     #[cfg(feature = "log")]
