@@ -87,8 +87,9 @@ def cwap(values: torch.Tensor, confidence_logits: torch.Tensor) -> torch.Tensor:
     return (values.reshape(n, k, h * w) * weights).sum(dim=2)
 
 
-class PoseDecoder(nn.Module):
-    """CoordConv layers ending in 7 per-location estimates + 1 confidence channel, then CWAP."""
+class PoseDecoderLayers(nn.Module):
+    """The two 3x3 CoordConv + BatchNorm + ReLU layers the pose decoders start with (attributes
+    conv1, bn1, conv2, bn2); a subclass adds the head."""
 
     def __init__(self, in_channels: int, hidden: int):
         super().__init__()
@@ -96,12 +97,21 @@ class PoseDecoder(nn.Module):
         self.bn1 = nn.BatchNorm2d(hidden)
         self.conv2 = CoordConv2d(hidden, hidden, 3, bias=False)
         self.bn2 = nn.BatchNorm2d(hidden)
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        x = F.relu(self.bn1(self.conv1(x)))
+        return F.relu(self.bn2(self.conv2(x)))
+
+
+class PoseDecoder(PoseDecoderLayers):
+    """CoordConv layers ending in 7 per-location estimates + 1 confidence channel, then CWAP."""
+
+    def __init__(self, in_channels: int, hidden: int):
+        super().__init__(in_channels, hidden)
         self.head = CoordConv2d(hidden, 8, 1, bias=True)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = F.relu(self.bn1(self.conv1(x)))
-        x = F.relu(self.bn2(self.conv2(x)))
-        x = self.head(x)
+        x = self.head(self.features(x))
         return cwap(x[:, 0:7], x[:, 7:8])  # (N, 7): t(3), q_raw(4)
 
 

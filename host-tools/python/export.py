@@ -107,7 +107,9 @@ def prepare_model(encoder: str, hw: tuple[int, int], seed: int, steps: int, batc
     return model, losses
 
 
-def export_torchscript(model, example: torch.Tensor, path: Path) -> None:
+def export_torchscript(model, example: torch.Tensor, path: Path, constant_folding: bool = True) -> None:
+    """TorchScript exporter (opset 17). With constant_folding=False it keeps BatchNormalization
+    nodes and the Shape/Gather/Unsqueeze/Concat arithmetic that builds the CoordConv channels."""
     torch.onnx.export(
         model,
         (example,),
@@ -115,24 +117,14 @@ def export_torchscript(model, example: torch.Tensor, path: Path) -> None:
         opset_version=17,
         input_names=["image"],
         output_names=OUTPUT_NAMES,
-        do_constant_folding=True,
+        do_constant_folding=constant_folding,
         dynamo=False,
     )
 
 
 def export_torchscript_unfolded(model, example: torch.Tensor, path: Path) -> None:
-    """TorchScript exporter with do_constant_folding=False: keeps BatchNormalization nodes and
-    the Shape/Gather/Unsqueeze/Concat arithmetic that builds the CoordConv channels."""
-    torch.onnx.export(
-        model,
-        (example,),
-        str(path),
-        opset_version=17,
-        input_names=["image"],
-        output_names=OUTPUT_NAMES,
-        do_constant_folding=False,
-        dynamo=False,
-    )
+    """export_torchscript without constant folding."""
+    export_torchscript(model, example, path, constant_folding=False)
 
 
 def export_dynamo(model, example: torch.Tensor, path: Path) -> None:

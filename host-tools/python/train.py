@@ -57,6 +57,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from coordinet import (  # noqa: E402
     ENCODERS,
     CoordConv2d,
+    PoseDecoderLayers,
     build_coordinet,
     count_parameters,
     cwap,
@@ -212,24 +213,19 @@ class PlainConvDecoder(nn.Module):
         return x.mean(dim=(2, 3))
 
 
-class SplitHeadDecoder(nn.Module):
+class SplitHeadDecoder(PoseDecoderLayers):
     """The paper's pose decoder with the last 1x1 CoordConv split in two: 7 estimate channels and
     1 confidence channel. Mathematically the same layer; in an int8 blob the estimates and the
     confidence logits then get their own quantisation scales (one shared scale would be set by the
     logits' range, leaving ~1/100 of it for the translations)."""
 
     def __init__(self, in_channels: int, hidden: int):
-        super().__init__()
-        self.conv1 = CoordConv2d(in_channels, hidden, 3, bias=False)
-        self.bn1 = nn.BatchNorm2d(hidden)
-        self.conv2 = CoordConv2d(hidden, hidden, 3, bias=False)
-        self.bn2 = nn.BatchNorm2d(hidden)
+        super().__init__(in_channels, hidden)
         self.head_est = CoordConv2d(hidden, 7, 1, bias=True)
         self.head_conf = CoordConv2d(hidden, 1, 1, bias=True)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = F.relu(self.bn1(self.conv1(x)))
-        x = F.relu(self.bn2(self.conv2(x)))
+        x = self.features(x)
         return cwap(self.head_est(x), self.head_conf(x))
 
 
