@@ -182,12 +182,7 @@ fn int8_case(g: &Conv2dGeometry, seed: u64) {
         lut: (r.range(0, 3) == 0).then_some(&lut),
         position_bias: (r.range(0, 3) == 0).then_some(&pb[..]),
     };
-    let mut want = vec![0i8; g.output_len()];
-    reference::conv2d_i8(g, &params, &input, &weights, &bias, &mut want).unwrap();
-    let mut got = vec![0x55i8; g.output_len()];
-    let mut scratch = vec![0xDEAD_BEEFu32; conv2d_i8_scratch_words(g)];
-    conv2d_i8(g, &params, &input, &weights, &bias, &mut got, &mut scratch).unwrap();
-    assert_eq!(got, want, "geometry {g:?}");
+    test_support::assert_int8_matches_reference(g, &params, &input, &weights, &bias);
 }
 
 fn f32_case(g: &Conv2dGeometry, seed: u64) {
@@ -284,15 +279,7 @@ fn scratch_too_small_is_an_error() {
     let g = Conv2dGeometry::simple(4, 4, 8, 8, 3, 1, 1);
     let w = vec![0i8; g.weight_len()];
     let rq = vec![Requant::IDENTITY; 8];
-    let p = ConvI8Params {
-        input_zero_point: 0,
-        output_zero_point: 0,
-        requant: &rq,
-        act_min: -128,
-        act_max: 127,
-        lut: None,
-        position_bias: None,
-    };
+    let p = test_support::plain_i8_params(&rq);
     let mut out = vec![0i8; g.output_len()];
     let mut scratch = vec![0u32; conv2d_i8_scratch_words(&g) - 1];
     let r = conv2d_i8(&g, &p, &vec![0; g.input_len()], &w, &[0; 8], &mut out, &mut scratch);

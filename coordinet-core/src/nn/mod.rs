@@ -73,6 +73,8 @@ pub mod pool;
 mod conformance_tests;
 #[cfg(test)]
 mod golden_tests;
+#[cfg(test)]
+mod test_support;
 
 pub use activation::{Activation, QuantParams, apply_lut_i8, build_lut_i8};
 pub use conv_f32::conv2d_f32;

@@ -324,8 +324,8 @@ mod tests {
         fn dw_pixel_equals_scalar_form(
             quads in 0usize..40, taps in 0usize..10, zp in -128i32..128, seed in proptest::prelude::any::<u64>(),
         ) {
-            let mut s = seed | 1;
-            let mut next = move || { s ^= s << 13; s ^= s >> 7; s ^= s << 17; s };
+            let mut rng = crate::nn::test_support::Xorshift::new(seed);
+            let mut next = move || rng.next_u64();
             let span = 4 * quads;
             let (xl, wl) = (span * 3 + 5, span * 2 + 3);
             let x: std::vec::Vec<i8> = (0..xl).map(|_| next() as i8).collect();

@@ -175,29 +175,21 @@ fn dw_impl(
 #[cfg(test)]
 mod tests {
     extern crate std;
-    use std::vec;
     use std::vec::Vec;
 
     use proptest::prelude::*;
 
     use super::*;
     use crate::nn::requant::{MAX_RIGHT_SHIFT, Requant};
-    use crate::nn::{conv2d_i8, conv2d_i8_scratch_words, reference};
+    use crate::nn::test_support::{Xorshift, assert_int8_matches_reference, plain_i8_params};
 
     /// Depthwise with every channel in the [`FastRequant`] form (the general conformance tests
     /// mix both forms): asserts that the fast form applies, then optimised == reference.
     fn case(g: &Conv2dGeometry, seed: u64, act: u8) {
-        let mut s = seed | 1;
-        let mut next = move || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            s
-        };
-        let mut byte = || next() as u8 as i8;
-        let input: Vec<i8> = (0..g.input_len()).map(|_| byte()).collect();
-        let weights: Vec<i8> = (0..g.weight_len()).map(|_| byte()).collect();
-        let bias: Vec<i32> = (0..g.out_c).map(|_| i32::from(byte()) * 1021).collect();
+        let mut rng = Xorshift::new(seed);
+        let input = rng.bytes(g.input_len());
+        let weights = rng.bytes(g.weight_len());
+        let bias: Vec<i32> = (0..g.out_c).map(|_| i32::from(rng.byte()) * 1021).collect();
         let requant: Vec<Requant> = (0..g.out_c)
             .map(|o| Requant {
                 multiplier: (1 << 30) + ((o as i64 * 70_001_537) % (1 << 30)) as i32,
@@ -205,10 +197,10 @@ mod tests {
             })
             .collect();
         let lut: [i8; 256] = core::array::from_fn(|i| (i as u8).wrapping_mul(91) as i8);
-        let (a, b) = (byte(), byte());
+        let (a, b) = (rng.byte(), rng.byte());
         let params = ConvI8Params {
-            input_zero_point: i32::from(byte()),
-            output_zero_point: i32::from(byte()),
+            input_zero_point: i32::from(rng.byte()),
+            output_zero_point: i32::from(rng.byte()),
             requant: &requant,
             act_min: if act == 0 { -128 } else { a.min(b) },
             act_max: if act == 0 { 127 } else { a.max(b) },
@@ -216,27 +208,14 @@ mod tests {
             position_bias: None,
         };
         assert!(fast_requant_applies(g, &params, &bias));
-        let mut want = vec![0i8; g.output_len()];
-        reference::conv2d_i8(g, &params, &input, &weights, &bias, &mut want).unwrap();
-        let mut got = vec![0x55i8; g.output_len()];
-        let mut scratch = vec![0xDEAD_BEEFu32; conv2d_i8_scratch_words(g)];
-        conv2d_i8(g, &params, &input, &weights, &bias, &mut got, &mut scratch).unwrap();
-        assert_eq!(got, want, "geometry {g:?}");
+        assert_int8_matches_reference(g, &params, &input, &weights, &bias);
     }
 
     #[test]
     fn fast_requant_declined_when_bias_or_shift_out_of_range() {
         let g = Conv2dGeometry::simple(3, 3, 4, 4, 3, 1, 1).with_groups(4);
         let rq = [Requant { multiplier: 1 << 30, shift: -3 }; 4];
-        let p = ConvI8Params {
-            input_zero_point: 0,
-            output_zero_point: 0,
-            requant: &rq,
-            act_min: -128,
-            act_max: 127,
-            lut: None,
-            position_bias: None,
-        };
+        let p = plain_i8_params(&rq);
         assert!(fast_requant_applies(&g, &p, &[0; 4]));
         assert!(!fast_requant_applies(&g, &p, &[0, 1 << 30, 0, 0]));
         let rq0 = [Requant { multiplier: 1 << 30, shift: 0 }; 4];

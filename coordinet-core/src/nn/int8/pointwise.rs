@@ -205,8 +205,9 @@ mod tests {
     use proptest::prelude::*;
 
     use super::*;
+    use crate::nn::conv2d_i8_scratch_words;
     use crate::nn::requant::{MAX_RIGHT_SHIFT, Requant};
-    use crate::nn::{conv2d_i8_scratch_words, reference};
+    use crate::nn::test_support::{Xorshift, assert_int8_matches_reference, plain_i8_params, reference_i8};
 
     fn ops<'a>(
         input: &'a [i8],
@@ -224,17 +225,10 @@ mod tests {
 
     /// Runs the 1x1 kernel directly (asserting that it takes the case) and the reference.
     fn case(g: &Conv2dGeometry, seed: u64, lut_kind: u8, wide_requant: bool) {
-        let mut s = seed | 1;
-        let mut next = move || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            s
-        };
-        let mut byte = || next() as u8 as i8;
-        let input: Vec<i8> = (0..g.input_len()).map(|_| byte()).collect();
-        let weights: Vec<i8> = (0..g.weight_len()).map(|_| byte()).collect();
-        let bias: Vec<i32> = (0..g.out_c).map(|_| i32::from(byte()) * 397).collect();
+        let mut rng = Xorshift::new(seed);
+        let input = rng.bytes(g.input_len());
+        let weights = rng.bytes(g.weight_len());
+        let bias: Vec<i32> = (0..g.out_c).map(|_| i32::from(rng.byte()) * 397).collect();
         let requant: Vec<Requant> = (0..g.out_c)
             .map(|o| {
                 let shift = if wide_requant { -1 - (o as i32 * 7) % MAX_RIGHT_SHIFT } else { -8 - (o as i32 % 4) };
@@ -242,28 +236,25 @@ mod tests {
             })
             .collect();
         let lut: [i8; 256] = core::array::from_fn(|i| (i as u8).wrapping_mul(37) as i8);
-        let (a, b) = (byte(), byte());
+        let (a, b) = (rng.byte(), rng.byte());
         let (act_min, act_max) = if lut_kind == 0 { (-128, 127) } else { (a.min(b), a.max(b)) };
         let params = ConvI8Params {
-            input_zero_point: i32::from(byte()),
-            output_zero_point: i32::from(byte()),
+            input_zero_point: i32::from(rng.byte()),
+            output_zero_point: i32::from(rng.byte()),
             requant: &requant,
             act_min,
             act_max,
             lut: (lut_kind == 2).then_some(&lut),
             position_bias: None,
         };
-        let mut want = vec![0i8; g.output_len()];
-        reference::conv2d_i8(g, &params, &input, &weights, &bias, &mut want).unwrap();
+        let want = reference_i8(g, &params, &input, &weights, &bias);
         let mut got = vec![0x55i8; g.output_len()];
         let mut scratch = vec![0xDEAD_BEEFu32; conv2d_i8_scratch_words(g)];
         assert!(scratch_words(g) <= scratch.len());
         assert!(conv1x1_i8(g, &params, &mut ops(&input, &weights, &bias, &mut got, &mut scratch)), "{g:?}");
         assert_eq!(got, want, "geometry {g:?}");
         // And through the public entry point.
-        let mut got2 = vec![0x55i8; g.output_len()];
-        crate::nn::conv2d_i8(g, &params, &input, &weights, &bias, &mut got2, &mut scratch).unwrap();
-        assert_eq!(got2, want, "geometry {g:?}");
+        assert_int8_matches_reference(g, &params, &input, &weights, &bias);
     }
 
     #[test]
@@ -281,15 +272,7 @@ mod tests {
         let input = vec![1i8; g.input_len()];
         let weights = vec![1i8; g.weight_len()];
         let rq = vec![Requant { multiplier: 1 << 30, shift: 0 }; 5];
-        let p = ConvI8Params {
-            input_zero_point: 0,
-            output_zero_point: 0,
-            requant: &rq,
-            act_min: -128,
-            act_max: 127,
-            lut: None,
-            position_bias: None,
-        };
+        let p = plain_i8_params(&rq);
         let mut out = vec![0i8; g.output_len()];
         let mut scratch = vec![0u32; conv2d_i8_scratch_words(&g)];
         assert!(!conv1x1_i8(&g, &p, &mut ops(&input, &weights, &[0; 5], &mut out, &mut scratch)));

@@ -1,0 +1,82 @@
+//! What the kernel tests share: a seeded generator, plain int8 parameters and the
+//! optimised-equals-reference assertion.
+
+extern crate std;
+
+use std::vec;
+use std::vec::Vec;
+
+use super::requant::Requant;
+use super::{Conv2dGeometry, ConvI8Params, conv2d_i8, conv2d_i8_scratch_words, reference};
+
+/// Xorshift64 (13, 7, 17): small, seeded, reproducible test data.
+pub(crate) struct Xorshift(u64);
+
+impl Xorshift {
+    /// A generator from any seed (made odd, so never the all-zero state).
+    pub(crate) fn new(seed: u64) -> Self {
+        Self(seed | 1)
+    }
+
+    /// The next 64-bit value.
+    pub(crate) fn next_u64(&mut self) -> u64 {
+        let s = &mut self.0;
+        *s ^= *s << 13;
+        *s ^= *s >> 7;
+        *s ^= *s << 17;
+        *s
+    }
+
+    /// The low byte of the next value, as int8.
+    pub(crate) fn byte(&mut self) -> i8 {
+        self.next_u64() as u8 as i8
+    }
+
+    /// `n` values of [`Self::byte`].
+    pub(crate) fn bytes(&mut self, n: usize) -> Vec<i8> {
+        (0..n).map(|_| self.byte()).collect()
+    }
+}
+
+/// Int8 parameters with zero points 0, the full int8 output range, no lookup table and no
+/// position bias.
+pub(crate) fn plain_i8_params(requant: &[Requant]) -> ConvI8Params<'_> {
+    ConvI8Params {
+        input_zero_point: 0,
+        output_zero_point: 0,
+        requant,
+        act_min: -128,
+        act_max: 127,
+        lut: None,
+        position_bias: None,
+    }
+}
+
+/// The reference int8 convolution's output (panics on a shape error).
+pub(crate) fn reference_i8(
+    g: &Conv2dGeometry,
+    params: &ConvI8Params<'_>,
+    input: &[i8],
+    weights: &[i8],
+    bias: &[i32],
+) -> Vec<i8> {
+    let mut want = vec![0i8; g.output_len()];
+    reference::conv2d_i8(g, params, input, weights, bias, &mut want).unwrap();
+    want
+}
+
+/// Asserts that [`conv2d_i8`] (output and scratch pre-filled with junk) gives the reference's
+/// bits.
+pub(crate) fn assert_int8_matches_reference(
+    g: &Conv2dGeometry,
+    params: &ConvI8Params<'_>,
+    input: &[i8],
+    weights: &[i8],
+    bias: &[i32],
+) {
+    let want = reference_i8(g, params, input, weights, bias);
+    let mut got = vec![0x55i8; g.output_len()];
+    let mut scratch = vec![0xDEAD_BEEFu32; conv2d_i8_scratch_words(g)];
+    conv2d_i8(g, params, input, weights, bias, &mut got, &mut scratch).unwrap();
+    assert_eq!(got, want, "geometry {g:?}");
+}
