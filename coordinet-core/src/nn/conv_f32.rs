@@ -31,7 +31,7 @@
 //! - **Depthwise** (HWO weights): per pixel and tap, one pass over the contiguous channels.
 
 use crate::nn::conv_params::ConvF32Params;
-use crate::nn::shape::{Conv2dGeometry, ShapeError, check_len, valid_taps};
+use crate::nn::shape::{Conv2dGeometry, ShapeError, valid_taps};
 use core::num::NonZeroUsize;
 
 /// Output pixels per register block.
@@ -166,11 +166,7 @@ fn conv2d_f32_paths(
     output: &mut [f32],
     blocked: bool,
 ) -> Result<(), ShapeError> {
-    g.validate()?;
-    check_len("input", g.input_len(), input.len())?;
-    check_len("weights", g.weight_len(), weights.len())?;
-    check_len("bias", g.bias_len(), bias.len())?;
-    check_len("output", g.output_len(), output.len())?;
+    g.validate_operands(input.len(), weights.len(), bias.len(), output.len())?;
     params.validate(g)?;
     let c = g.out_c;
     // Both non-zero in a validated geometry (`out_c >= 1`, a positive multiple of `groups`).
@@ -178,8 +174,11 @@ fn conv2d_f32_paths(
         return Err(ShapeError::ZeroDimension);
     };
     for (p, px) in output.chunks_exact_mut(c_nz.get()).enumerate() {
-        // `bias.len() == out_c` (checked above).
-        px.copy_from_slice(bias);
+        // `bias.len() == out_c` (checked above); a zip, not `copy_from_slice`, so that no length
+        // panic is left to the optimiser to prove away across `validate_operands`.
+        for (y, &b) in px.iter_mut().zip(bias) {
+            *y = b;
+        }
         if let Some(pb) = params.position_bias.and_then(|pb| pb.get(p * c..(p + 1) * c)) {
             for (y, b) in px.iter_mut().zip(pb) {
                 *y += b;
@@ -215,14 +214,13 @@ fn conv2d_f32_paths(
                         } else {
                             1
                         };
+                        let at = BlockAt { oy, ox, grp, o0 };
                         match (full, narrow, n) {
-                            (true, true, PIXELS) => narrow_block::<PIXELS>(g, input, weights, oy, ox, grp, o0, output),
-                            (true, true, _) => narrow_block::<1>(g, input, weights, oy, ox, grp, o0, output),
-                            (true, false, PIXELS) => {
-                                channel_block::<PIXELS>(g, input, weights, oy, ox, grp, o0, output)
-                            }
-                            (true, false, _) => channel_block::<1>(g, input, weights, oy, ox, grp, o0, output),
-                            (false, ..) => single_channel(g, input, weights, oy, ox, grp, o0, output),
+                            (true, true, PIXELS) => narrow_block::<PIXELS>(g, input, weights, at, output),
+                            (true, true, _) => narrow_block::<1>(g, input, weights, at, output),
+                            (true, false, PIXELS) => channel_block::<PIXELS>(g, input, weights, at, output),
+                            (true, false, _) => channel_block::<1>(g, input, weights, at, output),
+                            (false, ..) => single_channel(g, input, weights, at, output),
                         }
                         ox += n;
                     }
@@ -252,51 +250,81 @@ fn input_row<'a>(g: &Conv2dGeometry, input: &'a [f32], iy: usize, ix: usize, grp
     input.get(s..s + ipg).unwrap_or(&[])
 }
 
-/// Adds all taps of the `P` output pixels `(oy, ox..ox + P)` (same valid taps) for channels
-/// `o0..o0 + CHANNELS` (of group `grp`) to `output`.
-#[allow(clippy::too_many_arguments)]
-fn channel_block<const P: usize>(
-    g: &Conv2dGeometry,
-    input: &[f32],
-    weights: &[f32],
+/// Where a register block sits: output row `oy`, first output column `ox`, group `grp` and
+/// first output channel `o0` (of that group).
+#[derive(Debug, Clone, Copy)]
+struct BlockAt {
     oy: usize,
     ox: usize,
     grp: usize,
     o0: usize,
-    output: &mut [f32],
+}
+
+/// Calls `add_tap(tap, x)` for every tap inside the input of the `P` output pixels
+/// `(oy, ox..ox + P)` of `at` (same valid taps), in `(ky, kx)` order, `x[j]` being pixel `j`'s
+/// input row of group `grp` at that tap.
+#[inline(always)]
+fn for_each_tap<const P: usize>(
+    g: &Conv2dGeometry,
+    input: &[f32],
+    at: BlockAt,
+    mut add_tap: impl FnMut(usize, &[&[f32]; P]),
 ) {
-    let (ipg, k, oc) = (g.in_per_group(), g.reduction_len(), g.out_c);
-    let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
-    let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
-    let p0 = oy * g.out_w + ox;
-    let mut acc: [[f32; CHANNELS]; P] =
-        core::array::from_fn(|j| core::array::from_fn(|c| output.get((p0 + j) * oc + o0 + c).copied().unwrap_or(0.0)));
+    let (ky0, ky1) = valid_taps(at.oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
+    let (kx0, kx1) = valid_taps(at.ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
     for ky in ky0..ky1 {
-        let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
+        let iy = at.oy * g.stride_h + ky * g.dilation_h - g.pad_top;
         for kx in kx0..kx1 {
-            let tap = ky * g.k_w + kx;
             let x: [&[f32]; P] = core::array::from_fn(|j| {
-                input_row(g, input, iy, (ox + j) * g.stride_w + kx * g.dilation_w - g.pad_left, grp)
+                input_row(g, input, iy, (at.ox + j) * g.stride_w + kx * g.dilation_w - g.pad_left, at.grp)
             });
-            let w: [&[f32]; CHANNELS] = core::array::from_fn(|c| {
-                let s = (o0 + c) * k + tap * ipg;
-                weights.get(s..s + ipg).unwrap_or(&[])
-            });
-            let d = dot_block(&w, &x, ipg);
-            for (a, dj) in acc.iter_mut().zip(d) {
-                for (v, dv) in a.iter_mut().zip(dj) {
-                    *v += dv;
-                }
-            }
+            add_tap(ky * g.k_w + kx, &x);
         }
     }
+}
+
+/// Adds all taps of the `P` output pixels of `at` for the `W` channels `o0..o0 + W` to
+/// `output`, the accumulators in registers: `tap_sums(tap, x)` gives each tap's
+/// `[pixel][channel]` contribution, added in tap order.
+#[inline(always)]
+fn accumulate_block<const P: usize, const W: usize>(
+    g: &Conv2dGeometry,
+    input: &[f32],
+    at: BlockAt,
+    output: &mut [f32],
+    mut tap_sums: impl FnMut(usize, &[&[f32]; P]) -> [[f32; W]; P],
+) {
+    let (p0, oc) = (at.oy * g.out_w + at.ox, g.out_c);
+    let mut acc: [[f32; W]; P] = core::array::from_fn(|j| {
+        core::array::from_fn(|c| output.get((p0 + j) * oc + at.o0 + c).copied().unwrap_or(0.0))
+    });
+    for_each_tap::<P>(g, input, at, |tap, x| {
+        for (a, dj) in acc.iter_mut().zip(tap_sums(tap, x)) {
+            for (v, dv) in a.iter_mut().zip(dj) {
+                *v += dv;
+            }
+        }
+    });
     for (j, a) in acc.iter().enumerate() {
         for (c, v) in a.iter().enumerate() {
-            if let Some(y) = output.get_mut((p0 + j) * oc + o0 + c) {
+            if let Some(y) = output.get_mut((p0 + j) * oc + at.o0 + c) {
                 *y = *v;
             }
         }
     }
+}
+
+/// Adds all taps of the `P` output pixels of `at` (same valid taps) for channels
+/// `o0..o0 + CHANNELS` to `output`.
+fn channel_block<const P: usize>(g: &Conv2dGeometry, input: &[f32], weights: &[f32], at: BlockAt, output: &mut [f32]) {
+    let (ipg, k) = (g.in_per_group(), g.reduction_len());
+    accumulate_block::<P, CHANNELS>(g, input, at, output, |tap, x| {
+        let w: [&[f32]; CHANNELS] = core::array::from_fn(|c| {
+            let s = (at.o0 + c) * k + tap * ipg;
+            weights.get(s..s + ipg).unwrap_or(&[])
+        });
+        dot_block(&w, x, ipg)
+    });
 }
 
 /// Output channels per [`narrow_block`] (the lanes).
@@ -305,81 +333,31 @@ const NARROW_LANES: usize = 4;
 /// [`channel_block`] for `in_c / groups < 4`, where each tap's `dot` is `+0.0` plus the
 /// `in_c / groups` products in order: [`NARROW_LANES`] channels in the lanes, so each weight
 /// vector (gathered once per tap and input channel) serves `P` pixels. Same bits.
-#[allow(clippy::too_many_arguments)]
-fn narrow_block<const P: usize>(
-    g: &Conv2dGeometry,
-    input: &[f32],
-    weights: &[f32],
-    oy: usize,
-    ox: usize,
-    grp: usize,
-    o0: usize,
-    output: &mut [f32],
-) {
-    let (ipg, k, oc) = (g.in_per_group(), g.reduction_len(), g.out_c);
-    let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
-    let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
-    let p0 = oy * g.out_w + ox;
-    let mut acc: [[f32; NARROW_LANES]; P] =
-        core::array::from_fn(|j| core::array::from_fn(|l| output.get((p0 + j) * oc + o0 + l).copied().unwrap_or(0.0)));
-    for ky in ky0..ky1 {
-        let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
-        for kx in kx0..kx1 {
-            let tap = ky * g.k_w + kx;
-            let x: [&[f32]; P] = core::array::from_fn(|j| {
-                input_row(g, input, iy, (ox + j) * g.stride_w + kx * g.dilation_w - g.pad_left, grp)
-            });
-            let mut t = [[0.0f32; NARROW_LANES]; P];
-            for i in 0..ipg {
-                let wv: [f32; NARROW_LANES] =
-                    core::array::from_fn(|l| weights.get((o0 + l) * k + tap * ipg + i).copied().unwrap_or(0.0));
-                for (tj, xj) in t.iter_mut().zip(&x) {
-                    let xv = xj.get(i).copied().unwrap_or(0.0);
-                    for (tv, wl) in tj.iter_mut().zip(wv) {
-                        *tv += wl * xv;
-                    }
-                }
-            }
-            for (a, tj) in acc.iter_mut().zip(t) {
-                for (v, tv) in a.iter_mut().zip(tj) {
-                    *v += tv;
+fn narrow_block<const P: usize>(g: &Conv2dGeometry, input: &[f32], weights: &[f32], at: BlockAt, output: &mut [f32]) {
+    let (ipg, k) = (g.in_per_group(), g.reduction_len());
+    accumulate_block::<P, NARROW_LANES>(g, input, at, output, |tap, x| {
+        let mut t = [[0.0f32; NARROW_LANES]; P];
+        for i in 0..ipg {
+            let wv: [f32; NARROW_LANES] =
+                core::array::from_fn(|l| weights.get((at.o0 + l) * k + tap * ipg + i).copied().unwrap_or(0.0));
+            for (tj, xj) in t.iter_mut().zip(x) {
+                let xv = xj.get(i).copied().unwrap_or(0.0);
+                for (tv, wl) in tj.iter_mut().zip(wv) {
+                    *tv += wl * xv;
                 }
             }
         }
-    }
-    for (j, a) in acc.iter().enumerate() {
-        for (l, v) in a.iter().enumerate() {
-            if let Some(y) = output.get_mut((p0 + j) * oc + o0 + l) {
-                *y = *v;
-            }
-        }
-    }
+        t
+    });
 }
 
-/// Adds all taps of output pixel `(oy, ox)` for the one channel `o` (of group `grp`).
-#[allow(clippy::too_many_arguments)]
-fn single_channel(
-    g: &Conv2dGeometry,
-    input: &[f32],
-    weights: &[f32],
-    oy: usize,
-    ox: usize,
-    grp: usize,
-    o: usize,
-    output: &mut [f32],
-) {
-    let (ipg, k) = (g.in_per_group(), g.reduction_len());
-    let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
-    let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
-    let Some(y) = output.get_mut((oy * g.out_w + ox) * g.out_c + o) else { return };
-    for ky in ky0..ky1 {
-        let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
-        for kx in kx0..kx1 {
-            let x = input_row(g, input, iy, ox * g.stride_w + kx * g.dilation_w - g.pad_left, grp);
-            let tap = ky * g.k_w + kx;
-            *y += dot(weights.get(o * k + tap * ipg..o * k + (tap + 1) * ipg).unwrap_or(&[]), x);
-        }
-    }
+/// Adds all taps of output pixel `(oy, ox)` of `at` for its one channel `o0`.
+fn single_channel(g: &Conv2dGeometry, input: &[f32], weights: &[f32], at: BlockAt, output: &mut [f32]) {
+    let (ipg, k, o) = (g.in_per_group(), g.reduction_len(), at.o0);
+    let Some(y) = output.get_mut((at.oy * g.out_w + at.ox) * g.out_c + o) else { return };
+    for_each_tap::<1>(g, input, at, |tap, [x]| {
+        *y += dot(weights.get(o * k + tap * ipg..o * k + (tap + 1) * ipg).unwrap_or(&[]), x);
+    });
 }
 
 /// Adds all taps of output pixel `(oy, ox)` for every channel (`out` = that pixel), taps outer:
@@ -427,6 +405,7 @@ mod tests {
 
     use super::*;
     use crate::nn::Activation;
+    use crate::nn::test_support::Xorshift;
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(300))]
@@ -452,13 +431,8 @@ mod tests {
                 prop_assume!(in_h + 2 * pad >= ke && in_w + 2 * pad >= ke);
             }
             prop_assume!(g.validate().is_ok());
-            let mut s = seed | 1;
-            let mut next = move || {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                (s >> 40) as f32 / (1u64 << 23) as f32 - 1.0
-            };
+            let mut rng = Xorshift::new(seed);
+            let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 23) as f32 - 1.0;
             let input: Vec<f32> = (0..g.input_len()).map(|_| next()).collect();
             let weights: Vec<f32> = (0..g.weight_len()).map(|_| next()).collect();
             let bias: Vec<f32> = (0..g.out_c).map(|_| next()).collect();

@@ -235,6 +235,23 @@ impl Conv2dGeometry {
         Ok(())
     }
 
+    /// [`Self::validate`], then the lengths of a convolution's slices against the geometry:
+    /// `input` [`Self::input_len`], `weights` [`Self::weight_len`], `bias` [`Self::bias_len`],
+    /// `output` [`Self::output_len`] (the check every convolution entry point starts with).
+    pub(crate) fn validate_operands(
+        &self,
+        input: usize,
+        weights: usize,
+        bias: usize,
+        output: usize,
+    ) -> Result<(), ShapeError> {
+        self.validate()?;
+        check_len("input", self.input_len(), input)?;
+        check_len("weights", self.weight_len(), weights)?;
+        check_len("bias", self.bias_len(), bias)?;
+        check_len("output", self.output_len(), output)
+    }
+
     /// Input channels per group.
     pub fn in_per_group(&self) -> usize {
         self.in_c / self.groups.max(1)

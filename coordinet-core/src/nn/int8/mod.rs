@@ -44,6 +44,9 @@ pub fn conv2d_i8(
     output: &mut [i8],
     scratch: &mut [u32],
 ) -> Result<(), ShapeError> {
+    // `Conv2dGeometry::validate_operands` written out: calling it from here changes the fat-LTO
+    // inlining inside the leaf kernels on the Cortex-M targets (+0.1 % executed instructions on
+    // the 3x3 and 1x1 benchmarks of `coordinet-fw/kernel-bench.sh`).
     g.validate()?;
     check_len("input", g.input_len(), input.len())?;
     check_len("weights", g.weight_len(), weights.len())?;

@@ -3,15 +3,7 @@
 
 use crate::nn::conv_params::{ConvF32Params, ConvI8Params};
 use crate::nn::pack::packed_weight_index;
-use crate::nn::shape::{Conv2dGeometry, ShapeError, check_len};
-
-fn check(g: &Conv2dGeometry, input: usize, weights: usize, bias: usize, output: usize) -> Result<(), ShapeError> {
-    g.validate()?;
-    check_len("input", g.input_len(), input)?;
-    check_len("weights", g.weight_len(), weights)?;
-    check_len("bias", g.bias_len(), bias)?;
-    check_len("output", g.output_len(), output)
-}
+use crate::nn::shape::{Conv2dGeometry, ShapeError};
 
 /// Input pixel index `(iy, ix)` of output `(oy, ox)` and tap `(ky, kx)`, or `None` in padding.
 #[inline(always)]
@@ -48,7 +40,7 @@ pub fn conv2d_f32(
     bias: &[f32],
     output: &mut [f32],
 ) -> Result<(), ShapeError> {
-    check(g, input.len(), weights.len(), bias.len(), output.len())?;
+    g.validate_operands(input.len(), weights.len(), bias.len(), output.len())?;
     params.validate(g)?;
     for oy in 0..g.out_h {
         for ox in 0..g.out_w {
@@ -76,7 +68,7 @@ pub fn conv2d_i8(
     bias: &[i32],
     output: &mut [i8],
 ) -> Result<(), ShapeError> {
-    check(g, input.len(), weights.len(), bias.len(), output.len())?;
+    g.validate_operands(input.len(), weights.len(), bias.len(), output.len())?;
     params.validate(g)?;
     for oy in 0..g.out_h {
         for ox in 0..g.out_w {
