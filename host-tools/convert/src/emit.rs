@@ -9,7 +9,7 @@
 
 use std::collections::HashMap;
 
-use coordinet_core::blob::writer::{ConvSpec, MetadataSpec, ModelBuilder, PlanReport, PoolSpec, TensorId, ValueType};
+use coordinet_core::blob::writer::{MetadataSpec, ModelBuilder, PlanReport, PoolSpec, TensorId, ValueType};
 use coordinet_core::nn::QuantParams;
 
 use crate::error::{ConvertError, Result};
@@ -126,16 +126,7 @@ impl Emitter<'_> {
         let (id, ty) = match op {
             Op::Conv(c) => {
                 let x = self.get(c.input, int8)?;
-                let mut spec = ConvSpec {
-                    out_c: c.out_c,
-                    kernel: c.kernel,
-                    stride: c.stride,
-                    pad: c.pad,
-                    dilation: c.dilation,
-                    groups: c.groups,
-                    activation: c.activation,
-                    pre_activation: None,
-                };
+                let mut spec = c.spec();
                 if int8 && !c.activation.is_clamp() {
                     spec.pre_activation = Some(self.pre_quant(v)?);
                 }

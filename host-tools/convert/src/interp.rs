@@ -52,25 +52,7 @@ impl Trace {
 
 /// The kernel geometry of a conv of the IR over an input `[C, H, W]`.
 pub fn conv_geometry(c: &ConvOp, input_chw: [usize; 3], out_chw: [usize; 3]) -> Conv2dGeometry {
-    Conv2dGeometry {
-        in_h: input_chw[1],
-        in_w: input_chw[2],
-        in_c: input_chw[0],
-        out_h: out_chw[1],
-        out_w: out_chw[2],
-        out_c: c.out_c,
-        k_h: c.kernel[0],
-        k_w: c.kernel[1],
-        stride_h: c.stride[0],
-        stride_w: c.stride[1],
-        pad_top: c.pad[0],
-        pad_left: c.pad[1],
-        pad_bottom: c.pad[2],
-        pad_right: c.pad[3],
-        dilation_h: c.dilation[0],
-        dilation_w: c.dilation[1],
-        groups: c.groups,
-    }
+    c.spec().geometry([input_chw[1], input_chw[2], input_chw[0]], [out_chw[1], out_chw[2]])
 }
 
 fn kernel_err(op: usize, e: ShapeError) -> ConvertError {

@@ -9,6 +9,7 @@
 //! ([`crate::emit`]) and the interpreter ([`crate::interp`]) translate to the HWC layout of the
 //! blob.
 
+use coordinet_core::blob::writer::ConvSpec;
 use coordinet_core::nn::{Activation, CoordSpec, CwapWeighting};
 
 /// Index of a value (a tensor) of a [`Graph`]: 0 is the input, op `i` produces value `i + 1`.
@@ -41,6 +42,22 @@ pub struct ConvOp {
     pub activation: Activation,
     /// `Some` for a CoordConv: the two coordinate channels appended after the real ones.
     pub coord: Option<CoordSpec>,
+}
+
+impl ConvOp {
+    /// The blob writer's description of this convolution (no pre-activation quantisation).
+    pub fn spec(&self) -> ConvSpec {
+        ConvSpec {
+            out_c: self.out_c,
+            kernel: self.kernel,
+            stride: self.stride,
+            pad: self.pad,
+            dilation: self.dilation,
+            groups: self.groups,
+            activation: self.activation,
+            pre_activation: None,
+        }
+    }
 }
 
 impl ConvOp {

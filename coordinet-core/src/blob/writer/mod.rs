@@ -140,6 +140,30 @@ pub struct ConvSpec {
 }
 
 impl ConvSpec {
+    /// The kernel geometry of this convolution over an `[h, w, c]` input, producing an
+    /// `[out_h, out_w]` output (not validated).
+    pub fn geometry(&self, [in_h, in_w, in_c]: [usize; 3], [out_h, out_w]: [usize; 2]) -> Conv2dGeometry {
+        Conv2dGeometry {
+            in_h,
+            in_w,
+            in_c,
+            out_h,
+            out_w,
+            out_c: self.out_c,
+            k_h: self.kernel[0],
+            k_w: self.kernel[1],
+            stride_h: self.stride[0],
+            stride_w: self.stride[1],
+            pad_top: self.pad[0],
+            pad_left: self.pad[1],
+            pad_bottom: self.pad[2],
+            pad_right: self.pad[3],
+            dilation_h: self.dilation[0],
+            dilation_w: self.dilation[1],
+            groups: self.groups,
+        }
+    }
+
     /// Square kernel `k`, stride `s`, symmetric padding `p`, dense, no activation.
     pub fn new(out_c: usize, k: usize, s: usize, p: usize) -> Self {
         ConvSpec {
@@ -336,6 +360,14 @@ impl ModelBuilder {
         Ok(())
     }
 
+    /// Appends `o` with a new activation tensor of shape `hwc` and type `ty` as its output.
+    fn push_op_with_output(&mut self, mut o: OpSpec, hwc: [usize; 3], ty: ValueType) -> Result<TensorId, BuildError> {
+        let y = self.activation_tensor(hwc, ty)?;
+        o.output = y.0;
+        self.push_op(o)?;
+        Ok(y)
+    }
+
     fn op(code: OpCode, inputs: &[TensorId], output: TensorId) -> OpSpec {
         OpSpec {
             code,
@@ -369,25 +401,9 @@ impl ModelBuilder {
     fn conv_geometry(&self, x: TensorId, spec: &ConvSpec, in_c: usize) -> Result<Conv2dGeometry, BuildError> {
         let (_, [in_h, in_w, _]) = self.info(x)?;
         let out = |i, k, s, d, lo, hi| window_output_size(i, k, s, d, lo, hi).unwrap_or(0);
-        let g = Conv2dGeometry {
-            in_h,
-            in_w,
-            in_c,
-            out_h: out(in_h, spec.kernel[0], spec.stride[0], spec.dilation[0], spec.pad[0], spec.pad[2]),
-            out_w: out(in_w, spec.kernel[1], spec.stride[1], spec.dilation[1], spec.pad[1], spec.pad[3]),
-            out_c: spec.out_c,
-            k_h: spec.kernel[0],
-            k_w: spec.kernel[1],
-            stride_h: spec.stride[0],
-            stride_w: spec.stride[1],
-            pad_top: spec.pad[0],
-            pad_left: spec.pad[1],
-            pad_bottom: spec.pad[2],
-            pad_right: spec.pad[3],
-            dilation_h: spec.dilation[0],
-            dilation_w: spec.dilation[1],
-            groups: spec.groups,
-        };
+        let out_h = out(in_h, spec.kernel[0], spec.stride[0], spec.dilation[0], spec.pad[0], spec.pad[2]);
+        let out_w = out(in_w, spec.kernel[1], spec.stride[1], spec.dilation[1], spec.pad[1], spec.pad[3]);
+        let g = spec.geometry([in_h, in_w, in_c], [out_h, out_w]);
         g.validate()?;
         Ok(g)
     }
@@ -545,10 +561,7 @@ impl ModelBuilder {
             }
             _ => return invalid("conv: input and output must both be f32 or both int8"),
         }
-        let y = self.activation_tensor([g.out_h, g.out_w, g.out_c], out)?;
-        o.output = y.0;
-        self.push_op(o)?;
-        Ok(y)
+        self.push_op_with_output(o, [g.out_h, g.out_w, g.out_c], out)
     }
 
     fn int8_act(&self, a: Activation, out: QuantParams) -> Result<(ActivationCode, i32, i32), BuildError> {
@@ -566,34 +579,20 @@ impl ModelBuilder {
         if self.info(b)?.1 != hwc {
             return invalid("add: shapes differ");
         }
-        let mut o = Self::op(OpCode::Add, &[a, b], TensorId(NO_TENSOR));
-        match (self.value_type(a)?, self.value_type(b)?, out) {
-            (ValueType::F32, ValueType::F32, ValueType::F32) => {
-                set_f32_activation(&mut o, act)?;
+        self.binary(OpCode::Add, [a, b], hwc, act, out, |o, [qa, qb, qo], lo, hi| {
+            let p = AddI8Params::from_quant(qa, qb, qo, lo, hi)
+                .ok_or(BuildError::Invalid(String::from("add: quantisation out of range")))?;
+            o.params[misc::ADD_LEFT_SHIFT] = p.left_shift;
+            for (slot, r) in [
+                (misc::ADD_A_REQUANT, p.a_requant),
+                (misc::ADD_B_REQUANT, p.b_requant),
+                (misc::ADD_OUT_REQUANT, p.out_requant),
+            ] {
+                o.params[slot] = r.multiplier;
+                o.params[slot + 1] = r.shift;
             }
-            (ValueType::I8(qa), ValueType::I8(qb), ValueType::I8(qo)) => {
-                let (code, lo, hi) = self.int8_act(act, qo)?;
-                o.activation = code;
-                let p = AddI8Params::from_quant(qa, qb, qo, lo as i8, hi as i8)
-                    .ok_or(BuildError::Invalid(String::from("add: quantisation out of range")))?;
-                o.params[misc::ADD_LEFT_SHIFT] = p.left_shift;
-                for (slot, r) in [
-                    (misc::ADD_A_REQUANT, p.a_requant),
-                    (misc::ADD_B_REQUANT, p.b_requant),
-                    (misc::ADD_OUT_REQUANT, p.out_requant),
-                ] {
-                    o.params[slot] = r.multiplier;
-                    o.params[slot + 1] = r.shift;
-                }
-                o.params[param::ACT_MIN] = lo;
-                o.params[param::ACT_MAX] = hi;
-            }
-            _ => return invalid("add: mixed types"),
-        }
-        let y = self.activation_tensor(hwc, out)?;
-        o.output = y.0;
-        self.push_op(o)?;
-        Ok(y)
+            Ok(())
+        })
     }
 
     /// Channel-broadcast multiply `act(x[h, w, c] * s[0, 0, c])` (squeeze-excitation).
@@ -602,27 +601,45 @@ impl ModelBuilder {
         if self.info(s)?.1 != [1, 1, hwc[2]] {
             return invalid("mul: gate must be [1, 1, C]");
         }
-        let mut o = Self::op(OpCode::Mul, &[x, s], TensorId(NO_TENSOR));
-        match (self.value_type(x)?, self.value_type(s)?, out) {
+        self.binary(OpCode::Mul, [x, s], hwc, act, out, |o, [qa, qb, qo], lo, hi| {
+            let p = MulI8Params::from_quant(qa, qb, qo, lo, hi)
+                .ok_or(BuildError::Invalid(String::from("mul: quantisation out of range")))?;
+            o.params[misc::REQUANT] = p.requant.multiplier;
+            o.params[misc::REQUANT + 1] = p.requant.shift;
+            Ok(())
+        })
+    }
+
+    /// The op of a two-input elementwise `code` (operands checked by the caller) with output
+    /// shape `hwc`: f32, or int8 with a clamp activation, whose op-specific requantisation
+    /// `int8_params(op, [qa, qb, q_out], act_min, act_max)` sets.
+    fn binary(
+        &mut self,
+        code: OpCode,
+        [a, b]: [TensorId; 2],
+        hwc: [usize; 3],
+        act: Activation,
+        out: ValueType,
+        int8_params: impl FnOnce(&mut OpSpec, [QuantParams; 3], i8, i8) -> Result<(), BuildError>,
+    ) -> Result<TensorId, BuildError> {
+        let mut o = Self::op(code, &[a, b], TensorId(NO_TENSOR));
+        match (self.value_type(a)?, self.value_type(b)?, out) {
             (ValueType::F32, ValueType::F32, ValueType::F32) => {
                 set_f32_activation(&mut o, act)?;
             }
             (ValueType::I8(qa), ValueType::I8(qb), ValueType::I8(qo)) => {
-                let (code, lo, hi) = self.int8_act(act, qo)?;
-                o.activation = code;
-                let p = MulI8Params::from_quant(qa, qb, qo, lo as i8, hi as i8)
-                    .ok_or(BuildError::Invalid(String::from("mul: quantisation out of range")))?;
-                o.params[misc::REQUANT] = p.requant.multiplier;
-                o.params[misc::REQUANT + 1] = p.requant.shift;
+                let (act_code, lo, hi) = self.int8_act(act, qo)?;
+                o.activation = act_code;
+                int8_params(&mut o, [qa, qb, qo], lo as i8, hi as i8)?;
                 o.params[param::ACT_MIN] = lo;
                 o.params[param::ACT_MAX] = hi;
             }
-            _ => return invalid("mul: mixed types"),
+            _ => {
+                let what = if code == OpCode::Add { "add" } else { "mul" };
+                return Err(BuildError::Invalid(alloc::format!("{what}: mixed types")));
+            }
         }
-        let y = self.activation_tensor(hwc, out)?;
-        o.output = y.0;
-        self.push_op(o)?;
-        Ok(y)
+        self.push_op_with_output(o, hwc, out)
     }
 
     fn pool(&mut self, code: OpCode, x: TensorId, p: &PoolSpec, include_pad: bool) -> Result<TensorId, BuildError> {
@@ -653,10 +670,7 @@ impl ModelBuilder {
         if code == OpCode::AvgPool {
             o.params[conv::COUNT_INCLUDE_PAD] = i32::from(include_pad);
         }
-        let y = self.activation_tensor([g.out_h, g.out_w, c], ty)?;
-        o.output = y.0;
-        self.push_op(o)?;
-        Ok(y)
+        self.push_op_with_output(o, [g.out_h, g.out_w, c], ty)
     }
 
     /// Max pooling (int8: quantisation kept).
@@ -684,10 +698,7 @@ impl ModelBuilder {
             }
             _ => return invalid("global_avg_pool: f32 input needs f32 output"),
         }
-        let y = self.activation_tensor([1, 1, c], out)?;
-        o.output = y.0;
-        self.push_op(o)?;
-        Ok(y)
+        self.push_op_with_output(o, [1, 1, c], out)
     }
 
     /// Channel concatenation of 2 to 4 tensors of the same type, quantisation and spatial size.
@@ -706,11 +717,8 @@ impl ModelBuilder {
             }
             c += xc;
         }
-        let mut o = Self::op(OpCode::Concat, xs, TensorId(NO_TENSOR));
-        let y = self.activation_tensor([h, w, c], ty)?;
-        o.output = y.0;
-        self.push_op(o)?;
-        Ok(y)
+        let o = Self::op(OpCode::Concat, xs, TensorId(NO_TENSOR));
+        self.push_op_with_output(o, [h, w, c], ty)
     }
 
     /// Channels `start .. start + len` of `x`.
@@ -723,10 +731,7 @@ impl ModelBuilder {
         let mut o = Self::op(OpCode::Slice, &[x], TensorId(NO_TENSOR));
         o.params[misc::SLICE_START] = start as i32;
         o.params[misc::SLICE_LEN] = len as i32;
-        let y = self.activation_tensor([h, w, len], ty)?;
-        o.output = y.0;
-        self.push_op(o)?;
-        Ok(y)
+        self.push_op_with_output(o, [h, w, len], ty)
     }
 
     /// CWAP: `k` estimates starting at channel `est_first` of `est`, weighted over positions by
@@ -751,30 +756,21 @@ impl ModelBuilder {
             #[allow(unreachable_patterns)]
             _ => return invalid("unknown CWAP weighting"),
         };
-        let y = self.activation_tensor([1, 1, k], ValueType::F32)?;
-        o.output = y.0;
-        self.push_op(o)?;
-        Ok(y)
+        self.push_op_with_output(o, [1, 1, k], ValueType::F32)
     }
 
     /// f32 to int8.
     pub fn quantize(&mut self, x: TensorId, q: QuantParams) -> Result<TensorId, BuildError> {
         let (_, hwc) = self.info(x)?;
-        let mut o = Self::op(OpCode::Quantize, &[x], TensorId(NO_TENSOR));
-        let y = self.activation_tensor(hwc, ValueType::I8(q))?;
-        o.output = y.0;
-        self.push_op(o)?;
-        Ok(y)
+        let o = Self::op(OpCode::Quantize, &[x], TensorId(NO_TENSOR));
+        self.push_op_with_output(o, hwc, ValueType::I8(q))
     }
 
     /// int8 to f32.
     pub fn dequantize(&mut self, x: TensorId) -> Result<TensorId, BuildError> {
         let (_, hwc) = self.info(x)?;
-        let mut o = Self::op(OpCode::Dequantize, &[x], TensorId(NO_TENSOR));
-        let y = self.activation_tensor(hwc, ValueType::F32)?;
-        o.output = y.0;
-        self.push_op(o)?;
-        Ok(y)
+        let o = Self::op(OpCode::Dequantize, &[x], TensorId(NO_TENSOR));
+        self.push_op_with_output(o, hwc, ValueType::F32)
     }
 
     /// Live ranges of the arena tensors, as the parser defines them.
