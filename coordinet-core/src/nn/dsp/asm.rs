@@ -5,66 +5,82 @@
 
 use core::arch::asm;
 
-/// `acc + lo(a) lo(b) + hi(a) hi(b)` (wrapping).
-#[inline(always)]
-pub fn smlad(a: u32, b: u32, acc: i32) -> i32 {
-    let r: i32;
-    // SAFETY: SMLAD only reads its three register operands and writes one register and, on
-    // overflow, the sticky Q flag (hence no `preserves_flags`: the Rust reference counts APSR.Q
-    // as a flag); no memory, stack or other state is touched, as declared by `pure, nomem, nostack`.
-    unsafe {
-        asm!(".arch armv7e-m", "smlad {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
-             c = in(reg) acc, options(pure, nomem, nostack));
-    }
-    r
+/// Defines a DSP primitive as one register-only instruction: `$template` over the output `{r}`
+/// and the arguments (named as in the signature); `$flags` adds `preserves_flags` for the
+/// instructions that write no APSR bits (SMLAD and friends set the sticky Q flag, SADD16 and
+/// SSUB16 the GE bits, which the Rust reference counts as flags).
+#[rustfmt::skip]
+macro_rules! dsp_instruction {
+    ($(#[$doc:meta])* fn $name:ident($($arg:ident: $ty:ty),+) -> $ret:ty = $template:literal $(, $flags:ident)?) => {
+        $(#[$doc])*
+        #[inline(always)]
+        pub fn $name($($arg: $ty),+) -> $ret {
+            let r: $ret;
+            // SAFETY: a single DSP instruction that only reads its input registers and writes
+            // the output register (and, without `preserves_flags`, APSR.Q or APSR.GE, which no
+            // code here reads); no memory, stack or other state is touched, as declared by
+            // `pure, nomem, nostack`.
+            unsafe {
+                asm!(".arch armv7e-m", $template, r = lateout(reg) r, $($arg = in(reg) $arg),+,
+                     options(pure, nomem, nostack $(, $flags)?));
+            }
+            r
+        }
+    };
 }
 
-/// `acc + lo(a) lo(b)` (wrapping).
-#[inline(always)]
-pub fn smlabb(a: u32, b: u32, acc: i32) -> i32 {
-    let r: i32;
-    // SAFETY: register-only multiply-accumulate, as for `smlad`.
-    unsafe {
-        asm!(".arch armv7e-m", "smlabb {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
-             c = in(reg) acc, options(pure, nomem, nostack));
-    }
-    r
+dsp_instruction! {
+    /// `acc + lo(a) lo(b) + hi(a) hi(b)` (wrapping).
+    fn smlad(a: u32, b: u32, acc: i32) -> i32 = "smlad {r}, {a}, {b}, {acc}"
+}
+dsp_instruction! {
+    /// `acc + lo(a) lo(b)` (wrapping).
+    fn smlabb(a: u32, b: u32, acc: i32) -> i32 = "smlabb {r}, {a}, {b}, {acc}"
+}
+dsp_instruction! {
+    /// `acc + hi(a) hi(b)` (wrapping).
+    fn smlatt(a: u32, b: u32, acc: i32) -> i32 = "smlatt {r}, {a}, {b}, {acc}"
+}
+dsp_instruction! {
+    /// Sign-extends bytes 0 and 2 of `x` into the two halfwords.
+    fn sxtb16(x: u32) -> u32 = "sxtb16 {r}, {x}", preserves_flags
+}
+dsp_instruction! {
+    /// Sign-extends bytes 1 and 3 of `x` into the two halfwords.
+    fn sxtb16_ror8(x: u32) -> u32 = "sxtb16 {r}, {x}, ror #8", preserves_flags
+}
+dsp_instruction! {
+    /// Halfword-wise wrapping `a + b`.
+    fn sadd16(a: u32, b: u32) -> u32 = "sadd16 {r}, {a}, {b}"
+}
+dsp_instruction! {
+    /// `SMMLAR`: `acc + ((a * b + 2^31) >> 32)` (the 64-bit product rounded to its high word,
+    /// wrapping add).
+    fn smmlar(a: i32, b: i32, acc: i32) -> i32 = "smmlar {r}, {a}, {b}, {acc}", preserves_flags
+}
+dsp_instruction! {
+    /// Halfword-wise wrapping `a - b`.
+    fn ssub16(a: u32, b: u32) -> u32 = "ssub16 {r}, {a}, {b}"
 }
 
-/// `acc + hi(a) hi(b)` (wrapping).
-#[inline(always)]
-pub fn smlatt(a: u32, b: u32, acc: i32) -> i32 {
-    let r: i32;
-    // SAFETY: register-only multiply-accumulate, as for `smlad`.
-    unsafe {
-        asm!(".arch armv7e-m", "smlatt {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
-             c = in(reg) acc, options(pure, nomem, nostack));
-    }
-    r
-}
-
-/// Sign-extends bytes 0 and 2 of `x` into the two halfwords.
-#[inline(always)]
-pub fn sxtb16(x: u32) -> u32 {
-    let r: u32;
-    // SAFETY: SXTB16 reads one register and writes one register; nothing else is affected.
-    unsafe {
-        asm!(".arch armv7e-m", "sxtb16 {r}, {x}", r = lateout(reg) r, x = in(reg) x,
-             options(pure, nomem, nostack, preserves_flags));
-    }
-    r
-}
-
-/// Sign-extends bytes 1 and 3 of `x` into the two halfwords.
-#[inline(always)]
-pub fn sxtb16_ror8(x: u32) -> u32 {
-    let r: u32;
-    // SAFETY: SXTB16 with rotation reads one register and writes one register.
-    unsafe {
-        asm!(".arch armv7e-m", "sxtb16 {r}, {x}, ror #8", r = lateout(reg) r, x = in(reg) x,
-             options(pure, nomem, nostack, preserves_flags));
-    }
-    r
+/// One reduction group of the `dot_groups` loops (weights at `r4`, pixels at `r5`,
+/// accumulators `r0`-`r3`, operands `w0`, `w1` for the weight pair): 1 `LDRD`, 2 `LDM`, 8 `SMLAD`.
+macro_rules! dot_group_asm {
+    () => {
+        concat!(
+            "ldrd {w0}, {w1}, [r4], #8\n",
+            "ldm r5!, {{r8, r9, r10, r11}}\n",
+            "smlad r0, {w0}, r8, r0\n",
+            "smlad r0, {w1}, r9, r0\n",
+            "smlad r1, {w0}, r10, r1\n",
+            "smlad r1, {w1}, r11, r1\n",
+            "ldm r5!, {{r8, r9, r10, r11}}\n",
+            "smlad r2, {w0}, r8, r2\n",
+            "smlad r2, {w1}, r9, r2\n",
+            "smlad r3, {w0}, r10, r3\n",
+            "smlad r3, {w1}, r11, r3",
+        )
+    };
 }
 
 /// `acc[j] += sum over groups g < min(w.len(), cols.len())` of the 4 products of the
@@ -94,50 +110,10 @@ pub fn dot_groups(w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]], acc: &mut [i3
             asm!(
                 ".arch armv7e-m",
                 "2:",
-                "ldrd {w0}, {w1}, [r4], #8",
-                "ldm r5!, {{r8, r9, r10, r11}}",
-                "smlad r0, {w0}, r8, r0",
-                "smlad r0, {w1}, r9, r0",
-                "smlad r1, {w0}, r10, r1",
-                "smlad r1, {w1}, r11, r1",
-                "ldm r5!, {{r8, r9, r10, r11}}",
-                "smlad r2, {w0}, r8, r2",
-                "smlad r2, {w1}, r9, r2",
-                "smlad r3, {w0}, r10, r3",
-                "smlad r3, {w1}, r11, r3",
-                "ldrd {w0}, {w1}, [r4], #8",
-                "ldm r5!, {{r8, r9, r10, r11}}",
-                "smlad r0, {w0}, r8, r0",
-                "smlad r0, {w1}, r9, r0",
-                "smlad r1, {w0}, r10, r1",
-                "smlad r1, {w1}, r11, r1",
-                "ldm r5!, {{r8, r9, r10, r11}}",
-                "smlad r2, {w0}, r8, r2",
-                "smlad r2, {w1}, r9, r2",
-                "smlad r3, {w0}, r10, r3",
-                "smlad r3, {w1}, r11, r3",
-                "ldrd {w0}, {w1}, [r4], #8",
-                "ldm r5!, {{r8, r9, r10, r11}}",
-                "smlad r0, {w0}, r8, r0",
-                "smlad r0, {w1}, r9, r0",
-                "smlad r1, {w0}, r10, r1",
-                "smlad r1, {w1}, r11, r1",
-                "ldm r5!, {{r8, r9, r10, r11}}",
-                "smlad r2, {w0}, r8, r2",
-                "smlad r2, {w1}, r9, r2",
-                "smlad r3, {w0}, r10, r3",
-                "smlad r3, {w1}, r11, r3",
-                "ldrd {w0}, {w1}, [r4], #8",
-                "ldm r5!, {{r8, r9, r10, r11}}",
-                "smlad r0, {w0}, r8, r0",
-                "smlad r0, {w1}, r9, r0",
-                "smlad r1, {w0}, r10, r1",
-                "smlad r1, {w1}, r11, r1",
-                "ldm r5!, {{r8, r9, r10, r11}}",
-                "smlad r2, {w0}, r8, r2",
-                "smlad r2, {w1}, r9, r2",
-                "smlad r3, {w0}, r10, r3",
-                "smlad r3, {w1}, r11, r3",
+                dot_group_asm!(),
+                dot_group_asm!(),
+                dot_group_asm!(),
+                dot_group_asm!(),
                 "cmp r4, r12",
                 "bne 2b",
                 inout("r0") a0,
@@ -163,26 +139,6 @@ pub fn dot_groups(w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]], acc: &mut [i3
             super::mac_group(*wp, c, acc);
         }
     }
-}
-
-/// One reduction group of the `dot_groups` loops (weights at `r4`, pixels at `r5`,
-/// accumulators `r0`-`r3`, operands `w0`, `w1` for the weight pair): 1 `LDRD`, 2 `LDM`, 8 `SMLAD`.
-macro_rules! dot_group_asm {
-    () => {
-        concat!(
-            "ldrd {w0}, {w1}, [r4], #8\n",
-            "ldm r5!, {{r8, r9, r10, r11}}\n",
-            "smlad r0, {w0}, r8, r0\n",
-            "smlad r0, {w1}, r9, r0\n",
-            "smlad r1, {w0}, r10, r1\n",
-            "smlad r1, {w1}, r11, r1\n",
-            "ldm r5!, {{r8, r9, r10, r11}}\n",
-            "smlad r2, {w0}, r8, r2\n",
-            "smlad r2, {w1}, r9, r2\n",
-            "smlad r3, {w0}, r10, r3\n",
-            "smlad r3, {w1}, r11, r3",
-        )
-    };
 }
 
 /// `[init; 4]` plus the products [`dot_groups`] accumulates, returned in registers (no
@@ -241,6 +197,65 @@ pub fn dot_groups_from(init: i32, w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]
     [a0, a1, a2, a3]
 }
 
+/// One tap of the depthwise loops ([`dw_quad`], [`dw_pixel_ssat8`]), ending with the `CMP` of
+/// the loop test: reads the offset pair at `taps` (post-incremented), the 4 input bytes at
+/// `x + xo` and the 4 weight bytes at `w + wo`, subtracts the zero-point pair `zp` from the
+/// sign-extended inputs and accumulates the 4 products into `acc`; `tmp` are 4 scratch registers.
+#[rustfmt::skip]
+macro_rules! depthwise_tap_asm {
+    (taps: $tp:literal, end: $end:literal, x: $xb:literal, w: $wb:literal, zp: $zp:literal,
+     tmp: [$xo:literal, $wo:literal, $t:literal, $u:literal],
+     acc: [$a0:literal, $a1:literal, $a2:literal, $a3:literal]) => {
+        concat!(
+            "ldrd ", $xo, ", ", $wo, ", [", $tp, "], #8\n",
+            "ldr ", $xo, ", [", $xb, ", ", $xo, "]\n",
+            "ldr ", $wo, ", [", $wb, ", ", $wo, "]\n",
+            "sxtb16 ", $t, ", ", $xo, "\n",
+            "sxtb16 ", $xo, ", ", $xo, ", ror #8\n",
+            "ssub16 ", $t, ", ", $t, ", ", $zp, "\n",
+            "ssub16 ", $xo, ", ", $xo, ", ", $zp, "\n",
+            "sxtb16 ", $u, ", ", $wo, "\n",
+            "sxtb16 ", $wo, ", ", $wo, ", ror #8\n",
+            "smlabb ", $a0, ", ", $t, ", ", $u, ", ", $a0, "\n",
+            "smlatt ", $a2, ", ", $t, ", ", $u, ", ", $a2, "\n",
+            "smlabb ", $a1, ", ", $xo, ", ", $wo, ", ", $a1, "\n",
+            "smlatt ", $a3, ", ", $xo, ", ", $wo, ", ", $a3, "\n",
+            "cmp ", $tp, ", ", $end,
+        )
+    };
+}
+
+/// The requantisation of accumulator register `$r` in [`pointwise_block`] (multiplier `r9`,
+/// rounding addend `r10`, shift `r11`, scratch `w0`): `ADD`, `SMMLAR`, `ASR`, `SSAT`.
+#[rustfmt::skip]
+macro_rules! pointwise_requant_asm {
+    ($r:literal) => {
+        concat!(
+            "add {w0}, r10, ", $r, ", asr #31\n",
+            "smmlar ", $r, ", ", $r, ", r9, {w0}\n",
+            "asr ", $r, ", ", $r, ", r11\n",
+            "ssat ", $r, ", #8, ", $r,
+        )
+    };
+}
+
+/// The requantisation of accumulator register `$r` in [`dw_pixel_ssat8`]: `LDM` of the
+/// channel's `[m, addend, e]` at `r4` (into `r11`, `r12`, `lr`), doubling, `ADD`, `SMMLAR`,
+/// `ASR`, `SSAT`.
+#[rustfmt::skip]
+macro_rules! depthwise_requant_asm {
+    ($r:literal) => {
+        concat!(
+            "ldm r4!, {{r11, r12, lr}}\n",
+            "lsl ", $r, ", ", $r, ", #1\n",
+            "add r12, r12, ", $r, ", asr #31\n",
+            "smmlar ", $r, ", ", $r, ", r11, r12\n",
+            "asr ", $r, ", ", $r, ", lr\n",
+            "ssat ", $r, ", #8, ", $r,
+        )
+    };
+}
+
 /// Depthwise: channels `c .. c + 4` of `acc` accumulated over all taps of `t`:
 /// `acc[k] += (x[xo + c + k] - zp) * w[wo + c + k]`. Does nothing unless `x`, `w` have the
 /// lengths `t` was built for and `c + 4 <= span`. Per tap: `LDRD` (offsets), 2 `LDR`,
@@ -269,20 +284,10 @@ pub fn dw_quad(x: &[i8], w: &[i8], t: &super::TapTable, c: usize, zp_pair: u32, 
         asm!(
             ".arch armv7e-m",
             "2:",
-            "ldrd {xo}, {wo}, [{tp}], #8",
-            "ldr {xo}, [{xb}, {xo}]",
-            "ldr {wo}, [{wb}, {wo}]",
-            "sxtb16 {t}, {xo}",
-            "sxtb16 {xo}, {xo}, ror #8",
-            "ssub16 {t}, {t}, {zp}",
-            "ssub16 {xo}, {xo}, {zp}",
-            "sxtb16 {u}, {wo}",
-            "sxtb16 {wo}, {wo}, ror #8",
-            "smlabb {a0}, {t}, {u}, {a0}",
-            "smlatt {a2}, {t}, {u}, {a2}",
-            "smlabb {a1}, {xo}, {wo}, {a1}",
-            "smlatt {a3}, {xo}, {wo}, {a3}",
-            "cmp {tp}, {tend}",
+            depthwise_tap_asm!(
+                taps: "{tp}", end: "{tend}", x: "{xb}", w: "{wb}", zp: "{zp}",
+                tmp: ["{xo}", "{wo}", "{t}", "{u}"], acc: ["{a0}", "{a1}", "{a2}", "{a3}"]
+            ),
             "bne 2b",
             a0 = inout(reg) a0,
             a1 = inout(reg) a1,
@@ -371,22 +376,10 @@ pub fn pointwise_block(
             "add r8, r8, #16",
             "str r8, [sp]",
             "ldmdb r8, {{r9, r10, r11}}",
-            "add {w0}, r10, r0, asr #31",
-            "smmlar r0, r0, r9, {w0}",
-            "asr r0, r0, r11",
-            "ssat r0, #8, r0",
-            "add {w0}, r10, r1, asr #31",
-            "smmlar r1, r1, r9, {w0}",
-            "asr r1, r1, r11",
-            "ssat r1, #8, r1",
-            "add {w0}, r10, r2, asr #31",
-            "smmlar r2, r2, r9, {w0}",
-            "asr r2, r2, r11",
-            "ssat r2, #8, r2",
-            "add {w0}, r10, r3, asr #31",
-            "smmlar r3, r3, r9, {w0}",
-            "asr r3, r3, r11",
-            "ssat r3, #8, r3",
+            pointwise_requant_asm!("r0"),
+            pointwise_requant_asm!("r1"),
+            pointwise_requant_asm!("r2"),
+            pointwise_requant_asm!("r3"),
             "ldrd r12, {w0}, [sp, #8]",
             "strb r0, [r12]",
             "strb r1, [r12, {w0}]",
@@ -471,46 +464,16 @@ pub fn dw_pixel_ssat8(
             "ldm lr!, {{r0, r1, r2, r3}}",
             "str lr, [sp, #4]",
             "2:",
-            "ldrd r11, r12, [r4], #8",
-            "ldr r11, [r8, r11]",
-            "ldr r12, [r9, r12]",
-            "sxtb16 lr, r11",
-            "sxtb16 r11, r11, ror #8",
-            "ssub16 lr, lr, r10",
-            "ssub16 r11, r11, r10",
-            "sxtb16 {u}, r12",
-            "sxtb16 r12, r12, ror #8",
-            "smlabb r0, lr, {u}, r0",
-            "smlatt r2, lr, {u}, r2",
-            "smlabb r1, r11, r12, r1",
-            "smlatt r3, r11, r12, r3",
-            "cmp r4, r5",
+            depthwise_tap_asm!(
+                taps: "r4", end: "r5", x: "r8", w: "r9", zp: "r10",
+                tmp: ["r11", "r12", "lr", "{u}"], acc: ["r0", "r1", "r2", "r3"]
+            ),
             "bne 2b",
             "ldr r4, [sp, #8]",
-            "ldm r4!, {{r11, r12, lr}}",
-            "lsl r0, r0, #1",
-            "add r12, r12, r0, asr #31",
-            "smmlar r0, r0, r11, r12",
-            "asr r0, r0, lr",
-            "ssat r0, #8, r0",
-            "ldm r4!, {{r11, r12, lr}}",
-            "lsl r1, r1, #1",
-            "add r12, r12, r1, asr #31",
-            "smmlar r1, r1, r11, r12",
-            "asr r1, r1, lr",
-            "ssat r1, #8, r1",
-            "ldm r4!, {{r11, r12, lr}}",
-            "lsl r2, r2, #1",
-            "add r12, r12, r2, asr #31",
-            "smmlar r2, r2, r11, r12",
-            "asr r2, r2, lr",
-            "ssat r2, #8, r2",
-            "ldm r4!, {{r11, r12, lr}}",
-            "lsl r3, r3, #1",
-            "add r12, r12, r3, asr #31",
-            "smmlar r3, r3, r11, r12",
-            "asr r3, r3, lr",
-            "ssat r3, #8, r3",
+            depthwise_requant_asm!("r0"),
+            depthwise_requant_asm!("r1"),
+            depthwise_requant_asm!("r2"),
+            depthwise_requant_asm!("r3"),
             "str r4, [sp, #8]",
             "ldr r4, [sp, #12]",
             "strb r0, [r4]",
@@ -595,44 +558,4 @@ pub fn widen_column(src: &[i8], cols: &mut [[u32; super::DOT_COLS]], j: usize) {
             super::widen_column_portable(src, cols, j);
         }
     }
-}
-
-/// Halfword-wise wrapping `a + b`.
-#[inline(always)]
-pub fn sadd16(a: u32, b: u32) -> u32 {
-    let r: u32;
-    // SAFETY: SADD16 reads two registers, writes one register and the APSR.GE bits, which no
-    // code here reads (hence no `preserves_flags`).
-    unsafe {
-        asm!(".arch armv7e-m", "sadd16 {r}, {a}, {b}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
-             options(pure, nomem, nostack));
-    }
-    r
-}
-
-/// `SMMLAR`: `acc + ((a * b + 2^31) >> 32)` (the 64-bit product rounded to its high word,
-/// wrapping add).
-#[inline(always)]
-pub fn smmlar(a: i32, b: i32, acc: i32) -> i32 {
-    let r: i32;
-    // SAFETY: SMMLAR only reads its three register operands and writes one register (no
-    // flags, no memory, no stack), as declared.
-    unsafe {
-        asm!(".arch armv7e-m", "smmlar {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
-             c = in(reg) acc, options(pure, nomem, nostack, preserves_flags));
-    }
-    r
-}
-
-/// Halfword-wise wrapping `a - b`.
-#[inline(always)]
-pub fn ssub16(a: u32, b: u32) -> u32 {
-    let r: u32;
-    // SAFETY: SSUB16 reads two registers, writes one register and the APSR.GE bits, which no
-    // code here reads (hence no `preserves_flags`).
-    unsafe {
-        asm!(".arch armv7e-m", "ssub16 {r}, {a}, {b}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
-             options(pure, nomem, nostack));
-    }
-    r
 }

@@ -78,6 +78,14 @@ pub fn dot_groups_raw(row: &[i8], cols: &[[u32; DOT_COLS]], acc: &mut [i32; DOT_
         s[0] = madd_acc(s[0], wv, bytemuck::cast(lo));
         s[1] = madd_acc(s[1], wv, bytemuck::cast(hi));
     }
+    add_partial_sums(&s, acc);
+}
+
+/// `acc[j] +=` pixel `j`'s share of the four partial-sum registers of the reductions (`s[0]`,
+/// `s[2]`: pixels 0 and 1 of alternate groups, `s[1]`, `s[3]`: pixels 2 and 3; each pixel is
+/// two adjacent lanes).
+#[inline(always)]
+fn add_partial_sums(s: &[__m128i; 4], acc: &mut [i32; DOT_PIXELS]) {
     let lanes01: [i32; 4] = bytemuck::cast(add(s[0], s[2]));
     let lanes23: [i32; 4] = bytemuck::cast(add(s[1], s[3]));
     acc[0] = acc[0].wrapping_add(lanes01[0]).wrapping_add(lanes01[1]);
@@ -124,10 +132,5 @@ pub fn dot_groups(w: &[[u32; 2]], cols: &[[u32; DOT_COLS]], acc: &mut [i32; DOT_
         let (w_tail, c_tail) = (w.get(2 * done..).unwrap_or(&[]), cols.get(2 * done..).unwrap_or(&[]));
         super::dot_groups_scalar(w_tail, c_tail, acc);
     }
-    let lanes01: [i32; 4] = bytemuck::cast(add(s[0], s[2]));
-    let lanes23: [i32; 4] = bytemuck::cast(add(s[1], s[3]));
-    acc[0] = acc[0].wrapping_add(lanes01[0]).wrapping_add(lanes01[1]);
-    acc[1] = acc[1].wrapping_add(lanes01[2]).wrapping_add(lanes01[3]);
-    acc[2] = acc[2].wrapping_add(lanes23[0]).wrapping_add(lanes23[1]);
-    acc[3] = acc[3].wrapping_add(lanes23[2]).wrapping_add(lanes23[3]);
+    add_partial_sums(&s, acc);
 }
