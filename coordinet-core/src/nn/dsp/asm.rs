@@ -83,6 +83,52 @@ macro_rules! dot_group_asm {
     };
 }
 
+/// The reduction loop (label `2`) of [`dot_groups`], [`dot_groups_from`] and
+/// [`pointwise_block`]: 4 groups of `dot_group_asm!` per iteration until the weight pointer
+/// `r4` equals `r12`.
+macro_rules! dot_groups_loop {
+    () => {
+        concat!(
+            "2:\n",
+            dot_group_asm!(),
+            "\n",
+            dot_group_asm!(),
+            "\n",
+            dot_group_asm!(),
+            "\n",
+            dot_group_asm!(),
+            "\n",
+            "cmp r4, r12\n",
+            "bne 2b",
+        )
+    };
+}
+
+/// The whole `asm!` of the [`dot_groups`] / [`dot_groups_from`] reduction: the instructions
+/// `setup`, then 4 groups per iteration (weights at `r4` from `w`, pixels at `r5` from `cols`,
+/// the accumulators `r0`-`r3` bound by the operands `acc`) until the weight pointer reaches
+/// `end` (`r12`). Used inside an `unsafe` block that states the loop's memory accesses.
+macro_rules! dot_groups_loop_asm {
+    (setup: [$($setup:literal),*], acc: [$($acc:tt)*], w: $wp:expr, cols: $xp:expr, end: $wend:expr) => {
+        asm!(
+            ".arch armv7e-m",
+            $($setup,)*
+            dot_groups_loop!(),
+            $($acc)*,
+            inout("r4") $wp => _,
+            inout("r5") $xp => _,
+            in("r12") $wend,
+            out("r8") _,
+            out("r9") _,
+            out("r10") _,
+            out("r11") _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+            options(nostack, readonly),
+        )
+    };
+}
+
 /// `acc[j] += sum over groups g < min(w.len(), cols.len())` of the 4 products of the
 /// pre-expanded weight pair `w[g] = (w0 w2, w1 w3)` with pixel `j` of `cols[g]` (see
 /// [`super::mac_group`]). Groups are done 4 per loop iteration in assembly (LLVM spills the
@@ -107,29 +153,12 @@ pub fn dot_groups(w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]], acc: &mut [i3
         // by 128 bytes. LDM register lists are ascending (r8-r11). Only the listed registers
         // and the flags are written; memory is only read (`readonly`), the stack untouched.
         unsafe {
-            asm!(
-                ".arch armv7e-m",
-                "2:",
-                dot_group_asm!(),
-                dot_group_asm!(),
-                dot_group_asm!(),
-                dot_group_asm!(),
-                "cmp r4, r12",
-                "bne 2b",
-                inout("r0") a0,
-                inout("r1") a1,
-                inout("r2") a2,
-                inout("r3") a3,
-                inout("r4") wp => _,
-                inout("r5") xp => _,
-                in("r12") wend,
-                out("r8") _,
-                out("r9") _,
-                out("r10") _,
-                out("r11") _,
-                w0 = out(reg) _,
-                w1 = out(reg) _,
-                options(nostack, readonly),
+            dot_groups_loop_asm!(
+                setup: [],
+                acc: [inout("r0") a0, inout("r1") a1, inout("r2") a2, inout("r3") a3],
+                w: wp,
+                cols: xp,
+                end: wend
             );
         }
         *acc = [a0, a1, a2, a3];
@@ -166,47 +195,29 @@ pub fn dot_groups_from(init: i32, w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]
     // for LDM). LDM register lists are ascending. Only the listed registers and the flags are
     // written; memory is only read, the stack untouched.
     unsafe {
-        asm!(
-            ".arch armv7e-m",
-            "mov r1, r0",
-            "mov r2, r0",
-            "mov r3, r0",
-            "2:",
-            dot_group_asm!(),
-            dot_group_asm!(),
-            dot_group_asm!(),
-            dot_group_asm!(),
-            "cmp r4, r12",
-            "bne 2b",
-            inout("r0") a0,
-            out("r1") a1,
-            out("r2") a2,
-            out("r3") a3,
-            inout("r4") wp => _,
-            inout("r5") xp => _,
-            in("r12") wend,
-            out("r8") _,
-            out("r9") _,
-            out("r10") _,
-            out("r11") _,
-            w0 = out(reg) _,
-            w1 = out(reg) _,
-            options(nostack, readonly),
+        dot_groups_loop_asm!(
+            setup: ["mov r1, r0", "mov r2, r0", "mov r3, r0"],
+            acc: [inout("r0") a0, out("r1") a1, out("r2") a2, out("r3") a3],
+            w: wp,
+            cols: xp,
+            end: wend
         );
     }
     [a0, a1, a2, a3]
 }
 
-/// One tap of the depthwise loops ([`dw_quad`], [`dw_pixel_ssat8`]), ending with the `CMP` of
-/// the loop test: reads the offset pair at `taps` (post-incremented), the 4 input bytes at
-/// `x + xo` and the 4 weight bytes at `w + wo`, subtracts the zero-point pair `zp` from the
-/// sign-extended inputs and accumulates the 4 products into `acc`; `tmp` are 4 scratch registers.
+/// The tap loop (label `2`) of the depthwise kernels ([`dw_quad`], [`dw_pixel_ssat8`]): per
+/// tap, reads the offset pair at `taps` (post-incremented) and the 4 input bytes at `x + xo` and
+/// 4 weight bytes at `w + wo`, subtracts the zero-point pair `zp` from the sign-extended inputs
+/// and accumulates the 4 products into `acc`, until `taps` reaches `end`; `tmp` are 4 scratch
+/// registers.
 #[rustfmt::skip]
-macro_rules! depthwise_tap_asm {
+macro_rules! depthwise_tap_loop {
     (taps: $tp:literal, end: $end:literal, x: $xb:literal, w: $wb:literal, zp: $zp:literal,
      tmp: [$xo:literal, $wo:literal, $t:literal, $u:literal],
      acc: [$a0:literal, $a1:literal, $a2:literal, $a3:literal]) => {
         concat!(
+            "2:\n",
             "ldrd ", $xo, ", ", $wo, ", [", $tp, "], #8\n",
             "ldr ", $xo, ", [", $xb, ", ", $xo, "]\n",
             "ldr ", $wo, ", [", $wb, ", ", $wo, "]\n",
@@ -220,7 +231,8 @@ macro_rules! depthwise_tap_asm {
             "smlatt ", $a2, ", ", $t, ", ", $u, ", ", $a2, "\n",
             "smlabb ", $a1, ", ", $xo, ", ", $wo, ", ", $a1, "\n",
             "smlatt ", $a3, ", ", $xo, ", ", $wo, ", ", $a3, "\n",
-            "cmp ", $tp, ", ", $end,
+            "cmp ", $tp, ", ", $end, "\n",
+            "bne 2b",
         )
     };
 }
@@ -283,12 +295,10 @@ pub fn dw_quad(x: &[i8], w: &[i8], t: &super::TapTable, c: usize, zp_pair: u32, 
     unsafe {
         asm!(
             ".arch armv7e-m",
-            "2:",
-            depthwise_tap_asm!(
+            depthwise_tap_loop!(
                 taps: "{tp}", end: "{tend}", x: "{xb}", w: "{wb}", zp: "{zp}",
                 tmp: ["{xo}", "{wo}", "{t}", "{u}"], acc: ["{a0}", "{a1}", "{a2}", "{a3}"]
             ),
-            "bne 2b",
             a0 = inout(reg) a0,
             a1 = inout(reg) a1,
             a2 = inout(reg) a2,
@@ -365,13 +375,7 @@ pub fn pointwise_block(
             "mov r1, r0",
             "mov r2, r0",
             "mov r3, r0",
-            "2:",
-            dot_group_asm!(),
-            dot_group_asm!(),
-            dot_group_asm!(),
-            dot_group_asm!(),
-            "cmp r4, r12",
-            "bne 2b",
+            dot_groups_loop!(),
             "ldr r8, [sp]",
             "add r8, r8, #16",
             "str r8, [sp]",
@@ -463,12 +467,10 @@ pub fn dw_pixel_ssat8(
             "ldr r4, [sp]",
             "ldm lr!, {{r0, r1, r2, r3}}",
             "str lr, [sp, #4]",
-            "2:",
-            depthwise_tap_asm!(
+            depthwise_tap_loop!(
                 taps: "r4", end: "r5", x: "r8", w: "r9", zp: "r10",
                 tmp: ["r11", "r12", "lr", "{u}"], acc: ["r0", "r1", "r2", "r3"]
             ),
-            "bne 2b",
             "ldr r4, [sp, #8]",
             depthwise_requant_asm!("r0"),
             depthwise_requant_asm!("r1"),
