@@ -24,7 +24,8 @@
 //! | 134       | QEMU aborted, e.g. the core locked up (fault in a fault)   |
 //!
 //! Design: the library holds no global items. The panic and exception handlers a test binary needs
-//! are installed by the binary with [`install_test_handlers!`], which forwards to
+//! are installed by the binary with [`install_test_handlers!`] (or [`test_entry!`], which adds the
+//! entry point), which forwards to
 //! [`semihosting::report_panic`] and friends; a production image links the same library with its
 //! own handlers (reset, safe state) instead.
 #![no_std]
@@ -63,6 +64,21 @@ macro_rules! install_test_handlers {
         #[::cortex_m_rt::exception]
         unsafe fn DefaultHandler(irqn: i16) -> ! {
             $crate::semihosting::report_unexpected_exception(irqn)
+        }
+    };
+}
+
+/// The whole top level of a test binary besides its `#![no_std]`/`#![no_main]` attributes:
+/// [`install_test_handlers!`] plus the `cortex-m-rt` entry point, which calls `$run` (a
+/// `fn() -> !`, the binary's program).
+#[macro_export]
+macro_rules! test_entry {
+    ($run:path) => {
+        $crate::install_test_handlers!();
+
+        #[::cortex_m_rt::entry]
+        fn main() -> ! {
+            $run()
         }
     };
 }

@@ -11,10 +11,7 @@
 use coordinet_fw::cpu::CoreId;
 use coordinet_fw::semihosting::SuiteRunner;
 
-coordinet_fw::install_test_handlers!();
-
-#[cortex_m_rt::entry]
-fn main() -> ! {
+fn run_suite() -> ! {
     // `take` only fails if called twice; this is the only call.
     let core = cortex_m::Peripherals::take().map(|p| CoreId::read(&p.CPUID));
     let core = core.unwrap_or(CoreId::from_register(0));
@@ -22,3 +19,5 @@ fn main() -> ! {
     let (passed, failed) = coordinet_tests::run_all(|case, outcome| runner.record(case, outcome));
     runner.finish(passed, failed)
 }
+
+coordinet_fw::test_entry!(run_suite);

@@ -5,10 +5,9 @@
 #![no_main]
 #![deny(unsafe_code)]
 
-coordinet_fw::install_test_handlers!();
-
-#[cortex_m_rt::entry]
-fn main() -> ! {
+fn fault_on_purpose() -> ! {
     defmt::println!("harness self-test: executing UDF on purpose");
     cortex_m::asm::udf()
 }
+
+coordinet_fw::test_entry!(fault_on_purpose);

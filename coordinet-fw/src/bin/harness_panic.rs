@@ -4,10 +4,7 @@
 #![no_main]
 #![deny(unsafe_code)]
 
-coordinet_fw::install_test_handlers!();
-
-#[cortex_m_rt::entry]
-fn main() -> ! {
+fn panic_on_purpose() -> ! {
     defmt::println!("harness self-test: panicking on purpose");
     // An index the optimiser cannot prove in bounds, so the panic happens at run time.
     let table = [1u32, 2, 3];
@@ -15,3 +12,5 @@ fn main() -> ! {
     let value = table[index];
     panic!("not reached: table[{}] = {}", index, value)
 }
+
+coordinet_fw::test_entry!(panic_on_purpose);
