@@ -22,6 +22,11 @@ pub fn add_f32(a: &[f32], b: &[f32], activation: Activation, out: &mut [f32]) ->
     Ok(())
 }
 
+/// `Some` if all three quantisations are valid (what both `from_quant` constructors require).
+fn validate_all(q: [QuantParams; 3]) -> Option<()> {
+    q.iter().all(|p| p.validate().is_ok()).then_some(())
+}
+
 /// Parameters of an int8 residual add (TFLite scheme); build with [`AddI8Params::from_quant`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -49,9 +54,7 @@ pub struct AddI8Params {
 impl AddI8Params {
     /// Host side: TFLite's parameter derivation from the three quantisations and a clamp.
     pub fn from_quant(a: QuantParams, b: QuantParams, out: QuantParams, act_min: i8, act_max: i8) -> Option<Self> {
-        a.validate().ok()?;
-        b.validate().ok()?;
-        out.validate().ok()?;
+        validate_all([a, b, out])?;
         let left_shift = 20;
         let twice_max = 2.0 * f64::from(a.scale.max(b.scale));
         Some(Self {
@@ -153,9 +156,7 @@ pub struct MulI8Params {
 impl MulI8Params {
     /// Host side: parameters from the three quantisations.
     pub fn from_quant(a: QuantParams, b: QuantParams, out: QuantParams, act_min: i8, act_max: i8) -> Option<Self> {
-        a.validate().ok()?;
-        b.validate().ok()?;
-        out.validate().ok()?;
+        validate_all([a, b, out])?;
         Some(Self {
             a_zero_point: a.zero_point,
             b_zero_point: b.zero_point,

@@ -279,6 +279,18 @@ mod tests {
         assert_eq!(smmlar(-3, 1 << 30, 0), -1); // (-3 * 2^30 + 2^31) >> 32 = floor(-0.25) = -1
     }
 
+    /// `init` plus what `reduce` accumulates into it.
+    fn accumulated(init: [i32; DOT_PIXELS], reduce: impl FnOnce(&mut [i32; DOT_PIXELS])) -> [i32; DOT_PIXELS] {
+        let mut acc = init;
+        reduce(&mut acc);
+        acc
+    }
+
+    /// `init` plus the scalar `SMLAD` emulation's sums, the expected value of the reductions.
+    fn scalar_sums(init: [i32; DOT_PIXELS], w: &[[u32; 2]], cols: &[[u32; DOT_COLS]]) -> [i32; DOT_PIXELS] {
+        accumulated(init, |acc| dot_groups_scalar(w, cols, acc))
+    }
+
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig::with_cases(500))]
 
@@ -290,11 +302,7 @@ mod tests {
             cols in proptest::collection::vec(proptest::prelude::any::<[u32; DOT_COLS]>(), 0..40),
             init in proptest::prelude::any::<[i32; DOT_PIXELS]>(),
         ) {
-            let mut want = init;
-            dot_groups_scalar(&w, &cols, &mut want);
-            let mut got = init;
-            dot_groups(&w, &cols, &mut got);
-            proptest::prop_assert_eq!(got, want);
+            proptest::prop_assert_eq!(accumulated(init, |acc| dot_groups(&w, &cols, acc)), scalar_sums(init, &w, &cols));
         }
 
         /// The raw-row reduction equals expanding the row first (any length, padded tail).
@@ -312,11 +320,7 @@ mod tests {
                 .iter()
                 .map(|b| expand_weight_word(load_word(b)))
                 .collect();
-            let mut want = init;
-            dot_groups_scalar(&w, &cols, &mut want);
-            let mut got = init;
-            dot_groups_raw(&row, &cols, &mut got);
-            proptest::prop_assert_eq!(got, want);
+            proptest::prop_assert_eq!(accumulated(init, |acc| dot_groups_raw(&row, &cols, acc)), scalar_sums(init, &w, &cols));
         }
 
         /// The whole-pixel depthwise kernel equals the per-quad scalar form.
