@@ -10,8 +10,8 @@
 #    and checks with `coordinet decode --compare` that the network outputs equal replay's bit for
 #    bit, the EKF outcomes are the same, and the filtered poses agree within the tolerance;
 # 4. on the first machine: boots with an empty, an erased, a corrupted and a shape-mismatched
-#    model region and checks that each is refused with its own fault code (exit code and fault
-#    record), without a panic and without a pose record.
+#    model region, and with a good model but no frame file, and checks that each is refused with
+#    its own fault code (exit code and fault record), without a panic and without a pose record.
 #
 #   ./localizer-check.sh
 #
@@ -55,10 +55,10 @@ echo "localizer-check.sh: rendering the frames and the host reference in $work" 
 "$coordinet" image "$blob" --format bin --address $region_addr --region-size $region_size -o "$work/model.bin"
 "$coordinet" replay "$blob" --frames "$work/set" --ekf calibrated --road-vehicle -o "$work/replay" 2>/dev/null
 
-# run MACHINE NAME [MODEL_IMAGE]: boots the localizer; capture in $work/NAME.uart, log in
-# $work/NAME.log; returns QEMU's exit status.
+# run MACHINE NAME [MODEL_IMAGE [DIR]]: boots the localizer in DIR (default $work, where
+# frames.cnf is); capture in $work/NAME.uart, log in $work/NAME.log; returns QEMU's exit status.
 run() {
-    local machine=$1 name=$2 image=${3:-} cpu
+    local machine=$1 name=$2 image=${3:-} dir=${4:-$work} cpu
     case $machine in
         mps2-an500) cpu=cortex-m7 ;;
         mps2-an386) cpu=cortex-m4 ;;
@@ -66,11 +66,11 @@ run() {
     esac
     local loader=()
     [[ -n $image ]] && loader=(-device "loader,file=$image,addr=$region_addr")
-    (cd "$work" && timeout --foreground --kill-after=10 "${QEMU_TIMEOUT:-300}" \
+    (cd "$dir" && timeout --foreground --kill-after=10 "${QEMU_TIMEOUT:-300}" \
         qemu-system-arm -machine "$machine" -cpu "$cpu" -nographic -monitor none \
         -semihosting-config enable=on,target=native -icount shift=0 \
-        "${loader[@]}" -serial "file:$name.uart" -kernel "$elf" |
-        defmt-print -e "$elf" >"$name.log" 2>&1
+        "${loader[@]}" -serial "file:$work/$name.uart" -kernel "$elf" |
+        defmt-print -e "$elf" >"$work/$name.log" 2>&1
         exit "${PIPESTATUS[0]}")
 }
 
@@ -88,10 +88,10 @@ for machine in $machines; do
     fi
 done
 
-# expect_fault NAME CODE FAULT-NAME [MODEL_IMAGE]
+# expect_fault NAME CODE FAULT-NAME [MODEL_IMAGE [DIR]]
 expect_fault() {
-    local name=$1 code=$2 fault_name=$3 image=${4:-} machine=${machines%% *} status=0
-    run "$machine" "$name" "$image" || status=$?
+    local name=$1 code=$2 fault_name=$3 image=${4:-} dir=${5:-$work} machine=${machines%% *} status=0
+    run "$machine" "$name" "$image" "$dir" || status=$?
     if [[ $status -ne $code ]]; then
         cat "$work/$name.log" >&2
         fail "$name: the localizer exited with $status, expected $code ($fault_name)"
@@ -111,6 +111,9 @@ expect_fault empty 16 model-region-empty
 expect_fault erased 16 model-region-empty "$work/erased.bin"
 expect_fault corrupted 20 model-crc "$work/corrupted.bin"
 expect_fault mismatched 22 model-shape-mismatch "$work/mismatched.bin"
+# A good model but no camera (no frame file): refused after the boot record, before any frame.
+mkdir -p "$work/no-camera"
+expect_fault no-frames 48 frame-source "$work/model.bin" "$work/no-camera"
 
 if [[ $failures -ne 0 ]]; then
     echo "localizer-check.sh: $failures check(s) failed" >&2
