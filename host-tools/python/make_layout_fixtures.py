@@ -23,6 +23,14 @@ re-saved in the layout the dynamo exporter uses for large models:
   ``torch.meshgrid(arange(h), arange(w))`` in the order y, x (pixel coordinates, not [-1, 1]).
 - ``external/micro_hs_unc_adaptive.onnx``: the same, the uncertainty pooled by
   ``F.adaptive_avg_pool2d(x, 1).flatten(1)`` (``GlobalAveragePool`` + ``Flatten``).
+- ``external/micro_hs_fp16_weights.onnx``: the same network (opset 17) with every float
+  initializer stored as float16 and a ``Cast(to=FLOAT)`` in front of its use (weights shipped at
+  half size, computed in f32); ``micro_hs_fp16_weights_reference.npy``: onnxruntime on it.
+- ``external/micro_hs_half.onnx``: ``model.half()`` exported as it stands (float16 input, weights,
+  coordinate channels and outputs; opset 17); ``micro_hs_half_reference.npy``: onnxruntime on the
+  file promoted to f32 here, in Python (every float16 tensor, attribute, cast and type made f32; the
+  weights keep their float16 values), which is what the converter's own promotion must compute;
+  ``micro_hs_half_ort_fp16.npy``: onnxruntime running the file itself in float16.
 
 Command (repository root)::
 
@@ -94,6 +102,79 @@ def opsets(out: Path) -> None:
     coordinet.UncertaintyDecoder.forward = uncertainty_adaptive_pool
     save(model, "micro_hs_unc_adaptive.onnx")
     coordinet.UncertaintyDecoder.forward = pool
+    return model
+
+
+def fp16_weights(src: Path, out: Path) -> None:
+    """``src`` with its float initializers stored as float16, each behind a ``Cast(to=FLOAT)``."""
+    model = onnx.load(src)
+    casts = []
+    for init in model.graph.initializer:
+        if init.data_type != TensorProto.FLOAT:
+            continue
+        half = numpy_helper.from_array(numpy_helper.to_array(init).astype(np.float16), init.name + "_fp16")
+        casts.append(onnx.helper.make_node("Cast", [half.name], [init.name], to=TensorProto.FLOAT,
+                                           name=init.name + "_cast"))
+        init.CopyFrom(half)
+    nodes = casts + list(model.graph.node)
+    del model.graph.node[:]
+    model.graph.node.extend(nodes)
+    onnx.checker.check_model(model)
+    onnx.save_model(model, out)
+
+
+def promote_to_f32(model):
+    """Every float16 tensor (initializers, ``Constant`` and ``ConstantOfShape`` values), ``Cast``
+    target and declared type of ``model`` made float32, values unchanged."""
+    def f32(t):
+        return numpy_helper.from_array(numpy_helper.to_array(t).astype(np.float32), t.name)
+
+    g = model.graph
+    for i, init in enumerate(g.initializer):
+        if init.data_type == TensorProto.FLOAT16:
+            g.initializer[i].CopyFrom(f32(init))
+    for node in g.node:
+        for a in node.attribute:
+            if a.type == onnx.AttributeProto.TENSOR and a.t.data_type == TensorProto.FLOAT16:
+                a.t.CopyFrom(f32(a.t))
+            if node.op_type == "Cast" and a.name == "to" and a.i == TensorProto.FLOAT16:
+                a.i = TensorProto.FLOAT
+    for v in list(g.input) + list(g.output) + list(g.value_info):
+        if v.type.tensor_type.elem_type == TensorProto.FLOAT16:
+            v.type.tensor_type.elem_type = TensorProto.FLOAT
+    onnx.checker.check_model(model)
+    return model
+
+
+def half(model, out: Path, inputs: list[Path]) -> None:
+    """``model.half()`` exported in float16, with its f32 reference and onnxruntime's float16 run."""
+    import copy
+
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from export import OUTPUT_NAMES
+
+    h = copy.deepcopy(model).half().eval()
+    torch.onnx.export(h, (torch.zeros(1, 3, 32, 64, dtype=torch.float16),), str(out / "micro_hs_half.onnx"),
+                      opset_version=17, input_names=["image"], output_names=OUTPUT_NAMES,
+                      do_constant_folding=True, dynamo=False)
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        promoted = Path(tmp) / "promoted.onnx"
+        onnx.save_model(promote_to_f32(onnx.load(out / "micro_hs_half.onnx")), promoted)
+        np.save(out / "micro_hs_half_reference.npy", reference(promoted, inputs))
+    sess = ort.InferenceSession(str(out / "micro_hs_half.onnx"), providers=["CPUExecutionProvider"])
+    rows = []
+    for p in inputs:
+        t, q, s = sess.run(["t", "q", "s"], {"image": np.load(p).astype(np.float16)})
+        rows.append(np.concatenate([t[0], q[0], s[0]]).astype(np.float32))
+    ort16 = np.stack(rows)
+    np.save(out / "micro_hs_half_ort_fp16.npy", ort16)
+    ref = np.load(out / "micro_hs_half_reference.npy")
+    print("half: onnxruntime float16 vs the file promoted to f32, max |diff|:",
+          float(np.abs(ort16 - ref).max()))
 
 
 def uncertainty_adaptive_pool(self, x):
@@ -155,8 +236,17 @@ def main() -> None:
     out = args.fixtures / "external"
     out.mkdir(exist_ok=True)
     external(src, out / "micro_hs_dynamo_external.onnx")
-    opsets(out)
+    model = opsets(out)
     inputs = [args.fixtures / "hardswish" / f"input_{i}.npy" for i in range(4)]
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        plain = Path(tmp) / "plain.onnx"
+        torch.onnx.export(model, (torch.zeros(1, 3, 32, 64),), str(plain), opset_version=17, input_names=["image"],
+                          output_names=["t", "q", "s"], do_constant_folding=True, dynamo=False)
+        fp16_weights(plain, out / "micro_hs_fp16_weights.onnx")
+    np.save(out / "micro_hs_fp16_weights_reference.npy", reference(out / "micro_hs_fp16_weights.onnx", inputs))
+    half(model, out, inputs)
     ext = reference(out / "micro_hs_dynamo_external.onnx", inputs)
     emb = reference(src, inputs)
     print("external vs embedded, onnxruntime, max |diff|:", float(np.abs(ext - emb).max()))

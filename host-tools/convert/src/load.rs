@@ -9,6 +9,15 @@
 //! shape arithmetic of `do_constant_folding=False` exports, and the `Cast` of the quaternion
 //! clip bound — and leaves Conv, BatchNorm (as Mul + Add), Relu (as Max with 0), Clip (Max/Min),
 //! Sigmoid, Softmax, reductions and slices recognisable.
+//!
+//! A model that computes in float16 (`model.half()` exported as it stands, or a float16-converted
+//! graph) is first promoted to f32 with tract's `FloatPrecisionTranslator`: the input, the
+//! constants, the casts and the outputs become f32, the weights keep their float16-rounded values
+//! (exact in f32). The blob then computes in f32 (or int8) what the file computes in float16, without
+//! float16's rounding of every intermediate; [`Loaded::float16`] says it happened, so that the
+//! coordinate-grid check can allow for float16-rounded grids. Float16 *initialisers* behind a
+//! `Cast(to=FLOAT)` (weights shipped at half size, computed in f32) need no promotion: constant
+//! propagation folds the casts.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -32,6 +41,8 @@ pub struct Loaded {
     pub opset: i64,
     /// Producer (e.g. "pytorch 2.15.0").
     pub producer: String,
+    /// The model computed in float16 and was promoted to f32 (module docs).
+    pub float16: bool,
 }
 
 fn load_err(path: &Path, e: impl std::fmt::Display) -> ConvertError {
@@ -64,6 +75,14 @@ pub fn load(path: &Path) -> Result<Loaded> {
         return Err(ConvertError::Interface(format!("the model has {inputs} inputs, expected 1 image")));
     }
     let mut model = inference.into_typed().map_err(|e| load_err(path, format!("{e:#}")))?;
+    let float16 = computes_in_float16(&model);
+    if float16 {
+        use tract_onnx::tract_core::floats::FloatPrecisionTranslator;
+        use tract_onnx::tract_core::transform::ModelTransform;
+        FloatPrecisionTranslator::new(f16::datum_type(), f32::datum_type())
+            .transform(&mut model)
+            .map_err(|e| load_err(path, format!("promoting the float16 model to f32: {e:#}")))?;
+    }
     Optimizer::prop_consts().optimize(&mut model).map_err(|e| load_err(path, format!("{e:#}")))?;
     let fact = model.input_fact(0).map_err(|e| load_err(path, e))?;
     if fact.datum_type != f32::datum_type() {
@@ -78,7 +97,17 @@ pub fn load(path: &Path) -> Result<Loaded> {
             return Err(ConvertError::Interface(format!("input shape {other:?}, expected [1, C, H, W] with C <= 4")));
         }
     };
-    Ok(Loaded { model, onnx_ops, input_chw, output_names, opset, producer })
+    Ok(Loaded { model, onnx_ops, input_chw, output_names, opset, producer, float16 })
+}
+
+/// Whether a value other than a constant is float16: a float16 input or a float16 computation
+/// (float16 constants that are only cast to f32 fold away and do not count).
+fn computes_in_float16(model: &TypedModel) -> bool {
+    use tract_onnx::tract_core::ops::konst::Const;
+    model
+        .nodes()
+        .iter()
+        .any(|n| n.op_as::<Const>().is_none() && n.outputs.iter().any(|o| o.fact.datum_type == f16::datum_type()))
 }
 
 /// tract's parse of `proto` with the model's directory as the parsing context, so that tensors

@@ -203,6 +203,36 @@ fn check_against_tract(model: &str) {
     check_int8(model);
 }
 
+/// Weights stored as float16 behind `Cast(to=FLOAT)`: the f32 blob computes what onnxruntime does.
+#[test]
+fn float16_initialisers_convert() {
+    check_f32("../external/micro_hs_fp16_weights");
+    check_int8("../external/micro_hs_fp16_weights");
+}
+
+/// `model.half()` exported as it stands (float16 input, weights, coordinate grids, outputs): the
+/// converter promotes it to f32, so the blob must compute PyTorch's f32 forward of the
+/// float16-rounded weights (within the f32 bound), and onnxruntime's float16 run within float16's
+/// own rounding (1 %).
+#[test]
+fn a_float16_model_is_promoted_to_f32() {
+    let model = "../external/micro_hs_half";
+    check_f32(model);
+    check_int8(model);
+    let tmp = tempfile::tempdir().unwrap();
+    let (bytes, report) = export_to(model, tmp.path(), ExportPrecision::F32);
+    assert!(report.contains("float16 promoted to f32"), "{report}");
+    let (shape, v) = read_npy(&dir().join(format!("{model}_ort_fp16.npy"))).unwrap();
+    assert_eq!(shape, vec![INPUTS, 11]);
+    let mut engine = Engine::new(&bytes).unwrap();
+    for (x, r) in inputs().iter().zip(v.chunks_exact(11)) {
+        let o = engine.run_normalized(x).unwrap().output;
+        let (et, eq, es) = (rel_l2(&o.t, &r[0..3]), rel_l2(&o.q, &r[3..7]), rel_l2(&o.log_var, &r[7..11]));
+        eprintln!("{model} f32 vs onnxruntime float16: relative error t {et:.2e} q {eq:.2e} s {es:.2e}");
+        assert!(et <= 1e-2 && eq <= 1e-2 && es <= 1e-2, "{model}: t {et} q {eq} s {es}");
+    }
+}
+
 /// Opsets 13 and 18, the ends of the accepted range (TorchScript exporter).
 #[test]
 fn opsets_13_and_18_convert() {

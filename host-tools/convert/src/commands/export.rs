@@ -282,7 +282,12 @@ pub fn export(opts: &ExportOptions) -> Result<ExportReport> {
     Ok(ExportReport {
         model: opts.model.display().to_string(),
         output: opts.output.display().to_string(),
-        onnx: format!("opset {}, {}", loaded.opset, loaded.producer),
+        onnx: format!(
+            "opset {}, {}{}",
+            loaded.opset,
+            loaded.producer,
+            if loaded.float16 { ", float16 promoted to f32" } else { "" }
+        ),
         precision: opts.precision,
         input_chw: graph.input_chw,
         blob_ops,
