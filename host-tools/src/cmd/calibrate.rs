@@ -13,8 +13,8 @@ use std::path::{Path, PathBuf};
 
 const EXAMPLES: &str = "\
 Fits k per axis (Tx, Ty, Tz, R) so that the Laplace scales sqrt(k * sigma^2 / 2) maximise the
-likelihood of the errors on DIR (k = mean(|e| / b)^2; R pools the three rotation-vector components)
-and writes OUT.cnb with calibration = old calibration * k (blob format 1.0 metadata field, CRC
+likelihood of the errors on DIR (k = mean(|e| / b)^2; R pools the three rotation-vector components),
+or with --fit median match the Laplace median (k = (median(|e| / b) / ln 2)^2), and writes OUT.cnb with calibration = old calibration * k (blob format 1.0 metadata field, CRC
 recomputed). Use a calibration split, not the test frames.
 
 Examples:
@@ -31,6 +31,10 @@ pub struct CalibrateArgs {
     /// The calibrated blob to write (must differ from MODEL).
     #[arg(short, long, value_name = "OUT.cnb")]
     pub output: PathBuf,
+    /// How the per-axis scale is estimated: `laplace` (maximum likelihood, the mean normalised
+    /// error) or `median` (robust to the few gross errors that would otherwise set it).
+    #[arg(long, value_enum, default_value_t = calibration::Fit::Laplace)]
+    pub fit: calibration::Fit,
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -63,7 +67,7 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
         .map_err(|e| CliError::input(format!("{}: not a valid blob: {e:?}", set.model.display())))?;
     let dataset = set.read_dataset()?;
     let bar = crate::progress::bar(dataset.frames.n, "frames");
-    let (out, report) = calibration::calibrate(&blob, &dataset, &|| bar.inc(1)).map_err(|e| set.error(e))?;
+    let (out, report) = calibration::calibrate(&blob, &dataset, args.fit, &|| bar.inc(1)).map_err(|e| set.error(e))?;
     bar.finish_and_clear();
     let mut file = PendingFile::create(&args.output).map_err(CliError::writing)?;
     file.writer().write_all(&out).map_err(|e| CliError::writing(file.wrap(e)))?;

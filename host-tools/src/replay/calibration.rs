@@ -9,6 +9,12 @@
 //!
 //! `c = mean_i(|e_i| / b_i)`, and the variance factor `k = c²`.
 //!
+//! That estimate is a mean, so a few gross errors (a confused place, tens of metres off, which the
+//! EKF's gate rejects anyway) decide it for all frames. [`Fit::Median`] is the robust alternative:
+//! `c` such that the median of `|e_i| / (c·b_i)` is the Laplace one, `ln 2`, i.e.
+//! `c = median_i(|e_i| / b_i) / ln 2`. On Laplace errors both agree; with outliers the median fit
+//! keeps the scale of the ordinary frames.
+//!
 //! Translation axes `Tx, Ty, Tz` use the signed world-frame error of each axis against `σ²_Tx..Tz`;
 //! `R` pools the three components of the rotation error vector `log(R_gtᵀ·R_pred)` against `σ²_R`
 //! (the paper's Σ repeats `σ²_R` on the three rotation axes). The factors multiply the variances
@@ -73,23 +79,47 @@ pub struct Coverage {
     pub two_sigma: [f64; 4],
 }
 
-/// The Laplace maximum-likelihood variance factors `k` per axis (see the module docs). `None` when
-/// there is no sample, or a variance is not finite and positive, or a factor would be 0.
-pub fn fit_factors(samples: &[AxisSample]) -> Option<[f64; 4]> {
+/// How the per-axis scale `c` is estimated from the normalised errors `|e_i| / b_i` (module docs).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum Fit {
+    /// Laplace maximum likelihood: `c = mean(|e| / b)`.
+    #[default]
+    Laplace,
+    /// Robust: `c = median(|e| / b) / ln 2`.
+    Median,
+}
+
+/// The variance factors `k = c²` per axis, `c` estimated by `fit` (see the module docs). `None`
+/// when there is no sample, or a variance is not finite and positive, or a factor would be 0.
+pub fn fit_factors(samples: &[AxisSample], fit: Fit) -> Option<[f64; 4]> {
     let mut out = [0.0; 4];
     for (axis, k) in out.iter_mut().enumerate() {
-        let (mut sum, mut n) = (0.0, 0usize);
+        let mut normalised = Vec::with_capacity(samples.len() * if axis < 3 { 1 } else { 3 });
         for (e, var) in samples.iter().flat_map(|s| s.pairs(axis)) {
             if !(var.is_finite() && var > 0.0 && e.is_finite()) {
                 return None;
             }
-            sum += e.abs() / (var / 2.0).sqrt();
-            n += 1;
+            normalised.push(e.abs() / (var / 2.0).sqrt());
         }
-        let c = sum / n as f64;
+        if normalised.is_empty() {
+            return None;
+        }
+        let c = match fit {
+            Fit::Laplace => normalised.iter().sum::<f64>() / normalised.len() as f64,
+            Fit::Median => median(&mut normalised) / core::f64::consts::LN_2,
+        };
         *k = c * c;
     }
     out.iter().all(|k| k.is_finite() && *k > 0.0).then_some(out)
+}
+
+/// The median of a non-empty slice without NaN (mean of the two middle values for an even count).
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_unstable_by(f64::total_cmp);
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 { v[m] } else { 0.5 * (v[m - 1] + v[m]) }
 }
 
 /// Coverage of the samples with their variances multiplied by `factors`. `None` without samples.
@@ -169,6 +199,8 @@ fn metadata_offset(blob: &[u8]) -> Option<usize> {
 pub struct CalibrationReport {
     /// Frames used.
     pub frames: usize,
+    /// How the factors were fitted.
+    pub fit: Fit,
     /// The input blob's factors.
     pub old_calibration: [f32; 4],
     /// The fitted factors `k` (relative to the input blob's variances).
@@ -185,13 +217,14 @@ pub struct CalibrationReport {
 pub fn calibrate(
     blob: &[u8],
     dataset: &crate::io::dataset::Dataset,
+    fit: Fit,
     progress: &(dyn Fn() + Sync),
 ) -> Result<(Vec<u8>, CalibrationReport), super::ReplayError> {
     use super::ReplayError;
     let run = super::run_frames(blob, &dataset.frames, progress)?;
     let samples: Vec<AxisSample> =
         run.outputs.iter().zip(&dataset.gt).map(|(o, g)| AxisSample::new(&o.pose(), o.variances(), &g.pose)).collect();
-    let factors = fit_factors(&samples).ok_or_else(|| {
+    let factors = fit_factors(&samples, fit).ok_or_else(|| {
         ReplayError::Evaluation(
             "cannot fit factors: no frame, a non-positive variance, or zero error on an axis".into(),
         )
@@ -202,6 +235,7 @@ pub fn calibrate(
     let none = || ReplayError::Evaluation("no frame to evaluate".into());
     let report = CalibrationReport {
         frames: samples.len(),
+        fit,
         old_calibration: old,
         factors,
         new_calibration: new,
@@ -243,10 +277,13 @@ mod tests {
     fn closed_form_recovers_a_known_factor() {
         let k_true = [4.0, 0.25, 1.0, 9.0];
         let samples = laplace_samples(20_000, k_true, 7);
-        let k = fit_factors(&samples).unwrap();
-        for (a, (got, want)) in k.iter().zip(k_true).enumerate() {
-            assert!((got / want - 1.0).abs() < 0.03, "axis {}: {got} vs {want}", AXES[a]);
+        for fit in [Fit::Laplace, Fit::Median] {
+            let k = fit_factors(&samples, fit).unwrap();
+            for (a, (got, want)) in k.iter().zip(k_true).enumerate() {
+                assert!((got / want - 1.0).abs() < 0.04, "{fit:?} axis {}: {got} vs {want}", AXES[a]);
+            }
         }
+        let k = fit_factors(&samples, Fit::Laplace).unwrap();
         // After calibration the coverage is the Laplace one: 1 - exp(-sqrt 2) and 1 - exp(-2 sqrt 2).
         let after = coverage(&samples, k).unwrap();
         for a in 0..4 {
@@ -261,14 +298,36 @@ mod tests {
         );
     }
 
+    /// 5 % of the frames 100 σ off (gross confusions): the mean is dominated by them (k grows by
+    /// ≈ (1 + 0.05·100·√2)² ≈ 64×); the median fit only moves to the 0.5 / 0.95 = 52.6 % quantile of
+    /// the ordinary frames, `k = (ln(1 / 0.474) / ln 2)² = 1.16`.
+    #[test]
+    fn the_median_fit_ignores_gross_errors() {
+        let k_true = [1.0; 4];
+        let mut samples = laplace_samples(20_000, k_true, 11);
+        for s in samples.iter_mut().step_by(20) {
+            for (i, e) in s.error.iter_mut().enumerate() {
+                *e = 100.0 * s.variance[i.min(3)].sqrt();
+            }
+        }
+        let ml = fit_factors(&samples, Fit::Laplace).unwrap();
+        let med = fit_factors(&samples, Fit::Median).unwrap();
+        for a in 0..4 {
+            assert!(ml[a] > 20.0, "Laplace ML axis {}: {}", AXES[a], ml[a]);
+            assert!((med[a] - 1.16).abs() < 0.06, "median axis {}: {}", AXES[a], med[a]);
+        }
+    }
+
     #[test]
     fn degenerate_inputs_give_none() {
-        assert!(fit_factors(&[]).is_none());
+        for fit in [Fit::Laplace, Fit::Median] {
+            assert!(fit_factors(&[], fit).is_none());
+            let s = AxisSample { error: [0.0; 6], variance: [1.0; 4] };
+            assert!(fit_factors(&[s], fit).is_none(), "zero error everywhere: factor 0");
+            let s = AxisSample { error: [1.0; 6], variance: [1.0, 0.0, 1.0, 1.0] };
+            assert!(fit_factors(&[s], fit).is_none());
+        }
         assert!(coverage(&[], [1.0; 4]).is_none());
-        let s = AxisSample { error: [0.0; 6], variance: [1.0; 4] };
-        assert!(fit_factors(&[s]).is_none(), "zero error everywhere: factor 0");
-        let s = AxisSample { error: [1.0; 6], variance: [1.0, 0.0, 1.0, 1.0] };
-        assert!(fit_factors(&[s]).is_none());
     }
 
     #[test]
@@ -288,7 +347,8 @@ mod tests {
         let s = AxisSample::new(&p, [1e-60, f64::INFINITY, 4.0, f64::NAN], &p);
         assert_eq!(&s.variance[..3], &[1e-6, 1e6, 4.0]);
         assert!(s.variance[3].is_nan());
-        assert!(fit_factors(&[s]).is_none(), "a NaN variance is refused");
+        assert!(fit_factors(&[s], Fit::Laplace).is_none(), "a NaN variance is refused");
+        assert!(fit_factors(&[s], Fit::Median).is_none(), "a NaN variance is refused");
     }
 
     #[test]
