@@ -23,6 +23,11 @@ re-saved in the layout the dynamo exporter uses for large models:
   ``torch.meshgrid(arange(h), arange(w))`` in the order y, x (pixel coordinates, not [-1, 1]).
 - ``external/micro_hs_unc_adaptive.onnx``: the same, the uncertainty pooled by
   ``F.adaptive_avg_pool2d(x, 1).flatten(1)`` (``GlobalAveragePool`` + ``Flatten``).
+- ``external/micro_hs_cwap_matmul.onnx``, ``external/micro_hs_cwap_einsum.onnx``: CWAP as
+  ``torch.matmul(est.flatten(2), softmax(conf.flatten(2), 2).transpose(1, 2))`` and as
+  ``torch.einsum("bkn,bn->bk", est.flatten(2), softmax(conf.flatten(2), 2).squeeze(1))``.
+- ``external/micro_hs_concat_out.onnx``: the same network with one output ``pose`` [1, 11] =
+  ``cat([t, q, s], 1)`` instead of three; ``micro_hs_concat_out_reference.npy``: onnxruntime.
 - ``external/micro_hs_fp16_weights.onnx``: the same network (opset 17) with every float
   initializer stored as float16 and a ``Cast(to=FLOAT)`` in front of its use (weights shipped at
   half size, computed in f32); ``micro_hs_fp16_weights_reference.npy``: onnxruntime on it.
@@ -94,6 +99,8 @@ def opsets(out: Path) -> None:
         coordinet.cwap = form  # PoseDecoder.forward calls the module-level name
         save(model, f"micro_hs_{name}.onnx")
     coordinet.cwap = original
+    torch.onnx.export(ConcatenatedOutput(model), (example,), str(out / "micro_hs_concat_out.onnx"), opset_version=17,
+                      input_names=["image"], output_names=["pose"], do_constant_folding=True, dynamo=False)
     forward = coordinet.CoordConv2d.forward
     coordinet.CoordConv2d.forward = coordconv_arange_yx
     save(model, "micro_hs_coords_arange_yx.onnx")
@@ -210,7 +217,24 @@ CWAP_FORMS = {
     "cwap_bmm": lambda est, conf: torch.bmm(
         est.flatten(2), torch.softmax(conf.flatten(2), 2).transpose(1, 2)
     ).squeeze(2),
+    "cwap_matmul": lambda est, conf: torch.matmul(
+        est.flatten(2), torch.softmax(conf.flatten(2), 2).transpose(1, 2)
+    ).squeeze(2),
+    "cwap_einsum": lambda est, conf: torch.einsum(
+        "bkn,bn->bk", est.flatten(2), torch.softmax(conf.flatten(2), 2).squeeze(1)
+    ),
 }
+
+
+class ConcatenatedOutput(torch.nn.Module):
+    """``model`` with one output ``cat([t, q, s], 1)``."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+
+    def forward(self, image):
+        return torch.cat(self.model(image), dim=1)
 
 QUATERNION_FORMS = {
     "fnormalize": lambda q: torch.nn.functional.normalize(q, dim=1),
@@ -219,12 +243,14 @@ QUATERNION_FORMS = {
 
 
 def reference(model: Path, inputs: list[Path]) -> np.ndarray:
+    """(N, 11) rows t, q, s: onnxruntime on ``model`` (outputs t, q, s, or one concatenated)."""
     sess = ort.InferenceSession(str(model), providers=["CPUExecutionProvider"])
     name = sess.get_inputs()[0].name
+    outputs = [o.name for o in sess.get_outputs()]
     rows = []
     for p in inputs:
-        t, q, s = sess.run(["t", "q", "s"], {name: np.load(p)})
-        rows.append(np.concatenate([t[0], q[0], s[0]]).astype(np.float32))
+        parts = sess.run(outputs, {name: np.load(p)})
+        rows.append(np.concatenate([x[0] for x in parts]).astype(np.float32))
     return np.stack(rows)
 
 
@@ -247,6 +273,7 @@ def main() -> None:
         fp16_weights(plain, out / "micro_hs_fp16_weights.onnx")
     np.save(out / "micro_hs_fp16_weights_reference.npy", reference(out / "micro_hs_fp16_weights.onnx", inputs))
     half(model, out, inputs)
+    np.save(out / "micro_hs_concat_out_reference.npy", reference(out / "micro_hs_concat_out.onnx", inputs))
     ext = reference(out / "micro_hs_dynamo_external.onnx", inputs)
     emb = reference(src, inputs)
     print("external vs embedded, onnxruntime, max |diff|:", float(np.abs(ext - emb).max()))

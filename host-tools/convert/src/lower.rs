@@ -76,6 +76,11 @@ enum Sym {
         v: ValueId,
         index: usize,
     },
+    /// The softmax without its channel axis (`[1, HW]`: `softmax(...).squeeze(1)`).
+    SoftmaxRow {
+        v: ValueId,
+        index: usize,
+    },
     /// `Flat * Softmax`, or with `map` `[K, H, W] * SoftmaxMap` (summed over axes 2 and 3, not 2).
     Weighted {
         est: ValueId,
@@ -123,6 +128,8 @@ enum Sym {
         start: usize,
         len: usize,
     },
+    /// `Concat` of head vectors along axis 1: the model's outputs in one tensor (`cat([t, q, s], 1)`).
+    Outputs(Vec<Sym>),
     /// A pending scalar element-wise chain of a value with several readers ([`chain`]).
     Chain(Chain),
     /// `x * chain(x)`, a scaled hard-swish waiting for its `/ 6` (`x` = `chain.v`).
@@ -653,6 +660,9 @@ impl<'a> Lowerer<'a> {
             return self.fail(node, format!("concatenation along axis {axis}: only channels (axis 1) are supported"));
         }
         let syms: Vec<Sym> = (0..node.inputs.len()).map(|i| self.sym(node, i)).collect::<Result<_>>()?;
+        if syms.iter().all(|s| matches!(s, Sym::Vector { .. } | Sym::Unit { .. })) {
+            return Ok(Sym::Outputs(syms));
+        }
         let consts: Vec<&Arc<Tensor>> =
             syms.iter().filter_map(|s| if let Sym::Const(c) = s { Some(c) } else { None }).collect();
         if consts.is_empty() {
@@ -798,6 +808,9 @@ impl<'a> Lowerer<'a> {
             Sym::Softmax { v, index } if out[..] == [1, 1, self.shapes[v][1], self.shapes[v][2]] => {
                 Sym::SoftmaxMap { v, index }
             }
+            Sym::Softmax { v, index } if out[..] == [1, self.shapes[v][1] * self.shapes[v][2]] => {
+                Sym::SoftmaxRow { v, index }
+            }
             other => return self.fail(node, format!("reshape of this value ({other:?}) to {out:?} is not supported")),
         })
     }
@@ -926,7 +939,7 @@ impl<'a> Lowerer<'a> {
 }
 
 /// ONNX op types the lowering knows (after constant folding only these may remain).
-pub const SUPPORTED_ONNX_OPS: [&str; 36] = [
+pub const SUPPORTED_ONNX_OPS: [&str; 37] = [
     "Add",
     "AveragePool",
     "BatchNormalization",
@@ -937,6 +950,7 @@ pub const SUPPORTED_ONNX_OPS: [&str; 36] = [
     "ConstantOfShape",
     "Conv",
     "Div",
+    "Einsum",
     "Equal",
     "Expand",
     "GlobalAveragePool",
@@ -987,7 +1001,7 @@ fn check_op_types(src: &Loaded, order: &[usize]) -> Result<()> {
 }
 
 /// Lowers a loaded model. The outputs must be `t` (3), `q` (4, normalised) and `s` (4), named
-/// so or in that order.
+/// so or in that order, or one output `cat([t, q, s], 1)`.
 pub fn lower(src: &Loaded) -> Result<Graph> {
     let mut l = Lowerer {
         src,
@@ -1011,11 +1025,18 @@ pub fn lower(src: &Loaded) -> Result<Graph> {
         names.iter().position(|n| n == wanted).or(Some(pos)).and_then(|i| outlets.get(i).copied())
     };
     let interface = |m: &str| ConvertError::Interface(format!("{m} (outputs: {names:?})"));
-    if outlets.len() != 3 {
-        return Err(interface("expected 3 outputs t [1,3], q [1,4], s [1,4]"));
-    }
     let get = |o: Option<OutletId>| o.and_then(|o| l.syms.get(&o)).cloned();
-    let (t, q, s) = (get(find("t", 0)), get(find("q", 1)), get(find("s", 2)));
+    let (t, q, s) = match outlets.len() {
+        3 => (get(find("t", 0)), get(find("q", 1)), get(find("s", 2))),
+        1 => match get(outlets.first().copied()) {
+            Some(Sym::Outputs(parts)) if parts.len() == 3 => {
+                let mut it = parts.into_iter();
+                (it.next(), it.next(), it.next())
+            }
+            _ => return Err(interface("one output must be cat([t, q, s], 1) of the head's t [1,3], q [1,4], s [1,4]")),
+        },
+        _ => return Err(interface("expected 3 outputs t [1,3], q [1,4], s [1,4], or one cat([t, q, s], 1)")),
+    };
     let (pose, quat_at) = match (t, q) {
         (Some(Sym::Vector { v, start: 0, len: 3 }), Some(Sym::Unit { v: v2, start: 3, len: 4 })) if v == v2 => (v, 3),
         (Some(Sym::Vector { v, start: 4, len: 3 }), Some(Sym::Unit { v: v2, start: 0, len: 4 })) if v == v2 => (v, 0),

@@ -11,8 +11,8 @@ pub struct TractReference {
     plan: std::sync::Arc<TypedRunnableModel>,
     /// Input `[C, H, W]`.
     pub input_chw: [usize; 3],
-    /// Output index of t, q, s.
-    outputs: [usize; 3],
+    /// Output index of t, q, s; `None` for one concatenated output `[t, q, s]`.
+    outputs: Option<[usize; 3]>,
 }
 
 /// Outputs of one reference run.
@@ -36,11 +36,14 @@ impl TractReference {
         let loaded = crate::load::load(path)?;
         let names = loaded.output_names.clone();
         let find = |n: &str, pos: usize| names.iter().position(|x| x == n).unwrap_or(pos);
-        let outputs = [find("t", 0), find("q", 1), find("s", 2)];
-        let model = tract_onnx::onnx()
-            .model_for_path(path)
-            .and_then(|m| m.into_optimized())
-            .map_err(|e| ConvertError::Load { path: path.to_path_buf(), message: format!("{e:#}") })?;
+        let outputs = (names.len() != 1).then(|| [find("t", 0), find("q", 1), find("s", 2)]);
+        // A float16 model runs as the converter promoted it (f32 in, f32 out).
+        let model = if loaded.float16 {
+            loaded.model.clone().into_optimized()
+        } else {
+            tract_onnx::onnx().model_for_path(path).and_then(|m| m.into_optimized())
+        };
+        let model = model.map_err(|e| ConvertError::Load { path: path.to_path_buf(), message: format!("{e:#}") })?;
         let plan = model.into_runnable().map_err(err)?;
         Ok(TractReference { plan, input_chw: loaded.input_chw, outputs })
     }
@@ -55,7 +58,13 @@ impl TractReference {
             let v: Vec<f32> = t.to_plain_array_view::<f32>().map_err(err)?.iter().copied().collect();
             if v.len() == n { Ok(v) } else { Err(err(format!("output {i} has {} values, expected {n}", v.len()))) }
         };
-        let (t, q, s) = (get(self.outputs[0], 3)?, get(self.outputs[1], 4)?, get(self.outputs[2], 4)?);
+        let (t, q, s) = match self.outputs {
+            Some([t, q, s]) => (get(t, 3)?, get(q, 4)?, get(s, 4)?),
+            None => {
+                let all = get(0, 11)?;
+                (all[0..3].to_vec(), all[3..7].to_vec(), all[7..11].to_vec())
+            }
+        };
         Ok(ReferenceOutput { t: [t[0], t[1], t[2]], q: [q[0], q[1], q[2], q[3]], s: [s[0], s[1], s[2], s[3]] })
     }
 }

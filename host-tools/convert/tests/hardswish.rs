@@ -211,14 +211,14 @@ fn float16_initialisers_convert() {
 }
 
 /// `model.half()` exported as it stands (float16 input, weights, coordinate grids, outputs): the
-/// converter promotes it to f32, so the blob must compute PyTorch's f32 forward of the
-/// float16-rounded weights (within the f32 bound), and onnxruntime's float16 run within float16's
-/// own rounding (1 %).
+/// converter promotes it to f32, so the blob must compute what onnxruntime computes on the file
+/// promoted to f32 in Python (within the f32 bound), agree with tract on the promoted model (which
+/// `verify` and `bench` run), and match onnxruntime's float16 run within float16's own rounding (1 %).
 #[test]
 fn a_float16_model_is_promoted_to_f32() {
     let model = "../external/micro_hs_half";
     check_f32(model);
-    check_int8(model);
+    check_against_tract(model);
     let tmp = tempfile::tempdir().unwrap();
     let (bytes, report) = export_to(model, tmp.path(), ExportPrecision::F32);
     assert!(report.contains("float16 promoted to f32"), "{report}");
@@ -254,6 +254,21 @@ fn quaternion_normalised_by_f_normalize_or_rsqrt() {
 fn cwap_written_with_view_as_or_bmm() {
     check_against_tract("../external/micro_hs_cwap_viewas");
     check_against_tract("../external/micro_hs_cwap_bmm");
+}
+
+/// CWAP as `torch.matmul` (like `bmm`) and as `torch.einsum("bkn,bn->bk", ...)`.
+#[test]
+fn cwap_written_with_matmul_or_einsum() {
+    check_against_tract("../external/micro_hs_cwap_matmul");
+    check_against_tract("../external/micro_hs_cwap_einsum");
+}
+
+/// One output `cat([t, q, s], 1)` instead of three: the blob and tract split it the same way,
+/// and the blob matches onnxruntime.
+#[test]
+fn one_concatenated_output() {
+    check_against_tract("../external/micro_hs_concat_out");
+    check_f32("../external/micro_hs_concat_out");
 }
 
 /// CoordConv channels from `meshgrid(arange(h), arange(w))`, y first: pixel coordinates instead of

@@ -1,6 +1,7 @@
 //! The CWAP products that are not a plain `Mul` + `ReduceSum(2)`: the softmax reshaped back to
-//! the map (`view_as`) times the estimates, and `torch.bmm` of the flattened estimates with the
-//! transposed softmax (tract's `EinSum`). Both become the one `Cwap` op of the blob.
+//! the map (`view_as`) times the estimates, `torch.bmm`/`matmul` of the flattened estimates with
+//! the transposed softmax, and `torch.einsum("bkn,bn->bk")` of the flattened estimates with the
+//! squeezed softmax (the last two are tract `EinSum`s). All become the one `Cwap` op of the blob.
 
 use coordinet_core::nn::CwapWeighting;
 use tract_onnx::prelude::*;
@@ -10,32 +11,26 @@ use crate::error::Result;
 use crate::ir::{Op, ValueId};
 
 impl Lowerer<'_> {
-    /// A matrix product `[1, K, HW] x [1, HW, 1]` of the flattened estimates and the softmax column
-    /// (`torch.bmm` CWAP): the CWAP itself.
+    /// A product of the flattened estimates `[1, K, HW]` and the softmax over the positions,
+    /// either as a column `[1, HW, 1]` (`bmk,bkn->bmn`: `torch.bmm`, `matmul`) or as a row
+    /// `[1, HW]` (`bkn,bn->bk`: `torch.einsum`): the CWAP itself.
     pub(super) fn einsum(&mut self, node: &TypedNode) -> Result<Sym> {
         let Some(op) = node.op_as::<tract_onnx::tract_core::ops::einsum::EinSum>() else {
             return self.fail(node, "unexpected einsum op");
         };
         let expr = op.axes.to_string();
-        let matmul = match expr.split_once("->").map(|(i, o)| (i.split(',').collect::<Vec<_>>(), o)) {
+        let form = match expr.split_once("->").map(|(i, o)| (i.split(',').collect::<Vec<_>>(), o)) {
             Some((ins, out)) if ins.len() == 2 && op.q_params.is_none() => {
                 let (a, b, z): (Vec<char>, Vec<char>, Vec<char>) =
                     (ins[0].chars().collect(), ins[1].chars().collect(), out.chars().collect());
-                a.len() == 3
-                    && b.len() == 3
-                    && z.len() == 3
-                    && a[0] == b[0]
-                    && a[0] == z[0]
-                    && a[1] == z[1]
-                    && a[2] == b[1]
-                    && b[2] == z[2]
-                    && !z.contains(&a[2])
+                einsum_form(&a, &b, &z)
             }
-            _ => false,
+            _ => None,
         };
         let here = OutletId::new(node.id, 0);
-        match (matmul, self.sym(node, 0)?, self.sym(node, 1)?) {
-            (true, Sym::Flat { v, start, len }, Sym::SoftmaxColumn { v: cv, index }) => {
+        match (form, self.sym(node, 0)?, self.sym(node, 1)?) {
+            (Some(EinsumForm::Column), Sym::Flat { v, start, len }, Sym::SoftmaxColumn { v: cv, index })
+            | (Some(EinsumForm::Row), Sym::Flat { v, start, len }, Sym::SoftmaxRow { v: cv, index }) => {
                 if self.shapes[v][1..] != self.shapes[cv][1..] {
                     return self.fail(node, "CWAP estimates and confidence of different spatial sizes");
                 }
@@ -51,7 +46,10 @@ impl Lowerer<'_> {
             }
             _ => self.fail(
                 node,
-                format!("MatMul/einsum ({expr}) is only supported as the CWAP product estimates x softmax column"),
+                format!(
+                    "MatMul/einsum ({expr}) is only supported as the CWAP product of the flattened estimates \
+                     and the softmax over the positions (bmk,bkn->bmn with a [N, HW, 1] column or bkn,bn->bk)"
+                ),
             ),
         }
     }
@@ -69,5 +67,49 @@ impl Lowerer<'_> {
             return self.fail(node, "CWAP estimates and confidence of different spatial sizes");
         }
         Ok(Sym::Weighted { est: v, est_first: start, k: len, conf: cv, conf_index: index, map: true })
+    }
+}
+
+/// How an einsum's second operand holds the positions it sums over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum EinsumForm {
+    /// `bmk,bkn->bmn`: a batched matrix product with a column (`n` of size 1 in CWAP).
+    Column,
+    /// `bkn,bn->bk`: a batched matrix-vector product.
+    Row,
+}
+
+/// The batched product forms among the axes `a, b -> z` of an einsum, if it is one.
+fn einsum_form(a: &[char], b: &[char], z: &[char]) -> Option<EinsumForm> {
+    let batch = a.len() == 3 && b.first() == Some(&a[0]) && z.first() == Some(&a[0]) && z.get(1) == Some(&a[1]);
+    let summed = b.get(1) == Some(&a[2]) && !z.contains(&a[2]);
+    match (b.len(), z.len()) {
+        (3, 3) if batch && summed && b[2] == z[2] => Some(EinsumForm::Column),
+        (2, 2) if batch && summed => Some(EinsumForm::Row),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn form(expr: &str) -> Option<EinsumForm> {
+        let (ins, out) = expr.split_once("->").unwrap();
+        let (a, b) = ins.split_once(',').unwrap();
+        let c = |s: &str| s.chars().collect::<Vec<_>>();
+        einsum_form(&c(a), &c(b), &c(out))
+    }
+
+    #[test]
+    fn einsum_forms_of_the_cwap_product() {
+        assert_eq!(form("bmk,bkn->bmn"), Some(EinsumForm::Column));
+        assert_eq!(form("abc,acd->abd"), Some(EinsumForm::Column));
+        assert_eq!(form("bkn,bn->bk"), Some(EinsumForm::Row));
+        assert_eq!(form("bkn,bn->bn"), None, "sums over k, not the positions");
+        assert_eq!(form("bkn,bkn->bk"), None, "element-wise, not a product with one softmax");
+        assert_eq!(form("bmk,bkn->bmkn"), None);
+        assert_eq!(form("bmk,bkn->bnm"), None, "transposed result");
+        assert_eq!(form("bmk,ckn->bmn"), None, "different batch axes");
     }
 }
