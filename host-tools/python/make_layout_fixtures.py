@@ -26,6 +26,13 @@ re-saved in the layout the dynamo exporter uses for large models:
 - ``external/micro_hs_cwap_matmul.onnx``, ``external/micro_hs_cwap_einsum.onnx``: CWAP as
   ``torch.matmul(est.flatten(2), softmax(conf.flatten(2), 2).transpose(1, 2))`` and as
   ``torch.einsum("bkn,bn->bk", est.flatten(2), softmax(conf.flatten(2), 2).squeeze(1))``.
+- ``external/micro_hs_cwap_einsum_index.onnx``: the same einsum with the softmax indexed,
+  ``softmax(conf.flatten(2), 2)[:, 0]`` (``Gather``), and ``external/micro_hs_cwap_softmax_last.onnx``:
+  ``(est.flatten(2) * softmax(conf.flatten(2), -1)).sum(-1)`` (negative axes).
+- ``*_dynamo.onnx``: the formulations of ``DYNAMO_FORMS`` also exported by the dynamo exporter
+  (``dynamo=True``, opset 18), their per-node ``metadata_props`` removed.
+- ``*_reference.npy``: onnxruntime's outputs (N, 11: t, q, s) of every fixture here on the four
+  inputs ``hardswish/input_{0..3}.npy``, for the corpus test (``../corpus.rs``).
 - ``external/micro_hs_concat_out.onnx``: the same network with one output ``pose`` [1, 11] =
   ``cat([t, q, s], 1)`` instead of three; ``micro_hs_concat_out_reference.npy``: onnxruntime.
 - ``external/micro_hs_fp16_weights.onnx``: the same network (opset 17) with every float
@@ -84,9 +91,21 @@ def opsets(out: Path) -> None:
     model, _ = prepare_model("micro_hs_module", (32, 64), 7, 40, 8, 1e-3)
     example = torch.zeros(1, 3, 32, 64)
 
-    def save(m, name: str, opset: int = 17) -> None:
+    def save(m, name: str, opset: int = 17, outputs=OUTPUT_NAMES) -> None:
+        """TorchScript export as ``name``; for the formulations in ``DYNAMO_FORMS`` also the dynamo
+        export (opset 18) as ``<name>_dynamo.onnx``, without the per-node provenance annotations
+        (``metadata_props``: module paths and rewrite-rule names, 40 % of the file, not read by any
+        runtime)."""
         torch.onnx.export(m, (example,), str(out / name), opset_version=opset, input_names=["image"],
-                          output_names=OUTPUT_NAMES, do_constant_folding=True, dynamo=False)
+                          output_names=outputs, do_constant_folding=True, dynamo=False)
+        if name.removeprefix("micro_hs_").removesuffix(".onnx") in DYNAMO_FORMS:
+            dyn = out / name.replace(".onnx", "_dynamo.onnx")
+            torch.onnx.export(m, (example,), str(dyn), opset_version=18, input_names=["image"],
+                              output_names=outputs, dynamo=True, external_data=False, verbose=False)
+            exported = onnx.load(dyn)
+            for node in exported.graph.node:
+                del node.metadata_props[:]
+            onnx.save_model(exported, dyn)
 
     for opset in (13, 18):
         save(model, f"micro_hs_op{opset}.onnx", opset)
@@ -99,8 +118,7 @@ def opsets(out: Path) -> None:
         coordinet.cwap = form  # PoseDecoder.forward calls the module-level name
         save(model, f"micro_hs_{name}.onnx")
     coordinet.cwap = original
-    torch.onnx.export(ConcatenatedOutput(model), (example,), str(out / "micro_hs_concat_out.onnx"), opset_version=17,
-                      input_names=["image"], output_names=["pose"], do_constant_folding=True, dynamo=False)
+    save(ConcatenatedOutput(model), "micro_hs_concat_out.onnx", outputs=["pose"])
     forward = coordinet.CoordConv2d.forward
     coordinet.CoordConv2d.forward = coordconv_arange_yx
     save(model, "micro_hs_coords_arange_yx.onnx")
@@ -223,7 +241,16 @@ CWAP_FORMS = {
     "cwap_einsum": lambda est, conf: torch.einsum(
         "bkn,bn->bk", est.flatten(2), torch.softmax(conf.flatten(2), 2).squeeze(1)
     ),
+    "cwap_einsum_index": lambda est, conf: torch.einsum(
+        "bkn,bn->bk", est.flatten(2), torch.softmax(conf.flatten(2), 2)[:, 0]
+    ),
+    "cwap_softmax_last": lambda est, conf: (est.flatten(2) * torch.softmax(conf.flatten(2), -1)).sum(-1),
 }
+
+
+# The formulations also exported by the dynamo exporter.
+DYNAMO_FORMS = ("fnormalize", "rsqrt", "cwap_viewas", "cwap_bmm", "cwap_einsum", "coords_arange_yx", "unc_adaptive",
+                "concat_out")
 
 
 class ConcatenatedOutput(torch.nn.Module):
@@ -273,7 +300,10 @@ def main() -> None:
         fp16_weights(plain, out / "micro_hs_fp16_weights.onnx")
     np.save(out / "micro_hs_fp16_weights_reference.npy", reference(out / "micro_hs_fp16_weights.onnx", inputs))
     half(model, out, inputs)
-    np.save(out / "micro_hs_concat_out_reference.npy", reference(out / "micro_hs_concat_out.onnx", inputs))
+    for model_path in sorted(out.glob("*.onnx")):
+        if model_path.name in ("micro_hs_half.onnx", "micro_hs_fp16_weights.onnx"):
+            continue  # references of their own above
+        np.save(out / (model_path.stem + "_reference.npy"), reference(model_path, inputs))
     ext = reference(out / "micro_hs_dynamo_external.onnx", inputs)
     emb = reference(src, inputs)
     print("external vs embedded, onnxruntime, max |diff|:", float(np.abs(ext - emb).max()))

@@ -522,6 +522,7 @@ impl<'a> Lowerer<'a> {
             "Concat" => self.concat(node)?,
             "StridedSlice" | "Slice" => self.slice(node)?,
             "Reshape" | "RmAxis" | "AddAxis" => self.reshape(node)?,
+            "Gather" => self.gather(node)?,
             // `[1, 1, HW] -> [1, HW, 1]`: the softmax as a column for a matrix product (bmm CWAP).
             "EinSum" => self.einsum(node)?,
             "MoveAxis" => match (self.sym(node, 0)?, self.out_shape(node)?.as_slice()) {
@@ -815,6 +816,25 @@ impl<'a> Lowerer<'a> {
         })
     }
 
+    /// `x[:, 0]` of the CWAP softmax `[1, 1, HW]` (a `Gather` of index 0 on its axis of size 1):
+    /// the same as squeezing that axis.
+    fn gather(&mut self, node: &TypedNode) -> Result<Sym> {
+        let Some(op) = node.op_as::<tract_onnx::tract_core::ops::array::Gather>() else {
+            return self.fail(node, "unexpected gather op");
+        };
+        let index = match self.sym(node, 1)? {
+            Sym::Const(c) if c.len() == 1 && c.rank() == 0 => i64s(&c).map(|v| v[0]),
+            _ => None,
+        };
+        match (self.sym(node, 0)?, op.axis, index) {
+            (Sym::Softmax { v, index: channel }, 1, Some(0 | -1)) => Ok(Sym::SoftmaxRow { v, index: channel }),
+            _ => self.fail(
+                node,
+                "Gather is only supported as x[:, 0] of the CWAP softmax [N, 1, HW] (squeeze(1) is the same)",
+            ),
+        }
+    }
+
     fn conv(&mut self, node: &TypedNode) -> Result<Sym> {
         let Some(op) = node.op_as::<Conv>() else { return self.fail(node, "unexpected conv op") };
         if op.q_params.is_some() {
@@ -939,7 +959,7 @@ impl<'a> Lowerer<'a> {
 }
 
 /// ONNX op types the lowering knows (after constant folding only these may remain).
-pub const SUPPORTED_ONNX_OPS: [&str; 37] = [
+pub const SUPPORTED_ONNX_OPS: [&str; 38] = [
     "Add",
     "AveragePool",
     "BatchNormalization",
@@ -953,6 +973,7 @@ pub const SUPPORTED_ONNX_OPS: [&str; 37] = [
     "Einsum",
     "Equal",
     "Expand",
+    "Gather",
     "GlobalAveragePool",
     "HardSigmoid",
     "HardSwish",
