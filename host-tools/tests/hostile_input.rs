@@ -83,7 +83,7 @@ struct Case {
     /// What the row shows.
     name: &'static str,
     /// Prepares the bad input in the workspace.
-    setup: fn(&Path),
+    setup: Setup,
     /// The command line (relative paths, run in the workspace).
     args: &'static [&'static str],
     stdout: Stdout,
@@ -95,16 +95,52 @@ struct Case {
     writes: &'static [&'static str],
 }
 
-fn nothing(_: &Path) {}
+/// How a case prepares its bad input in the standard workspace.
+#[derive(Clone, Copy)]
+enum Setup {
+    /// The standard workspace as it is.
+    Nothing,
+    /// A committed fixture (a path under tests/fixtures) copied to a workspace path.
+    Fixture(&'static str, &'static str),
+    /// A workspace file written with these bytes.
+    File(&'static str, &'static [u8]),
+    /// `bad.csv`: three valid measurement rows, then this one.
+    BadCsvRow(&'static str),
+    /// A symbolic link (second) to a target (first).
+    Symlink(&'static str, &'static str),
+    /// Anything else.
+    With(fn(&Path)),
+}
 
-/// The usual row: refused with exit 2 and `stderr`, stdout a pipe, nothing written.
-const fn refused(name: &'static str, setup: fn(&Path), args: &'static [&'static str], stderr: &'static str) -> Case {
+impl Setup {
+    fn prepare(self, dir: &Path) {
+        match self {
+            Setup::Nothing => {}
+            Setup::Fixture(fixture, to) => {
+                fs::copy(repo_fixture(fixture), dir.join(to)).unwrap();
+            }
+            Setup::File(name, bytes) => write(dir, name, bytes),
+            Setup::BadCsvRow(row) => write(dir, "bad.csv", measurements(3, row).as_bytes()),
+            Setup::Symlink(target, link) => std::os::unix::fs::symlink(target, dir.join(link)).unwrap(),
+            Setup::With(prepare) => prepare(dir),
+        }
+    }
+}
+
+/// The usual row: in the standard workspace, refused with exit 2 and `stderr`, stdout a pipe,
+/// nothing written.
+const fn refused(name: &'static str, args: &'static [&'static str], stderr: &'static str) -> Case {
+    refused_after(name, Setup::Nothing, args, stderr)
+}
+
+/// The usual row after `setup` has prepared the bad input.
+const fn refused_after(name: &'static str, setup: Setup, args: &'static [&'static str], stderr: &'static str) -> Case {
     Case { name, setup, args, stdout: Stdout::Pipe, code: 2, stderr, writes: &[] }
 }
 
 fn run_case(c: &Case) {
     let dir = workspace();
-    (c.setup)(dir.path());
+    c.setup.prepare(dir.path());
     let before = snapshot(dir.path());
     let mut cmd = Command::new(bin());
     cmd.args(c.args).current_dir(dir.path()).stdin(Stdio::null()).stderr(Stdio::piped());
@@ -148,7 +184,7 @@ const CASES: &[Case] = &[
     // 1. Output never panics.
     Case {
         name: "inspect into a closed pipe ends quietly",
-        setup: nothing,
+        setup: Setup::Nothing,
         args: &["inspect", "tiny.cnb"],
         stdout: Stdout::Closed,
         code: 0,
@@ -157,7 +193,7 @@ const CASES: &[Case] = &[
     },
     Case {
         name: "eval to /dev/full",
-        setup: nothing,
+        setup: Setup::Nothing,
         args: &["eval", "meas.csv", "--gt", "gt.tum"],
         stdout: Stdout::Full,
         code: 1,
@@ -166,7 +202,7 @@ const CASES: &[Case] = &[
     },
     Case {
         name: "filter --json to /dev/full (its files are written first)",
-        setup: nothing,
+        setup: Setup::Nothing,
         args: &["filter", "meas.csv", "-o", "f.tum", "--json"],
         stdout: Stdout::Full,
         code: 1,
@@ -175,7 +211,7 @@ const CASES: &[Case] = &[
     },
     Case {
         name: "export to /dev/full",
-        setup: nothing,
+        setup: Setup::Nothing,
         args: &["export", "tiny.onnx", "-o", "new.cnb"],
         stdout: Stdout::Full,
         code: 1,
@@ -184,7 +220,7 @@ const CASES: &[Case] = &[
     },
     Case {
         name: "eval --json into a closed pipe",
-        setup: nothing,
+        setup: Setup::Nothing,
         args: &["eval", "meas.csv", "--gt", "ins.csv", "--json"],
         stdout: Stdout::Closed,
         code: 0,
@@ -192,272 +228,223 @@ const CASES: &[Case] = &[
         writes: &[],
     },
     // 2. Allocations bounded before they happen.
-    refused(
-        "bench --runs 4000000000",
-        nothing,
-        &["bench", "tiny.onnx", "--runs", "4000000000"],
-        "--runs must be in 1..=10000",
-    ),
+    refused("bench --runs 4000000000", &["bench", "tiny.onnx", "--runs", "4000000000"], "--runs must be in 1..=10000"),
     refused(
         "bench --runs 0 is refused, not turned into 1",
-        nothing,
         &["bench", "tiny.onnx", "--runs", "0"],
         "--runs must be in",
     ),
-    refused(
+    refused_after(
         "bench of a 1x3x100000x100000 input",
-        |d| {
-            fs::copy(repo_fixture("hostile/huge_input.onnx"), d.join("huge.onnx")).unwrap();
-        },
+        Setup::Fixture("hostile/huge_input.onnx", "huge.onnx"),
         &["bench", "huge.onnx"],
         "huge.onnx: input [1, 3, 100000, 100000] is larger than bench supports",
     ),
     // 3. No input is ever clobbered.
     refused(
         "filter a.csv -o a.csv",
-        nothing,
         &["filter", "meas.csv", "-o", "meas.csv"],
         "output -o meas.csv is the same file as input MEAS.csv meas.csv",
     ),
     refused(
         "filter --report onto the input",
-        nothing,
         &["filter", "meas.csv", "-o", "r.tum", "--report", "meas.csv"],
         "output --report meas.csv is the same file as input MEAS.csv meas.csv",
     ),
     refused(
         "export m.onnx -o m.onnx",
-        nothing,
         &["export", "tiny.onnx", "-o", "tiny.onnx"],
         "is the same file as input MODEL.onnx tiny.onnx",
     ),
     refused(
         "export -o into a calibration directory file",
-        nothing,
         &["export", "tiny.onnx", "-o", "frames/input_1.npy", "--precision", "int8", "--calib", "frames"],
         "is the same file as input --calib frames/input_1.npy",
     ),
     refused(
         "simulate --gt g -o g",
-        nothing,
         &["simulate", "--gt", "gt.tum", "--times", "cam.timestamps", "-o", "gt.tum"],
         "output -o gt.tum is the same file as input --gt gt.tum",
     ),
-    refused(
+    refused_after(
         "output through a symbolic link to the input",
-        |d| std::os::unix::fs::symlink("meas.csv", d.join("link.tum")).unwrap(),
+        Setup::Symlink("meas.csv", "link.tum"),
         &["filter", "meas.csv", "-o", "link.tum"],
         "output -o link.tum is the same file as input MEAS.csv meas.csv",
     ),
-    refused(
+    refused_after(
         "output as a hard link of the input",
-        |d| fs::hard_link(d.join("meas.csv"), d.join("hard.tum")).unwrap(),
+        Setup::With(|d| fs::hard_link(d.join("meas.csv"), d.join("hard.tum")).unwrap()),
         &["filter", "meas.csv", "-o", "hard.tum"],
         "is the same file as input MEAS.csv meas.csv",
     ),
     // 3b. The same file under another spelling.
     refused(
         "filter -o x.tum --report ./x.tum",
-        nothing,
         &["filter", "meas.csv", "-o", "x.tum", "--report", "./x.tum"],
         "outputs -o x.tum and --report ./x.tum are the same file",
     ),
     refused(
         "existing output under two spellings",
-        nothing,
         &["filter", "meas.csv", "-o", "old.tum", "--report", "adir/../old.tum"],
         "are the same file",
     ),
     // 4. Garbage refused, not repaired.
-    refused(
+    refused_after(
         "a negative variance",
-        |d| write(d, "bad.csv", measurements(3, "1403772999,0,0,0,0,0,0,1,-1,4,1,0.0001\n").as_bytes()),
+        Setup::BadCsvRow("1403772999,0,0,0,0,0,0,1,-1,4,1,0.0001\n"),
         &["filter", "bad.csv", "-o", "old.tum"],
         "bad.csv:5: column `var_tx`: variance -1 is not positive",
     ),
-    refused(
+    refused_after(
         "a zero variance, in eval too",
-        |d| write(d, "bad.csv", measurements(3, "1403772999,0,0,0,0,0,0,1,4,4,1,0\n").as_bytes()),
+        Setup::BadCsvRow("1403772999,0,0,0,0,0,0,1,4,4,1,0\n"),
         &["eval", "bad.csv", "--gt", "gt.tum"],
         "bad.csv:5: column `var_r`: variance 0 is not positive",
     ),
     Case {
         name: "--floor-variances repairs on request, reported per row",
-        setup: |d| write(d, "bad.csv", measurements(3, "1403772999,0,0,0,0,0,0,1,-1,4,1,0.0001\n").as_bytes()),
+        setup: Setup::BadCsvRow("1403772999,0,0,0,0,0,0,1,-1,4,1,0.0001\n"),
         args: &["filter", "bad.csv", "-o", "f.tum", "--floor-variances"],
         stdout: Stdout::Pipe,
         code: 0,
         stderr: "bad.csv:5: var_tx is not positive; floored by the filter (--floor-variances)",
         writes: &["f.tum", "f.updates.csv"],
     },
-    refused(
+    refused_after(
         "an ONNX with a NaN weight",
-        |d| {
-            fs::copy(repo_fixture("hostile/nan_weight.onnx"), d.join("nan.onnx")).unwrap();
-        },
+        Setup::Fixture("hostile/nan_weight.onnx", "nan.onnx"),
         &["export", "nan.onnx", "-o", "tiny.cnb"],
         "node 'conv1' (op Conv): weight 48 is NaN",
     ),
-    refused(
+    refused_after(
         "an ONNX with an infinite bias",
-        |d| {
-            fs::copy(repo_fixture("hostile/inf_bias.onnx"), d.join("inf.onnx")).unwrap();
-        },
+        Setup::Fixture("hostile/inf_bias.onnx", "inf.onnx"),
         &["export", "inf.onnx", "-o", "x.cnb"],
         "node 'conv1' (op Conv): bias 3 is inf",
     ),
     refused(
         "export --std 1e-30,1,1",
-        nothing,
         &["export", "tiny.onnx", "-o", "tiny.cnb", "--std", "1e-30,1,1"],
         "--std value 1e-30 (channel 0) is outside",
     ),
     refused(
         "export --mean 1e300",
-        nothing,
         &["export", "tiny.onnx", "-o", "tiny.cnb", "--mean", "1e300"],
         "--mean value inf (channel 0) is not a finite number",
     ),
-    refused(
+    refused_after(
         "a truncated JPEG",
-        |d| write(d, "cut.jpg", &[0xff, 0xd8, 0xff, 0xe0, 0, 16, b'J', b'F', b'I', b'F', 0, 1, 1, 0, 0x12]),
+        Setup::File("cut.jpg", &[0xff, 0xd8, 0xff, 0xe0, 0, 16, b'J', b'F', b'I', b'F', 0, 1, 1, 0, 0x12]),
         &["run", "tiny.cnb", "--input", "cut.jpg"],
         "cut.jpg: truncated image (no end marker)",
     ),
-    refused(
+    refused_after(
         "a truncated PNG",
-        |d| write(d, "cut.png", b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR\0\0\0\x08\0\0\0\x08\x08\x02\0\0\0"),
+        Setup::File("cut.png", b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR\0\0\0\x08\0\0\0\x08\x08\x02\0\0\0"),
         &["run", "tiny.cnb", "--input", "cut.png"],
         "cut.png: truncated image (no end marker)",
     ),
-    refused(
+    refused_after(
         "a text file named .png",
-        |d| write(d, "fake.png", b"hello\n"),
+        Setup::File("fake.png", b"hello\n"),
         &["run", "tiny.cnb", "--input", "fake.png"],
         "fake.png: not a PNG or JPEG file",
     ),
     // 4b. Nothing silently skipped.
-    refused(
+    refused_after(
         "a wrong-shape .npy inside --inputs DIR",
-        |d| {
-            fs::copy(repo_fixture("reference_outputs.npy"), d.join("frames/reference_outputs.npy")).unwrap();
-        },
+        Setup::Fixture("reference_outputs.npy", "frames/reference_outputs.npy"),
         &["verify", "tiny.onnx", "tiny.cnb", "--inputs", "frames"],
         "frames/reference_outputs.npy: shape",
     ),
-    refused(
+    refused_after(
         "a wrong-shape .npy inside --calib DIR",
-        |d| {
-            fs::copy(repo_fixture("reference_outputs.npy"), d.join("frames/reference_outputs.npy")).unwrap();
-        },
+        Setup::Fixture("reference_outputs.npy", "frames/reference_outputs.npy"),
         &["export", "tiny.onnx", "-o", "tiny.cnb", "--precision", "int8", "--calib", "frames"],
         "frames/reference_outputs.npy: shape",
     ),
     // 5. One exit-code policy.
-    refused(
-        "a directory as filter input",
-        nothing,
-        &["filter", "adir", "-o", "x.tum"],
-        "adir: is a directory, expected a file",
-    ),
-    refused(
-        "a directory as eval --gt",
-        nothing,
-        &["eval", "meas.csv", "--gt", "adir"],
-        "adir: is a directory, expected a file",
-    ),
-    refused("a directory as inspect input", nothing, &["inspect", "adir"], "adir: is a directory"),
-    refused(
+    refused("a directory as filter input", &["filter", "adir", "-o", "x.tum"], "adir: is a directory, expected a file"),
+    refused("a directory as eval --gt", &["eval", "meas.csv", "--gt", "adir"], "adir: is a directory, expected a file"),
+    refused("a directory as inspect input", &["inspect", "adir"], "adir: is a directory"),
+    refused_after(
         "a binary file as --gt",
-        |d| write(d, "bin.tum", b"1 0 0 0 0 0 0 1\n\x00\x01\x02\xff\xfe"),
+        Setup::File("bin.tum", b"1 0 0 0 0 0 0 1\n\x00\x01\x02\xff\xfe"),
         &["eval", "meas.csv", "--gt", "bin.tum"],
         "bin.tum:2: not a text file (NUL byte)",
     ),
-    refused(
+    refused_after(
         "invalid UTF-8 in a measurement CSV",
-        |d| {
+        Setup::With(|d| {
             write(
                 d,
                 "bad.csv",
                 &[measurements(2, "").as_bytes(), b"1403772999,0,0,0,0,0,0,1,4,4,1,0.0\xff1\n"].concat(),
             )
-        },
+        }),
         &["filter", "bad.csv", "-o", "x.tum"],
         "bad.csv:4: not a text file (invalid UTF-8)",
     ),
     refused(
         "export -o missing_dir/x.cnb",
-        nothing,
         &["export", "tiny.onnx", "-o", "missing_dir/x.cnb"],
         "output -o missing_dir/x.cnb: directory missing_dir does not exist",
     ),
     refused(
         "filter -o missing_dir/x.tum",
-        nothing,
         &["filter", "meas.csv", "-o", "missing_dir/x.tum"],
         "output -o missing_dir/x.tum: directory missing_dir does not exist",
     ),
-    refused(
-        "an output that is a directory",
-        nothing,
-        &["filter", "meas.csv", "-o", "adir"],
-        "output -o adir: is a directory",
-    ),
+    refused("an output that is a directory", &["filter", "meas.csv", "-o", "adir"], "output -o adir: is a directory"),
     // A named pipe in the workspace, never a real device: a binary without the check would
     // replace the node it is given by a regular file (it did so to /dev/null once).
-    refused(
+    refused_after(
         "an output that is a named pipe (device nodes likewise)",
-        |d| assert!(Command::new("mkfifo").arg(d.join("pipe.tum")).status().unwrap().success()),
+        Setup::With(|d| assert!(Command::new("mkfifo").arg(d.join("pipe.tum")).status().unwrap().success())),
         &["filter", "meas.csv", "-o", "pipe.tum"],
         "output -o pipe.tum: is not a regular file",
     ),
-    refused(
+    refused_after(
         "an output that is a symbolic link (/dev/stdout would lose its link)",
-        |d| std::os::unix::fs::symlink("old.tum", d.join("alias.tum")).unwrap(),
+        Setup::Symlink("old.tum", "alias.tum"),
         &["filter", "meas.csv", "-o", "alias.tum"],
         "output -o alias.tum: is a symbolic link",
     ),
     refused(
         "simulate --var-scale 1e308",
-        nothing,
         &["simulate", "--gt", "gt.tum", "--times", "cam.timestamps", "-o", "s.csv", "--var-scale", "1e308"],
         "reported variance scale must be in [1e-6, 1e6]",
     ),
     refused(
         "verify --max-t=-1",
-        nothing,
         &["verify", "tiny.onnx", "tiny.cnb", "--inputs", "frames", "--max-t=-1"],
         "--max-t must be a finite number >= 0, got -1",
     ),
     // 5b. Blob errors carry the path.
-    refused(
+    refused_after(
         "a corrupted blob to inspect",
-        corrupt_blob,
+        Setup::With(corrupt_blob),
         &["inspect", "bad.cnb"],
         "bad.cnb: invalid blob: CRC mismatch",
     ),
-    refused(
+    refused_after(
         "a corrupted blob to run",
-        corrupt_blob,
+        Setup::With(corrupt_blob),
         &["run", "bad.cnb", "--input", "frames/input_0.npy"],
         "bad.cnb: invalid blob: CRC mismatch",
     ),
-    refused(
+    refused_after(
         "a corrupted blob to verify",
-        corrupt_blob,
+        Setup::With(corrupt_blob),
         &["verify", "tiny.onnx", "bad.cnb", "--inputs", "frames"],
         "bad.cnb: invalid blob: CRC mismatch",
     ),
     // 6. Unbounded inputs.
-    refused(
-        "filter /dev/zero",
-        nothing,
-        &["filter", "/dev/zero", "-o", "z.tum"],
-        "/dev/zero:1: not a text file (NUL byte)",
-    ),
-    refused(
+    refused("filter /dev/zero", &["filter", "/dev/zero", "-o", "z.tum"], "/dev/zero:1: not a text file (NUL byte)"),
+    refused_after(
         "a line longer than 64 KiB",
-        |d| write(d, "long.tum", &vec![b'1'; 70_000]),
+        Setup::With(|d| write(d, "long.tum", &vec![b'1'; 70_000])),
         &["eval", "long.tum", "--gt", "gt.tum"],
         "long.tum:1: line longer than 65536 bytes",
     ),
