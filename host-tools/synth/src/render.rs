@@ -259,15 +259,14 @@ fn moving_objects(camera: &Pose<f64>, t: f64, vehicles: &[MovingVehicle]) -> Vec
             let [a, b] = v.body_offset(t)?.map(f64::from);
             let x = body.translation.x + a * f[0] + b * right[0];
             let y = body.translation.y + a * f[1] + b * right[1];
-            Some(Object {
-                kind: Kind::Vehicle,
-                centre: [x as f32, y as f32],
+            Some(Object::plain(
+                Kind::Vehicle,
+                [x as f32, y as f32],
                 yaw,
-                size: [v.size[0], v.size[1]],
-                height: [0.3, v.size[2]],
-                colour: v.colour,
-                pattern: [0.0; 4],
-            })
+                [v.size[0], v.size[1]],
+                [0.3, v.size[2]],
+                v.colour,
+            ))
         })
         .collect()
 }
@@ -314,15 +313,7 @@ mod tests {
     }
 
     fn red_box(centre: [f32; 2]) -> Object {
-        Object {
-            kind: Kind::Trunk,
-            centre,
-            yaw: 0.0,
-            size: [2.0, 2.0],
-            height: [0.0, 2.8],
-            colour: [255, 0, 0],
-            pattern: [0.0; 4],
-        }
+        Object::plain(Kind::Trunk, centre, 0.0, [2.0, 2.0], [0.0, 2.8], [255, 0, 0])
     }
 
     /// A 2 m box 20 m ahead of a camera facing north: its front face spans the pixels the

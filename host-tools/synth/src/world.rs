@@ -67,6 +67,13 @@ pub struct Object {
     pub pattern: [f32; 4],
 }
 
+impl Object {
+    /// A box with no pattern (`pattern` all zero); the arguments are the fields in order.
+    pub fn plain(kind: Kind, centre: [f32; 2], yaw: f32, size: [f32; 2], height: [f32; 2], colour: [u8; 3]) -> Self {
+        Object { kind, centre, yaw, size, height, colour, pattern: [0.0; 4] }
+    }
+}
+
 /// The file: everything needed to render.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WorldFile {
@@ -327,41 +334,17 @@ impl<'a> Placer<'a> {
 
     fn tree(&mut self, c: [f32; 2]) {
         let canopy = self.uniform(2.5, 4.5);
-        let trunk = Object {
-            kind: Kind::Trunk,
-            centre: c,
-            yaw: 0.0,
-            size: [0.35, 0.35],
-            height: [0.0, 2.6],
-            colour: [95, 70, 45],
-            pattern: [0.0; 4],
-        };
+        let trunk = Object::plain(Kind::Trunk, c, 0.0, [0.35, 0.35], [0.0, 2.6], [95, 70, 45]);
         let green = jitter([70, 120, 50], &mut self.rng);
         let top = self.uniform(5.0, 8.0);
-        let leaves = Object {
-            kind: Kind::Canopy,
-            centre: c,
-            yaw: self.uniform(0.0, 1.5),
-            size: [canopy, canopy],
-            height: [2.2, top],
-            colour: green,
-            pattern: [0.0; 4],
-        };
+        let leaves = Object::plain(Kind::Canopy, c, self.uniform(0.0, 1.5), [canopy, canopy], [2.2, top], green);
         if self.try_add(trunk, ROAD_HALF_WIDTH + 0.5) {
             self.objects.push(leaves); // the canopy may hang over the pavement
         }
     }
 
     fn pole(&mut self, c: [f32; 2], heading: f32) {
-        let pole = Object {
-            kind: Kind::Pole,
-            centre: c,
-            yaw: heading,
-            size: [0.18, 0.18],
-            height: [0.0, 6.5],
-            colour: [120, 120, 125],
-            pattern: [0.0; 4],
-        };
+        let pole = Object::plain(Kind::Pole, c, heading, [0.18, 0.18], [0.0, 6.5], [120, 120, 125]);
         if self.try_add(pole, ROAD_HALF_WIDTH + 0.5) {
             let lamp =
                 Object { kind: Kind::Lamp, size: [0.9, 0.35], height: [6.3, 6.6], colour: [250, 240, 200], ..pole };
@@ -374,15 +357,7 @@ impl<'a> Placer<'a> {
             [[200, 30, 30], [30, 60, 160], [220, 220, 220], [30, 30, 30], [150, 150, 150]][self.rng.random_range(0..5)],
             &mut self.rng,
         );
-        let o = Object {
-            kind: Kind::Car,
-            centre: c,
-            yaw: heading,
-            size: [4.3, 1.8],
-            height: [0.15, 1.5],
-            colour,
-            pattern: [0.0; 4],
-        };
+        let o = Object::plain(Kind::Car, c, heading, [4.3, 1.8], [0.15, 1.5], colour);
         self.try_add(o, 2.3);
     }
 }
