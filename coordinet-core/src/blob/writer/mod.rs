@@ -235,6 +235,30 @@ struct OpSpec {
     params: [i32; OP_PARAMS],
 }
 
+impl OpSpec {
+    /// Writes the window geometry `values` into the params from slot 0 on, each as an i32.
+    fn set_geometry(&mut self, values: impl IntoIterator<Item = usize>) -> Result<(), BuildError> {
+        for (slot, v) in self.params.iter_mut().zip(values) {
+            *slot = i32::try_from(v).map_err(|_| BuildError::TooLarge)?;
+        }
+        Ok(())
+    }
+
+    /// Writes the f32 clip bounds, where the activation has them, into their params slots.
+    fn set_clip(&mut self, clip: Option<(f32, f32)>) {
+        if let Some((lo, hi)) = clip {
+            self.params[param::CLIP_MIN] = f32_bits(lo);
+            self.params[param::CLIP_MAX] = f32_bits(hi);
+        }
+    }
+
+    /// Writes `r` into the params: its multiplier at `slot`, its shift at `slot + 1`.
+    fn set_requant(&mut self, slot: usize, r: Requant) {
+        self.params[slot] = r.multiplier;
+        self.params[slot + 1] = r.shift;
+    }
+}
+
 /// Arena plan statistics of a written blob.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PlanReport {
@@ -273,10 +297,7 @@ fn to_bytes_i8(v: &[i8]) -> Vec<u8> {
 fn set_f32_activation(o: &mut OpSpec, act: Activation) -> Result<(), BuildError> {
     let (code, clip) = activation_code(act)?;
     o.activation = code;
-    if let Some((lo, hi)) = clip {
-        o.params[param::CLIP_MIN] = f32_bits(lo);
-        o.params[param::CLIP_MAX] = f32_bits(hi);
-    }
+    o.set_clip(clip);
     Ok(())
 }
 
@@ -368,12 +389,13 @@ impl ModelBuilder {
         Ok(y)
     }
 
-    fn op(code: OpCode, inputs: &[TensorId], output: TensorId) -> OpSpec {
+    /// A new op of `code` over `inputs`, its output still unset ([`Self::push_op_with_output`]).
+    fn op(code: OpCode, inputs: &[TensorId]) -> OpSpec {
         OpSpec {
             code,
             activation: ActivationCode::None,
             inputs: inputs.iter().map(|t| t.0).collect(),
-            output: output.0,
+            output: NO_TENSOR,
             consts: [NO_TENSOR; 6],
             params: [0; OP_PARAMS],
         }
@@ -398,8 +420,9 @@ impl ModelBuilder {
         self.outputs = Some((pose.0, logvar.0));
     }
 
-    fn conv_geometry(&self, x: TensorId, spec: &ConvSpec, in_c: usize) -> Result<Conv2dGeometry, BuildError> {
-        let (_, [in_h, in_w, _]) = self.info(x)?;
+    /// The validated geometry of convolution `spec` over `x`.
+    fn conv_geometry(&self, x: TensorId, spec: &ConvSpec) -> Result<Conv2dGeometry, BuildError> {
+        let (_, [in_h, in_w, in_c]) = self.info(x)?;
         let out = |i, k, s, d, lo, hi| window_output_size(i, k, s, d, lo, hi).unwrap_or(0);
         let out_h = out(in_h, spec.kernel[0], spec.stride[0], spec.dilation[0], spec.pad[0], spec.pad[2]);
         let out_w = out(in_w, spec.kernel[1], spec.stride[1], spec.dilation[1], spec.pad[1], spec.pad[3]);
@@ -419,8 +442,7 @@ impl ModelBuilder {
         bias: &[f32],
         out: ValueType,
     ) -> Result<TensorId, BuildError> {
-        let (_, [_, _, in_c]) = self.info(x)?;
-        let g = self.conv_geometry(x, spec, in_c)?;
+        let g = self.conv_geometry(x, spec)?;
         self.conv_common(x, g, spec, weights, bias, None, out)
     }
 
@@ -437,8 +459,7 @@ impl ModelBuilder {
         bias: &[f32],
         out: ValueType,
     ) -> Result<TensorId, BuildError> {
-        let (_, [_, _, in_c]) = self.info(x)?;
-        let g = self.conv_geometry(x, spec, in_c)?;
+        let g = self.conv_geometry(x, spec)?;
         let mut real = alloc::vec![0.0f32; g.weight_len()];
         let mut coord = alloc::vec![0.0f32; g.out_c * 2 * g.k_h * g.k_w];
         split_coordconv_weights(&g, weights, &mut real, &mut coord)?;
@@ -463,8 +484,7 @@ impl ModelBuilder {
         let (code, clip) = activation_code(spec.activation)?;
         let wdims = [g.out_c as u32, g.k_h as u32, g.k_w as u32, g.in_per_group() as u32];
         let map_dims = [g.out_h as u32, g.out_w as u32, g.out_c as u32];
-        let mut o =
-            Self::op(if coord.is_some() { OpCode::CoordConv } else { OpCode::Conv2d }, &[x], TensorId(NO_TENSOR));
+        let mut o = Self::op(if coord.is_some() { OpCode::CoordConv } else { OpCode::Conv2d }, &[x]);
         o.activation = code;
         let geo = [
             g.k_h,
@@ -479,15 +499,10 @@ impl ModelBuilder {
             g.dilation_w,
             g.groups,
         ];
-        for (slot, v) in o.params.iter_mut().zip(geo) {
-            *slot = i32::try_from(v).map_err(|_| BuildError::TooLarge)?;
-        }
+        o.set_geometry(geo)?;
         match (in_ty, out) {
             (ValueType::F32, ValueType::F32) => {
-                if let Some((lo, hi)) = clip {
-                    o.params[param::CLIP_MIN] = f32_bits(lo);
-                    o.params[param::CLIP_MAX] = f32_bits(hi);
-                }
+                o.set_clip(clip);
                 let mut packed = alloc::vec![0.0f32; g.weight_len()];
                 pack_conv_weights_f32(&g, weights, &mut packed)?;
                 o.consts[conv::C_WEIGHTS] =
@@ -583,14 +598,9 @@ impl ModelBuilder {
             let p = AddI8Params::from_quant(qa, qb, qo, lo, hi)
                 .ok_or(BuildError::Invalid(String::from("add: quantisation out of range")))?;
             o.params[misc::ADD_LEFT_SHIFT] = p.left_shift;
-            for (slot, r) in [
-                (misc::ADD_A_REQUANT, p.a_requant),
-                (misc::ADD_B_REQUANT, p.b_requant),
-                (misc::ADD_OUT_REQUANT, p.out_requant),
-            ] {
-                o.params[slot] = r.multiplier;
-                o.params[slot + 1] = r.shift;
-            }
+            o.set_requant(misc::ADD_A_REQUANT, p.a_requant);
+            o.set_requant(misc::ADD_B_REQUANT, p.b_requant);
+            o.set_requant(misc::ADD_OUT_REQUANT, p.out_requant);
             Ok(())
         })
     }
@@ -604,8 +614,7 @@ impl ModelBuilder {
         self.binary(OpCode::Mul, [x, s], hwc, act, out, |o, [qa, qb, qo], lo, hi| {
             let p = MulI8Params::from_quant(qa, qb, qo, lo, hi)
                 .ok_or(BuildError::Invalid(String::from("mul: quantisation out of range")))?;
-            o.params[misc::REQUANT] = p.requant.multiplier;
-            o.params[misc::REQUANT + 1] = p.requant.shift;
+            o.set_requant(misc::REQUANT, p.requant);
             Ok(())
         })
     }
@@ -622,7 +631,7 @@ impl ModelBuilder {
         out: ValueType,
         int8_params: impl FnOnce(&mut OpSpec, [QuantParams; 3], i8, i8) -> Result<(), BuildError>,
     ) -> Result<TensorId, BuildError> {
-        let mut o = Self::op(code, &[a, b], TensorId(NO_TENSOR));
+        let mut o = Self::op(code, &[a, b]);
         match (self.value_type(a)?, self.value_type(b)?, out) {
             (ValueType::F32, ValueType::F32, ValueType::F32) => {
                 set_f32_activation(&mut o, act)?;
@@ -662,11 +671,9 @@ impl ModelBuilder {
         };
         g.validate()?;
         let ty = self.value_type(x)?;
-        let mut o = Self::op(code, &[x], TensorId(NO_TENSOR));
+        let mut o = Self::op(code, &[x]);
         let vals = [g.k_h, g.k_w, g.stride_h, g.stride_w, g.pad_top, g.pad_left, g.pad_bottom, g.pad_right];
-        for (slot, v) in o.params.iter_mut().zip(vals) {
-            *slot = i32::try_from(v).map_err(|_| BuildError::TooLarge)?;
-        }
+        o.set_geometry(vals)?;
         if code == OpCode::AvgPool {
             o.params[conv::COUNT_INCLUDE_PAD] = i32::from(include_pad);
         }
@@ -687,14 +694,13 @@ impl ModelBuilder {
     /// int8 to int8 (integer-only requantisation).
     pub fn global_avg_pool(&mut self, x: TensorId, out: ValueType) -> Result<TensorId, BuildError> {
         let (_, [h, w, c]) = self.info(x)?;
-        let mut o = Self::op(OpCode::GlobalAvgPool, &[x], TensorId(NO_TENSOR));
+        let mut o = Self::op(OpCode::GlobalAvgPool, &[x]);
         match (self.value_type(x)?, out) {
             (ValueType::F32, ValueType::F32) | (ValueType::I8(_), ValueType::F32) => {}
             (ValueType::I8(qi), ValueType::I8(qo)) => {
                 let r = Requant::from_real(f64::from(qi.scale) / (f64::from(qo.scale) * (h * w) as f64))
                     .ok_or(BuildError::Invalid(String::from("global pool multiplier")))?;
-                o.params[misc::REQUANT] = r.multiplier;
-                o.params[misc::REQUANT + 1] = r.shift;
+                o.set_requant(misc::REQUANT, r);
             }
             _ => return invalid("global_avg_pool: f32 input needs f32 output"),
         }
@@ -717,7 +723,7 @@ impl ModelBuilder {
             }
             c += xc;
         }
-        let o = Self::op(OpCode::Concat, xs, TensorId(NO_TENSOR));
+        let o = Self::op(OpCode::Concat, xs);
         self.push_op_with_output(o, [h, w, c], ty)
     }
 
@@ -728,7 +734,7 @@ impl ModelBuilder {
             return invalid("slice: channel range outside the tensor");
         }
         let ty = self.value_type(x)?;
-        let mut o = Self::op(OpCode::Slice, &[x], TensorId(NO_TENSOR));
+        let mut o = Self::op(OpCode::Slice, &[x]);
         o.params[misc::SLICE_START] = start as i32;
         o.params[misc::SLICE_LEN] = len as i32;
         self.push_op_with_output(o, [h, w, len], ty)
@@ -746,7 +752,7 @@ impl ModelBuilder {
         conf_index: usize,
         weighting: CwapWeighting,
     ) -> Result<TensorId, BuildError> {
-        let mut o = Self::op(OpCode::Cwap, &[est, conf], TensorId(NO_TENSOR));
+        let mut o = Self::op(OpCode::Cwap, &[est, conf]);
         o.params[misc::CWAP_EST_FIRST] = est_first as i32;
         o.params[misc::CWAP_K] = k as i32;
         o.params[misc::CWAP_CONF_INDEX] = conf_index as i32;
@@ -761,16 +767,19 @@ impl ModelBuilder {
 
     /// f32 to int8.
     pub fn quantize(&mut self, x: TensorId, q: QuantParams) -> Result<TensorId, BuildError> {
-        let (_, hwc) = self.info(x)?;
-        let o = Self::op(OpCode::Quantize, &[x], TensorId(NO_TENSOR));
-        self.push_op_with_output(o, hwc, ValueType::I8(q))
+        self.type_conversion(OpCode::Quantize, x, ValueType::I8(q))
     }
 
     /// int8 to f32.
     pub fn dequantize(&mut self, x: TensorId) -> Result<TensorId, BuildError> {
+        self.type_conversion(OpCode::Dequantize, x, ValueType::F32)
+    }
+
+    /// The op `code` that converts `x` to type `out`, shape kept.
+    fn type_conversion(&mut self, code: OpCode, x: TensorId, out: ValueType) -> Result<TensorId, BuildError> {
         let (_, hwc) = self.info(x)?;
-        let o = Self::op(OpCode::Dequantize, &[x], TensorId(NO_TENSOR));
-        self.push_op_with_output(o, hwc, ValueType::F32)
+        let o = Self::op(code, &[x]);
+        self.push_op_with_output(o, hwc, out)
     }
 
     /// Live ranges of the arena tensors, as the parser defines them.
