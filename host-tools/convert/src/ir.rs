@@ -198,6 +198,8 @@ pub struct Graph {
     pub logvar: ValueId,
     /// Quaternion order of the raw pose (`true` = `[x, y, z, w]`).
     pub quat_xyzw: bool,
+    /// How each ONNX node was lowered (`coordinet export --explain`).
+    pub lowering: Vec<crate::lower::explain::Lowered>,
 }
 
 impl Graph {

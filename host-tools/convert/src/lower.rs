@@ -33,8 +33,11 @@ use crate::ir::{ConvOp, Graph, Op, ValueId};
 use crate::load::Loaded;
 
 mod chain;
+pub mod explain;
+mod grid;
 mod head;
 use chain::Chain;
+use grid::{Axis2, grid, linspace};
 
 /// Symbolic value of a tract outlet.
 #[derive(Debug, Clone)]
@@ -175,49 +178,6 @@ fn uniform(t: &Tensor) -> Option<f32> {
     let v = f32s(t)?;
     let first = *v.first()?;
     v.iter().all(|&x| x == first).then_some(first)
-}
-
-/// `torch.linspace(-1, 1, n)` evaluated as the exporters do (f32).
-/// The axis a coordinate plane ramps along.
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum Axis2 {
-    X,
-    Y,
-}
-
-/// `Some((lo, hi))` when the `h × w` plane `p` is `linspace(lo, hi, n)` along `axis` (`n` = `w`
-/// for x, `h` for y) and constant across the other, within `1e-6 (1 + |lo| + |hi|)` or, for a
-/// model promoted from float16, within half a float16 step of each value (the grid was rounded
-/// to float16); a ramp must rise or fall (`lo != hi`) unless `n == 1`.
-fn grid(p: &[f32], h: usize, w: usize, axis: Axis2, float16: bool) -> Option<(f64, f64)> {
-    let at = |i: usize| if axis == Axis2::X { i % w } else { i / w };
-    let (n, last) = match axis {
-        Axis2::X => (w, w.checked_sub(1)?),
-        Axis2::Y => (h, h.checked_sub(1)? * w),
-    };
-    let (lo, hi) = (f64::from(*p.first()?), f64::from(*p.get(last)?));
-    if lo == hi && n > 1 {
-        return None;
-    }
-    let tol = 1e-6 * (1.0 + lo.abs() + hi.abs());
-    let ramp = |i: usize| coordinet_core::nn::coordconv::linspace_at(lo, hi, n, at(i));
-    let tol_at = |r: f64| if float16 { tol.max(half_float16_step(r)) } else { tol };
-    let close = |i: usize, v: f32| {
-        let r = ramp(i);
-        (f64::from(v) - r).abs() <= tol_at(r)
-    };
-    (p.len() == h * w && p.iter().enumerate().all(|(i, &v)| close(i, v))).then_some((lo, hi))
-}
-
-/// Half the spacing of float16 values around `x` (the largest rounding error of storing `x` in
-/// float16): `2^(e - 11)` for `|x|` in `[2^e, 2^(e+1))`, `2^-25` below the normal range.
-fn half_float16_step(x: f64) -> f64 {
-    let e = x.abs().log2().floor().max(-14.0);
-    (e - 11.0).exp2()
-}
-
-fn linspace(n: usize) -> Vec<f64> {
-    (0..n).map(|i| coordinet_core::nn::coordconv::linspace_at(-1.0, 1.0, n, i)).collect()
 }
 
 impl<'a> Lowerer<'a> {
@@ -816,25 +776,6 @@ impl<'a> Lowerer<'a> {
         })
     }
 
-    /// `x[:, 0]` of the CWAP softmax `[1, 1, HW]` (a `Gather` of index 0 on its axis of size 1):
-    /// the same as squeezing that axis.
-    fn gather(&mut self, node: &TypedNode) -> Result<Sym> {
-        let Some(op) = node.op_as::<tract_onnx::tract_core::ops::array::Gather>() else {
-            return self.fail(node, "unexpected gather op");
-        };
-        let index = match self.sym(node, 1)? {
-            Sym::Const(c) if c.len() == 1 && c.rank() == 0 => i64s(&c).map(|v| v[0]),
-            _ => None,
-        };
-        match (self.sym(node, 0)?, op.axis, index) {
-            (Sym::Softmax { v, index: channel }, 1, Some(0 | -1)) => Ok(Sym::SoftmaxRow { v, index: channel }),
-            _ => self.fail(
-                node,
-                "Gather is only supported as x[:, 0] of the CWAP softmax [N, 1, HW] (squeeze(1) is the same)",
-            ),
-        }
-    }
-
     fn conv(&mut self, node: &TypedNode) -> Result<Sym> {
         let Some(op) = node.op_as::<Conv>() else { return self.fail(node, "unexpected conv op") };
         if op.q_params.is_some() {
@@ -1034,9 +975,15 @@ pub fn lower(src: &Loaded) -> Result<Graph> {
     };
     let order = src.model.eval_order().map_err(|e| ConvertError::Reference(e.to_string()))?;
     check_op_types(src, &order)?;
+    let mut rows = Vec::new();
     for id in order {
         let node = &src.model.nodes()[id];
+        let first = l.ops.len();
         if let Some(sym) = l.lower_node(node)? {
+            let (onnx_name, onnx_op) = src.onnx_node(&node.name, &node.op.name());
+            if !matches!(sym, Sym::Const(_)) || !onnx_op.ends_with("(tract)") {
+                rows.push((onnx_name, onnx_op, explain::describe(&sym, first, l.ops.len())));
+            }
             l.syms.insert(OutletId::new(id, 0), sym);
         }
     }
@@ -1077,37 +1024,6 @@ pub fn lower(src: &Loaded) -> Result<Graph> {
     if quat_at == 0 {
         return Err(interface("a pose vector ordered [q, t] is not supported"));
     }
-    Ok(Graph { input_chw: src.input_chw, ops: l.ops, shapes: l.shapes, pose, logvar, quat_xyzw: true })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn half_float16_step_is_half_the_spacing_of_float16_values() {
-        // float16 has 10 fraction bits: spacing 2^-10 in [1, 2), 2^-11 in [0.5, 1), 2^-24 subnormal.
-        for (x, step) in [(1.0, 2f64.powi(-10)), (1.5, 2f64.powi(-10)), (0.75, 2f64.powi(-11)), (-3.0, 2f64.powi(-9))] {
-            assert_eq!(half_float16_step(x), step / 2.0, "{x}");
-        }
-        assert_eq!(half_float16_step(0.0), 2f64.powi(-25));
-        assert_eq!(half_float16_step(1e-7), 2f64.powi(-25));
-    }
-
-    #[test]
-    fn a_float16_rounded_grid_is_a_grid_only_for_a_float16_model() {
-        let (h, w) = (3, 7);
-        // linspace(-1, 1, 7) rounded to float16 (±1/3, ±2/3 are not representable).
-        let f16 = |v: f64| {
-            let step = 2.0 * half_float16_step(v);
-            ((v / step).round() * step) as f32
-        };
-        let plane: Vec<f32> =
-            (0..h * w).map(|i| f16(coordinet_core::nn::coordconv::linspace_at(-1.0, 1.0, w, i % w))).collect();
-        assert_eq!(grid(&plane, h, w, Axis2::X, true), Some((-1.0, 1.0)));
-        assert_eq!(grid(&plane, h, w, Axis2::X, false), None, "off by up to 1.6e-4 > 1e-6 · 3");
-        let mut bent = plane.clone();
-        bent[2] += 1e-3;
-        assert_eq!(grid(&bent, h, w, Axis2::X, true), None, "a real deviation is still refused");
-    }
+    let lowering = explain::render(rows, &l.ops);
+    Ok(Graph { input_chw: src.input_chw, ops: l.ops, shapes: l.shapes, pose, logvar, quat_xyzw: true, lowering })
 }

@@ -333,3 +333,33 @@ fn clip_to_5_is_rejected() {
     let msg = rejected("hswish_bad_clip.onnx", "/enc/hswish/Mul_1");
     assert!(msg.contains("/enc/hswish/Clip"), "{msg}");
 }
+
+/// `--explain` lists every ONNX node with what it became: the blob op, the op it fused into, or
+/// the step of a recognised pattern.
+#[test]
+fn explain_lists_how_each_onnx_node_was_lowered() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut opts =
+        ExportOptions::new(dir().join("../external/micro_hs_cwap_einsum_index.onnx"), tmp.path().join("m.cnb"));
+    opts.explain = true;
+    let report = export(&opts).unwrap();
+    let rows = report.lowering.as_ref().expect("lowering table");
+    let row = |node: &str| rows.iter().find(|r| r.node == node).unwrap_or_else(|| panic!("no row {node}: {rows:#?}"));
+    assert_eq!(row("/pose_decoder/Einsum").op_type, "Einsum");
+    assert!(row("/pose_decoder/Einsum").lowered_as.ends_with(": Cwap"), "{:?}", row("/pose_decoder/Einsum"));
+    assert!(row("/pose_decoder/Gather").lowered_as.starts_with("CWAP: the softmax"));
+    assert!(row("/pose_decoder/conv1/Concat").lowered_as.starts_with("CoordConv coordinate channels"));
+    assert!(row("/Div").lowered_as.starts_with("quaternion normalisation"));
+    let gate = row("/encoder/blocks/blocks.0/body/body.3/gate/HardSigmoid");
+    assert!(gate.lowered_as.starts_with("fused into op 4: Conv 1x1") && gate.lowered_as.contains("Clip"), "{gate:?}");
+    let text = report.to_string();
+    assert!(text.contains("lowering") && text.contains("/pose_decoder/Einsum"), "{text}");
+    // Every ONNX Conv appears once, as a blob op: 14 dense, 3 depthwise, 3 CoordConv.
+    let convs: Vec<_> = rows.iter().filter(|r| r.op_type == "Conv").collect();
+    assert_eq!(convs.len(), 20);
+    assert!(convs.iter().all(|r| r.lowered_as.starts_with("op ")), "{convs:#?}");
+    // Without --explain the report has no table.
+    let plain =
+        export(&ExportOptions::new(dir().join("../external/micro_hs_op13.onnx"), tmp.path().join("p.cnb"))).unwrap();
+    assert!(plain.lowering.is_none() && !plain.to_string().contains("lowering"));
+}

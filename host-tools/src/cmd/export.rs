@@ -53,6 +53,11 @@ pub struct ExportArgs {
     /// (`--t-offset -104.6,52.5,-1.4`).
     #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true, value_parser = |s: &str| parse_numbers::<3>(s, false))]
     pub t_offset: Option<[f64; 3]>,
+    /// Also list how each ONNX node was lowered: which blob op it became, which op it was fused
+    /// into (BatchNorm, activations) or which recognised pattern it is a step of (CWAP, CoordConv
+    /// channels, quaternion normalisation, hard-swish, pooling).
+    #[arg(long)]
+    pub explain: bool,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -74,6 +79,7 @@ pub fn run(args: &ExportArgs) -> Result<(), CliError> {
     o.t_scale = args.t_scale.map(|v| v.map(|x| x as f32));
     o.t_offset = args.t_offset.map(|v| v.map(|x| x as f32));
     o.progress = crate::progress::enabled();
+    o.explain = args.explain;
     let report = export(&o)?;
     print(&report, args.json)
 }

@@ -48,6 +48,8 @@ pub struct ExportOptions {
     pub methods: Vec<RangeMethod>,
     /// Show progress bars (only when stderr is a terminal).
     pub progress: bool,
+    /// Put the lowering table (how each ONNX node was lowered) into the report.
+    pub explain: bool,
 }
 
 impl ExportOptions {
@@ -64,6 +66,7 @@ impl ExportOptions {
             t_offset: None,
             methods: DEFAULT_METHODS.to_vec(),
             progress: false,
+            explain: false,
         }
     }
 }
@@ -110,6 +113,9 @@ pub struct ExportReport {
     pub arena_lower_bound: usize,
     /// int8 only: quantisation error on the calibration set.
     pub quantization: Option<QuantReport>,
+    /// With [`ExportOptions::explain`]: how each ONNX node was lowered, in graph order.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lowering: Option<Vec<crate::lower::explain::Lowered>>,
 }
 
 impl std::fmt::Display for ExportReport {
@@ -147,6 +153,13 @@ impl std::fmt::Display for ExportReport {
                     100.0 * c.mean_rel_l2,
                     100.0 * c.max_rel_l2
                 )?;
+            }
+        }
+        if let Some(rows) = &self.lowering {
+            writeln!(f, "  lowering     {} ONNX nodes:", rows.len())?;
+            let width = rows.iter().map(|r| r.node.len()).max().unwrap_or(0).min(48);
+            for r in rows {
+                writeln!(f, "    {:<width$}  {:<18} {}", r.node, r.op_type, r.lowered_as)?;
             }
         }
         Ok(())
@@ -299,5 +312,6 @@ pub fn export(opts: &ExportOptions) -> Result<ExportReport> {
         arena_scratch_bytes: plan.scratch_bytes,
         arena_lower_bound: plan.lower_bound,
         quantization,
+        lowering: opts.explain.then(|| graph.lowering.clone()),
     })
 }

@@ -1,12 +1,13 @@
 //! The CWAP products that are not a plain `Mul` + `ReduceSum(2)`: the softmax reshaped back to
 //! the map (`view_as`) times the estimates, `torch.bmm`/`matmul` of the flattened estimates with
 //! the transposed softmax, and `torch.einsum("bkn,bn->bk")` of the flattened estimates with the
-//! squeezed softmax (the last two are tract `EinSum`s). All become the one `Cwap` op of the blob.
+//! squeezed (or indexed, `[:, 0]`) softmax (the last two are tract `EinSum`s). All become the one
+//! `Cwap` op of the blob.
 
 use coordinet_core::nn::CwapWeighting;
 use tract_onnx::prelude::*;
 
-use super::{Lowerer, Sym};
+use super::{Lowerer, Sym, i64s};
 use crate::error::Result;
 use crate::ir::{Op, ValueId};
 
@@ -50,6 +51,25 @@ impl Lowerer<'_> {
                     "MatMul/einsum ({expr}) is only supported as the CWAP product of the flattened estimates \
                      and the softmax over the positions (bmk,bkn->bmn with a [N, HW, 1] column or bkn,bn->bk)"
                 ),
+            ),
+        }
+    }
+
+    /// `x[:, 0]` of the CWAP softmax `[1, 1, HW]` (a `Gather` of index 0 on its axis of size 1):
+    /// the same as squeezing that axis.
+    pub(super) fn gather(&mut self, node: &TypedNode) -> Result<Sym> {
+        let Some(op) = node.op_as::<tract_onnx::tract_core::ops::array::Gather>() else {
+            return self.fail(node, "unexpected gather op");
+        };
+        let index = match self.sym(node, 1)? {
+            Sym::Const(c) if c.len() == 1 && c.rank() == 0 => i64s(&c).map(|v| v[0]),
+            _ => None,
+        };
+        match (self.sym(node, 0)?, op.axis, index) {
+            (Sym::Softmax { v, index: channel }, 1, Some(0 | -1)) => Ok(Sym::SoftmaxRow { v, index: channel }),
+            _ => self.fail(
+                node,
+                "Gather is only supported as x[:, 0] of the CWAP softmax [N, 1, HW] (squeeze(1) is the same)",
             ),
         }
     }
