@@ -199,7 +199,18 @@ pub struct Graph {
     /// Quaternion order of the raw pose (`true` = `[x, y, z, w]`).
     pub quat_xyzw: bool,
     /// How each ONNX node was lowered (`coordinet export --explain`).
-    pub lowering: Vec<crate::lower::explain::Lowered>,
+    pub lowering: Vec<Lowered>,
+}
+
+/// How one ONNX node was lowered (made by [`crate::lower`], printed by `coordinet export --explain`).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct Lowered {
+    /// ONNX node name.
+    pub node: String,
+    /// ONNX op type (or tract's, for a node tract made).
+    pub op_type: String,
+    /// What it became: the blob op, the op it was fused into, or the step of a recognised pattern.
+    pub lowered_as: String,
 }
 
 impl Graph {

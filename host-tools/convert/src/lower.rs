@@ -33,7 +33,7 @@ use crate::ir::{ConvOp, Graph, Op, ValueId};
 use crate::load::Loaded;
 
 mod chain;
-pub mod explain;
+mod explain;
 mod grid;
 mod head;
 use chain::Chain;

@@ -115,7 +115,7 @@ pub struct ExportReport {
     pub quantization: Option<QuantReport>,
     /// With [`ExportOptions::explain`]: how each ONNX node was lowered, in graph order.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub lowering: Option<Vec<crate::lower::explain::Lowered>>,
+    pub lowering: Option<Vec<crate::ir::Lowered>>,
 }
 
 impl std::fmt::Display for ExportReport {

@@ -7,21 +7,8 @@
 //! node left behind, so the table shows which patterns were recognised and where each ONNX node
 //! went. tract may split one ONNX node into several nodes: their rows are merged.
 
-use serde::Serialize;
-
 use super::Sym;
-use crate::ir::Op;
-
-/// How one ONNX node was lowered.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-pub struct Lowered {
-    /// ONNX node name.
-    pub node: String,
-    /// ONNX op type (or tract's, for a node tract made).
-    pub op_type: String,
-    /// What it became.
-    pub lowered_as: String,
-}
+use crate::ir::{Lowered, Op};
 
 /// What one tract node became, before the op descriptions are final (an activation may still fuse).
 #[derive(Debug, Clone)]
