@@ -28,8 +28,13 @@ fn inputs() -> Vec<Vec<f32>> {
 
 /// (N, 11) rows: t (3), q (4), s (4) from onnxruntime for `model`.
 fn reference(model: &str) -> Vec<Vec<f32>> {
-    let (shape, v) = read_npy(&dir().join(format!("{model}_reference.npy"))).unwrap();
-    assert_eq!(shape, vec![INPUTS, 11]);
+    rows(&format!("{model}_reference.npy"))
+}
+
+/// The (N, 11) rows t, q, s of the `.npy` file `name` in the fixture directory.
+fn rows(name: &str) -> Vec<Vec<f32>> {
+    let (shape, v) = read_npy(&dir().join(name)).unwrap();
+    assert_eq!(shape, vec![INPUTS, 11], "{name}");
     v.chunks_exact(11).map(|c| c.to_vec()).collect()
 }
 
@@ -54,12 +59,18 @@ fn check_f32(model: &str) {
 fn check_f32_against(model: &str, reference_model: &str) {
     let tmp = tempfile::tempdir().unwrap();
     let (bytes, _) = export_to(model, tmp.path(), ExportPrecision::F32);
-    let mut engine = Engine::new(&bytes).unwrap();
-    for (x, r) in inputs().iter().zip(reference(reference_model)) {
+    assert_outputs_close(model, &bytes, &reference(reference_model), 1e-4, "onnxruntime");
+}
+
+/// The f32 blob `bytes` of `model` against `rows` (t, q, s per input, from `against`): relative
+/// error of t, q, s at most `bound` on every input.
+fn assert_outputs_close(model: &str, bytes: &[u8], rows: &[Vec<f32>], bound: f64, against: &str) {
+    let mut engine = Engine::new(bytes).unwrap();
+    for (x, r) in inputs().iter().zip(rows) {
         let o = engine.run_normalized(x).unwrap().output;
         let (et, eq, es) = (rel_l2(&o.t, &r[0..3]), rel_l2(&o.q, &r[3..7]), rel_l2(&o.log_var, &r[7..11]));
-        eprintln!("{model} f32: relative error t {et:.2e} q {eq:.2e} s {es:.2e}");
-        assert!(et <= 1e-4 && eq <= 1e-4 && es <= 1e-4, "{model}: t {et} q {eq} s {es}");
+        eprintln!("{model} f32 vs {against}: relative error t {et:.2e} q {eq:.2e} s {es:.2e}");
+        assert!(et <= bound && eq <= bound && es <= bound, "{model}: t {et} q {eq} s {es}");
     }
 }
 
@@ -222,15 +233,7 @@ fn a_float16_model_is_promoted_to_f32() {
     let tmp = tempfile::tempdir().unwrap();
     let (bytes, report) = export_to(model, tmp.path(), ExportPrecision::F32);
     assert!(report.contains("float16 promoted to f32"), "{report}");
-    let (shape, v) = read_npy(&dir().join(format!("{model}_ort_fp16.npy"))).unwrap();
-    assert_eq!(shape, vec![INPUTS, 11]);
-    let mut engine = Engine::new(&bytes).unwrap();
-    for (x, r) in inputs().iter().zip(v.chunks_exact(11)) {
-        let o = engine.run_normalized(x).unwrap().output;
-        let (et, eq, es) = (rel_l2(&o.t, &r[0..3]), rel_l2(&o.q, &r[3..7]), rel_l2(&o.log_var, &r[7..11]));
-        eprintln!("{model} f32 vs onnxruntime float16: relative error t {et:.2e} q {eq:.2e} s {es:.2e}");
-        assert!(et <= 1e-2 && eq <= 1e-2 && es <= 1e-2, "{model}: t {et} q {eq} s {es}");
-    }
+    assert_outputs_close(model, &bytes, &rows(&format!("{model}_ort_fp16.npy")), 1e-2, "onnxruntime float16");
 }
 
 /// Opsets 13 and 18, the ends of the accepted range (TorchScript exporter).
