@@ -21,6 +21,8 @@ re-saved in the layout the dynamo exporter uses for large models:
   ``torch.bmm(est.flatten(2), softmax(conf.flatten(2), 2).transpose(1, 2))``.
 - ``external/micro_hs_coords_arange_yx.onnx``: the same, the CoordConv channels built with
   ``torch.meshgrid(arange(h), arange(w))`` in the order y, x (pixel coordinates, not [-1, 1]).
+- ``external/micro_hs_coords_buffer.onnx``: the same, the CoordConv channels (x, y in [-1, 1]) a
+  buffer registered once per layer (``register_buffer``), so they reach the file as initializers.
 - ``external/micro_hs_unc_adaptive.onnx``: the same, the uncertainty pooled by
   ``F.adaptive_avg_pool2d(x, 1).flatten(1)`` (``GlobalAveragePool`` + ``Flatten``).
 - ``external/micro_hs_cwap_matmul.onnx``, ``external/micro_hs_cwap_einsum.onnx``: CWAP as
@@ -83,6 +85,7 @@ def external(src: Path, out: Path, threshold: int = 1024) -> None:
 
 
 def opsets(out: Path) -> None:
+    import copy
     import sys
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -122,6 +125,11 @@ def opsets(out: Path) -> None:
     forward = coordinet.CoordConv2d.forward
     coordinet.CoordConv2d.forward = coordconv_arange_yx
     save(model, "micro_hs_coords_arange_yx.onnx")
+    coordinet.CoordConv2d.forward = coordconv_buffer
+    buffered = copy.deepcopy(model)
+    with torch.no_grad():
+        buffered.eval()(example)  # registers each layer's grid
+    save(buffered, "micro_hs_coords_buffer.onnx")
     coordinet.CoordConv2d.forward = forward
     pool = coordinet.UncertaintyDecoder.forward
     coordinet.UncertaintyDecoder.forward = uncertainty_adaptive_pool
@@ -216,6 +224,17 @@ def coordconv_arange_yx(self, x):
     return self.conv(torch.cat([x, grid], dim=1))
 
 
+def coordconv_buffer(self, x):
+    """CoordConv whose coordinate channels (x, y in [-1, 1]) are a buffer registered on the first
+    call, for that input size."""
+    n, _, h, w = x.shape
+    if not hasattr(self, "grid"):
+        xs = torch.linspace(-1.0, 1.0, w).view(1, w).expand(h, w)
+        ys = torch.linspace(-1.0, 1.0, h).view(h, 1).expand(h, w)
+        self.register_buffer("grid", torch.stack([xs, ys]).unsqueeze(0).contiguous())
+    return self.conv(torch.cat([x, self.grid.expand(n, 2, h, w)], dim=1))
+
+
 class QuaternionForm(torch.nn.Module):
     """``model`` with another spelling of the quaternion normalisation."""
 
@@ -249,8 +268,8 @@ CWAP_FORMS = {
 
 
 # The formulations also exported by the dynamo exporter.
-DYNAMO_FORMS = ("fnormalize", "rsqrt", "cwap_viewas", "cwap_bmm", "cwap_einsum", "coords_arange_yx", "unc_adaptive",
-                "concat_out")
+DYNAMO_FORMS = ("fnormalize", "rsqrt", "cwap_viewas", "cwap_bmm", "cwap_einsum", "coords_arange_yx", "coords_buffer",
+                "unc_adaptive", "concat_out")
 
 
 class ConcatenatedOutput(torch.nn.Module):

@@ -1,9 +1,11 @@
 //! The memory planner (host side, `alloc` feature): liveness-based offset assignment.
 //!
-//! Greedy by size, as TensorFlow Lite Micro's `GreedyMemoryPlanner`: buffers are placed largest
-//! first; each goes at the lowest 16-byte aligned offset where it overlaps no already placed
-//! buffer whose live range intersects its own. The result is checked by the same checker the
-//! parser runs (`plan.rs`), so the planner cannot produce a plan the device would reject.
+//! Greedy placement, as TensorFlow Lite Micro's `GreedyMemoryPlanner`: buffers are placed one by
+//! one, each at the lowest 16-byte aligned offset where it overlaps no already placed buffer whose
+//! live range intersects its own. The order matters and no single order is best, so three are
+//! tried and the smallest arena kept (the first on a tie): largest first (TFLM's), in order of
+//! first use, and longest-lived first. The result is checked by the same checker the parser runs
+//! (`plan.rs`), so the planner cannot produce a plan the device would reject.
 //!
 //! [`lower_bound`] is the largest total size of buffers live at the same op: no plan can use
 //! less arena than that.
@@ -29,18 +31,34 @@ impl Buffer {
     }
 }
 
-/// Offsets for `buffers` (same order) and the arena size they need (a multiple of 16).
+/// Offsets for `buffers` (same order) and the arena size they need (a multiple of 16): the best
+/// of the placement orders in the module docs.
 pub fn plan_greedy(buffers: &[Buffer]) -> (Vec<usize>, usize) {
-    let mut order: Vec<usize> = (0..buffers.len()).collect();
-    // Largest first; ties by earlier start, then index, so the plan is deterministic.
-    order.sort_by_key(|&i| {
-        let b = buffers.get(i).copied().unwrap_or(Buffer { size: 0, first: 0, last: 0 });
-        (core::cmp::Reverse(b.size), b.first, i)
-    });
+    // Sort keys, smallest first; `MAX - x` sorts by `x` descending.
+    let orders: [fn(&Buffer) -> [usize; 3]; 3] = [
+        |b| [usize::MAX - b.size, b.first, 0],
+        |b| [b.first, usize::MAX - b.size, 0],
+        |b| [usize::MAX - b.last.saturating_sub(b.first), b.first, usize::MAX - b.size],
+    ];
+    let mut best: Option<(Vec<usize>, usize)> = None;
+    for key in orders {
+        let mut order: Vec<usize> = (0..buffers.len()).collect();
+        // Ties by index, so every plan is deterministic.
+        order.sort_by_key(|&i| (buffers.get(i).map(key), i));
+        let plan = place(buffers, &order);
+        if best.as_ref().is_none_or(|(_, arena)| plan.1 < *arena) {
+            best = Some(plan);
+        }
+    }
+    best.unwrap_or_default()
+}
+
+/// Places `buffers` in `order` at the lowest aligned offset free of live conflicts.
+fn place(buffers: &[Buffer], order: &[usize]) -> (Vec<usize>, usize) {
     let mut offsets = alloc::vec![0usize; buffers.len()];
     let mut placed: Vec<usize> = Vec::with_capacity(buffers.len());
     let mut arena = 0usize;
-    for &i in &order {
+    for &i in order {
         let Some(b) = buffers.get(i) else { continue };
         // Intervals occupied by conflicting buffers, sorted by offset.
         let mut busy: Vec<(usize, usize)> = placed
@@ -99,6 +117,25 @@ mod tests {
         assert!(!conflicts(&bufs, &offs));
         assert_eq!(lower_bound(&bufs), 700);
         assert!((700..=720).contains(&arena), "{arena}");
+    }
+
+    #[test]
+    fn another_order_beats_largest_first() {
+        // Largest first needs 144 bytes here; in order of first use the plan meets the bound.
+        let bufs = [(64, 2, 3), (48, 4, 4), (16, 3, 5), (64, 1, 2), (32, 4, 6)].map(|(size, first, last)| Buffer {
+            size,
+            first,
+            last,
+        });
+        let order: Vec<usize> = {
+            let mut o: Vec<usize> = (0..bufs.len()).collect();
+            o.sort_by_key(|&i| (core::cmp::Reverse(bufs[i].size), bufs[i].first, i));
+            o
+        };
+        assert_eq!(place(&bufs, &order).1, 144);
+        let (offs, arena) = plan_greedy(&bufs);
+        assert!(!conflicts(&bufs, &offs));
+        assert_eq!((arena, lower_bound(&bufs)), (128, 128));
     }
 
     proptest! {

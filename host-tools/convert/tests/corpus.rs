@@ -7,7 +7,8 @@
 //! - int8: every spelling of one network from one exporter gives the very same int8 outputs (the
 //!   converter recognises what the graph computes, not how it is written), and those are within 3.5 % on t
 //!   and s and 3° on q of onnxruntime. The issue asks for 2 % and 1°: on these 32×64 micro networks
-//!   calibrated on the four inputs the worst input is at 2.9 % (t), 2.5° (q), 2.4 % (s).
+//!   calibrated on the four inputs the worst input is at 2.44 % (t), 1.47° (q), 1.89 % (s);
+//! - the planned activation arena within 1.05× of its liveness lower bound, f32 and int8.
 //!
 //! Fixtures and their onnxruntime references: `tests/fixtures/{hardswish,external}/`, made by
 //! `host-tools/python/make_hardswish_fixtures.py` and `make_layout_fixtures.py`; no Python here.
@@ -24,7 +25,7 @@ const INPUTS: usize = 4;
 /// Every fixture of the corpus, relative to `tests/fixtures/`, with the network it spells (the
 /// same weights and grid: 0 the hard-swish fixtures' network, 1 the layout fixtures', 2 the same
 /// with pixel-coordinate channels, 3 with float16-rounded weights).
-const CORPUS: [(&str, usize); 28] = [
+const CORPUS: [(&str, usize); 30] = [
     ("hardswish/micro_hs_module", 0),
     ("hardswish/micro_hs_module_dynamo", 0),
     ("hardswish/micro_hs_hardsigmoid", 0),
@@ -48,6 +49,8 @@ const CORPUS: [(&str, usize); 28] = [
     ("external/micro_hs_cwap_softmax_last", 1),
     ("external/micro_hs_coords_arange_yx", 2),
     ("external/micro_hs_coords_arange_yx_dynamo", 2),
+    ("external/micro_hs_coords_buffer", 1),
+    ("external/micro_hs_coords_buffer_dynamo", 1),
     ("external/micro_hs_unc_adaptive", 1),
     ("external/micro_hs_unc_adaptive_dynamo", 1),
     ("external/micro_hs_concat_out", 1),
@@ -70,15 +73,17 @@ fn reference(model: &str) -> Vec<Vec<f32>> {
     v.chunks_exact(11).map(|c| c.to_vec()).collect()
 }
 
-fn blob(model: &str, precision: ExportPrecision, dir: &Path) -> Vec<u8> {
+/// The blob of `model` and its planned activation arena over the liveness lower bound.
+fn blob(model: &str, precision: ExportPrecision, dir: &Path) -> (Vec<u8>, f64) {
     let out = dir.join(format!("{}.{precision:?}.cnb", model.replace('/', "_")));
     let mut opts = ExportOptions::new(fixtures().join(format!("{model}.onnx")), &out);
     opts.precision = precision;
     if precision == ExportPrecision::Int8 {
         opts.calib = input_paths();
     }
-    export(&opts).unwrap_or_else(|e| panic!("{model} ({precision:?}): {e}"));
-    std::fs::read(out).unwrap()
+    let report = export(&opts).unwrap_or_else(|e| panic!("{model} ({precision:?}): {e}"));
+    let arena = report.arena_activation_bytes as f64 / report.arena_lower_bound.max(1) as f64;
+    (std::fs::read(out).unwrap(), arena)
 }
 
 /// `t`, `q`, `s` of one input.
@@ -119,16 +124,21 @@ fn every_corpus_model_converts_and_matches_onnxruntime() {
     let mut int8_of_network: std::collections::HashMap<(usize, bool), (&str, Vec<Outputs>)> = Default::default();
     for (model, network) in CORPUS {
         let r = reference(model);
-        let [t, q, s] = worst(&outputs(&blob(model, ExportPrecision::F32, dir.path())), &r, false);
-        let int8 = outputs(&blob(model, ExportPrecision::Int8, dir.path()));
+        let (f32_blob, f32_arena) = blob(model, ExportPrecision::F32, dir.path());
+        let [t, q, s] = worst(&outputs(&f32_blob), &r, false);
+        let (int8_blob, int8_arena) = blob(model, ExportPrecision::Int8, dir.path());
+        let int8 = outputs(&int8_blob);
         let [ti, qi, si] = worst(&int8, &r, true);
         eprintln!(
-            "{model:45} f32 t {t:.1e} q {q:.1e} s {s:.1e} | int8 t {:.2} % q {qi:.3}° s {:.2} %",
+            "{model:45} f32 t {t:.1e} q {q:.1e} s {s:.1e} | int8 t {:.2} % q {qi:.3}° s {:.2} % | arena / bound {f32_arena:.3} {int8_arena:.3}",
             100.0 * ti,
             100.0 * si
         );
         if !(t <= 1e-5 && q <= 1e-5 && s <= 1e-5 && ti <= 0.035 && qi <= 3.0 && si <= 0.035) {
             failures.push(format!("{model}: outside the bounds"));
+        }
+        if f32_arena.max(int8_arena) > 1.05 {
+            failures.push(format!("{model}: arena {f32_arena:.3} (f32), {int8_arena:.3} (int8) x the liveness bound"));
         }
         // Both exporters fold BatchNorm into the convolutions, with different rounding (weights of
         // the folded layers differ by up to 2.4e-7, the others are equal), which can move a
