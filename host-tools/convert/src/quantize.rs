@@ -3,10 +3,10 @@
 //! For each range method ([`RangeMethod`]) we build the int8 blob, run it with the device's
 //! executor on every calibration sample and compare its raw pose vector (t and the quaternion
 //! before normalisation, the CWAP output) with the f32 interpreter's: relative L2 error
-//! `|p_int8 - p_f32| / |p_f32|`. The method with the lowest mean error wins. If even the best
-//! exceeds [`MIXED_PRECISION_THRESHOLD`], the convolution feeding CWAP (the per-location pose
-//! estimates and confidence, where per-tensor int8 resolution matters most) is also tried in f32
-//! (mixed precision), and kept if better.
+//! `|p_int8 - p_f32| / |p_f32|`. The method with the lowest mean error wins. With that method,
+//! the convolutions feeding CWAP (the per-location pose estimates and confidence, where
+//! per-tensor int8 resolution matters most; 0.3 % of the sample model's MACs) are also tried in
+//! f32 (mixed precision), and the better of the two is refined per tensor and kept.
 
 use coordinet_core::blob::writer::{MetadataSpec, PlanReport};
 use serde::Serialize;
@@ -16,9 +16,6 @@ use crate::emit::{Precision, QuantPlan, emit};
 use crate::engine::{Engine, rel_l2};
 use crate::error::Result;
 use crate::ir::{Graph, Op};
-
-/// Above this mean pose error the pose head is also tried in f32.
-pub const MIXED_PRECISION_THRESHOLD: f64 = 0.02;
 
 /// The methods tried by default.
 pub const DEFAULT_METHODS: [RangeMethod; 3] =
@@ -96,8 +93,10 @@ struct Search {
 
 /// Per-tensor refinement runs when the best whole-model method is above this mean error...
 pub const REFINE_THRESHOLD: f64 = 0.01;
-/// ... and its estimated cost is below this.
+/// ... and its estimated cost (one pass) is below this.
 pub const REFINE_BUDGET: std::time::Duration = std::time::Duration::from_secs(120);
+/// Greedy passes at most (fewer when a pass changes nothing).
+pub const REFINE_PASSES: usize = 3;
 
 /// A graph variant with its calibration.
 struct Variant<'a> {
@@ -138,9 +137,9 @@ impl Search {
 ///
 /// Candidates: each range method on the graph as lowered and, when it has equalisable conv
 /// pairs, on its cross-layer-equalised form ([`crate::calibrate::equalize`], recalibrated); then,
-/// on the best, the pose head in f32 if the error exceeds [`MIXED_PRECISION_THRESHOLD`], and a
-/// greedy per-tensor choice among the methods' ranges if it exceeds [`REFINE_THRESHOLD`] and is
-/// cheap enough ([`REFINE_BUDGET`]).
+/// on the best, the pose head in f32, and on the better of the two a greedy per-tensor choice
+/// among the methods' ranges if its error exceeds [`REFINE_THRESHOLD`] and it is cheap enough
+/// ([`REFINE_BUDGET`]).
 pub fn quantize(
     graph: &Graph,
     calib: &Calibration,
@@ -170,13 +169,13 @@ pub fn quantize(
             progress();
         }
     }
-    let Some((err, _, _, ci, vi, _)) = state.best.as_ref().map(|b| (b.0, (), (), b.3, b.4, ())) else {
+    let Some((ci, vi)) = state.best.as_ref().map(|b| (b.3, b.4)) else {
         return Err(crate::ConvertError::Quantize("no range method given".into()));
     };
     let method = state.candidates[ci].method;
     let v = &variants[vi];
     let head = pose_head_ops(&v.graph);
-    if err > MIXED_PRECISION_THRESHOLD && !head.is_empty() {
+    if !head.is_empty() {
         let mut f32_ops = all_int8.clone();
         for &h in &head {
             f32_ops[h] = true;
@@ -184,34 +183,45 @@ pub fn quantize(
         let names = head.iter().map(|h| format!("op {h} ({})", v.graph.ops[*h].kind())).collect();
         state.try_plan((vi, v), meta, samples_chw, v.calib.plan(method, f32_ops), method, names, Vec::new())?;
     }
-    // Per-tensor refinement: one greedy pass over the tensors choosing each one's range among
-    // the methods' ranges, by the same end-to-end measurement (only when cheap enough).
+    // Per-tensor refinement of the best so far (all int8 or with the pose head in f32): one
+    // greedy pass over the tensors choosing each one's range among the methods' ranges, by the
+    // same end-to-end measurement (only when cheap enough).
+    let Some((err, base_ci, base)) = state.best.as_ref().map(|b| (b.0, b.3, b.5.clone())) else {
+        return Err(crate::ConvertError::Quantize("no candidate".into()));
+    };
     let per_candidate = state.elapsed / state.candidates.len().max(1) as u32;
     let passes = v.graph.shapes.len() * methods.len().saturating_sub(1);
     if err > REFINE_THRESHOLD && per_candidate * passes as u32 <= REFINE_BUDGET {
-        let alternatives: Vec<QuantPlan> = methods.iter().map(|&m| v.calib.plan(m, all_int8.clone())).collect();
-        let mut plan = v.calib.plan(method, all_int8.clone());
+        let alternatives: Vec<QuantPlan> = methods.iter().map(|&m| v.calib.plan(m, base.f32_ops.clone())).collect();
+        let mut plan = base;
         let mut best_err = err;
         let mut changed = 0usize;
-        for t in 0..v.graph.shapes.len() {
-            for alt in &alternatives {
-                if alt.ranges[t] == plan.ranges[t] && alt.pre_ranges[t] == plan.pre_ranges[t] {
-                    continue;
+        for _pass in 0..REFINE_PASSES {
+            let changed_before = changed;
+            for t in 0..v.graph.shapes.len() {
+                for alt in &alternatives {
+                    if alt.ranges[t] == plan.ranges[t] && alt.pre_ranges[t] == plan.pre_ranges[t] {
+                        continue;
+                    }
+                    let mut trial = plan.clone();
+                    trial.ranges[t] = alt.ranges[t];
+                    trial.pre_ranges[t] = alt.pre_ranges[t];
+                    let (bytes, _) = emit(&v.graph, &Precision::Int8(&trial), meta.clone())?;
+                    let (mean, _) = measure(&bytes, samples_chw, &v.calib.reference_pose)?;
+                    if mean < best_err {
+                        best_err = mean;
+                        plan = trial;
+                        changed += 1;
+                    }
                 }
-                let mut trial = plan.clone();
-                trial.ranges[t] = alt.ranges[t];
-                trial.pre_ranges[t] = alt.pre_ranges[t];
-                let (bytes, _) = emit(&v.graph, &Precision::Int8(&trial), meta.clone())?;
-                let (mean, _) = measure(&bytes, samples_chw, &v.calib.reference_pose)?;
-                if mean < best_err {
-                    best_err = mean;
-                    plan = trial;
-                    changed += 1;
-                }
+            }
+            if changed == changed_before {
+                break;
             }
         }
         let notes = vec![format!("per-tensor ranges ({changed} tensors changed)")];
-        state.try_plan((vi, v), meta, samples_chw, plan, method, Vec::new(), notes)?;
+        let f32_ops = state.candidates[base_ci].f32_ops.clone();
+        state.try_plan((vi, v), meta, samples_chw, plan, method, f32_ops, notes)?;
     }
     let Search { best, candidates, .. } = state;
     let (_, bytes, plan, chosen, ..) = best.ok_or_else(|| crate::ConvertError::Quantize("no candidate".into()))?;
