@@ -97,5 +97,56 @@ class ModelTest(unittest.TestCase):
         torch.testing.assert_close(q.norm(dim=1), torch.ones(2))
 
 
+class QatTest(unittest.TestCase):
+    """qat.py: BatchNorm folding keeps the function; the simulation is int8-like and removable."""
+
+    def model(self):
+        torch.manual_seed(3)
+        m = build_coordinet("tiny")
+        with torch.no_grad():  # non-trivial running statistics
+            m.train()
+            for _ in range(3):
+                m(torch.randn(4, 3, 32, 56))
+        return m.eval()
+
+    def test_folding_keeps_the_outputs(self):
+        from qat import fold_batchnorm
+
+        m, x = self.model(), torch.randn(2, 3, 32, 56)
+        with torch.no_grad():
+            before = m(x)
+            self.assertEqual(fold_batchnorm(m), 18)
+            after = m(x)
+        for a, b in zip(before, after):
+            torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+
+    def test_simulation_quantises_and_removes_cleanly(self):
+        from qat import QuantAwareModel
+
+        m, x = self.model(), torch.randn(2, 3, 32, 56)
+        q = QuantAwareModel(m)
+        with torch.no_grad():
+            m.train()
+            m(x)  # ranges
+            m.eval()
+            sim = m(x)
+            q.enabled = False
+            plain = m(x)
+            q.remove()
+            removed = m(x)
+            conv = m.encoder.stem[0]
+            self.assertFalse(hasattr(conv, "parametrizations"))
+        for a, b in zip(plain, removed):
+            torch.testing.assert_close(a, b, rtol=0, atol=0)
+        self.assertGreater(float((sim[0] - plain[0]).abs().max()), 0.0)  # int8 noise is there
+        torch.testing.assert_close(sim[0], plain[0], rtol=0.2, atol=0.2)  # and small
+
+    def test_unknown_encoder_is_refused(self):
+        from qat import QuantAwareModel
+
+        with self.assertRaisesRegex(ValueError, "no int8 simulation"):
+            QuantAwareModel(build_coordinet("resnet18").eval())
+
+
 if __name__ == "__main__":
     unittest.main()

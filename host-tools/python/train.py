@@ -465,6 +465,12 @@ def plot(history: dict, path: Path) -> None:
     ax3.tick_params(axis="y", labelcolor="C2")
     ax2.set_xlabel("epoch")
     ax2.xaxis.set_major_locator(MaxNLocator(integer=True))
+    qat = history.get("qat")
+    if qat and qat["epoch"]:
+        qe = [ep[-1] + e for e in qat["epoch"]]
+        ax1.plot(qe, qat["train_loss"], "C3.-", label="QAT fine-tuning loss (int8 simulated)")
+        ax2.plot([ep[-1]] + qe, [qat["start"]["int8_sim"]["t_median_m"]] + qat["calib_t_median_m"], "C3o-", ms=3,
+                 label="QAT: calib median t error, int8 simulated (m)")
     if history.get("best_epoch") is not None:
         for ax in (ax1, ax2):
             ax.axvline(history["best_epoch"], color="gray", ls=":", label="kept (best) epoch")
@@ -478,6 +484,133 @@ def plot(history: dict, path: Path) -> None:
 
 
 # ---------------------------------------------------------------- main
+
+
+def train_epoch(model, opt, train, args, gen, targets, deadline: float, head):
+    """One pass over the training split in random batches (the last partial batch dropped, for
+    BatchNorm), stopping at ``deadline`` (time.time()). Returns (sum of batch losses x batch size,
+    sum of the per-term losses, frames seen, whether the deadline cut it short)."""
+    model.train()
+    perm = torch.randperm(len(train), generator=gen).numpy()
+    tot, tot_terms, seen = 0.0, np.zeros(4), 0
+    for b in range(max(1, len(train) // args.batch)):
+        if time.time() > deadline:
+            return tot, tot_terms, seen, True
+        idx = np.sort(perm[b * args.batch : (b + 1) * args.batch])
+        x = normalise(augment(to_input(train.frames[idx]), gen, args.aug))
+        if args.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        t_gt, q_gt = targets(train, idx)
+        t, q, s = model(x)
+        terms = loss_terms(t, q, t_gt, q_gt)
+        loss = nll(terms, s)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if args.homoscedastic:
+            head.weight.grad = None
+        tot += float(loss.detach()) * len(idx)
+        tot_terms += terms.detach().sum(0).numpy()
+        seen += len(idx)
+    return tot, tot_terms, seen, False
+
+
+def load_exported_onnx(model, path: Path, conv: SConvention, hw, check_frames: np.ndarray) -> None:
+    """Loads the weights of an ONNX model this script exported (TorchScript exporter, BatchNorm
+    folded into the convolutions by it) into ``model``, whose BatchNorms are folded first
+    (qat.fold_batchnorm). Convolutions are matched in execution order, each shape checked; the
+    uncertainty head's export transform (gain and bias of ``conv``) is undone. Raises
+    ``ValueError`` naming the node on a mismatch, or if the loaded model's t and q differ from
+    onnxruntime's on ``check_frames`` by more than 1e-4."""
+    import onnx
+    from onnx import numpy_helper
+
+    from qat import fold_batchnorm
+
+    fold_batchnorm(model)
+    graph = onnx.load(path).graph
+    inits = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
+    nodes = [n for n in graph.node if n.op_type == "Conv"]
+    order = []
+    hooks = [m.register_forward_hook(lambda mod, i, o: order.append(mod)) for m in model.modules()
+             if isinstance(m, nn.Conv2d)]
+    with torch.no_grad():
+        model.eval()(torch.zeros(1, 3, *hw))
+    for h in hooks:
+        h.remove()
+    if len(order) != len(nodes):
+        raise ValueError(f"{path}: {len(nodes)} Conv nodes, the model has {len(order)} convolutions")
+    head = unc_head(model)
+    with torch.no_grad():
+        for mod, node in zip(order, nodes):
+            w = inits[node.input[1]]
+            b = inits[node.input[2]] if len(node.input) > 2 else np.zeros(w.shape[0], np.float32)
+            if tuple(w.shape) != tuple(mod.weight.shape):
+                raise ValueError(f"{path}: node {node.name}: weight {w.shape}, the model's {tuple(mod.weight.shape)}")
+            if mod is head:
+                w, b = w / conv.gain, (b - conv.bias.astype(np.float32)) / conv.gain
+            mod.weight.copy_(torch.from_numpy(np.array(w, np.float32)))
+            mod.bias = nn.Parameter(torch.from_numpy(np.array(b, np.float32)))
+        x = normalise(to_input(check_frames))
+        t, q, _ = model.eval()(x)
+    got = run_ort(path, x.numpy().astype(np.float32))
+    diff = max(float(np.abs(t.numpy() - got[0]).max()), float(np.abs(q.numpy() - got[1]).max()))
+    if diff > 1e-4:
+        raise ValueError(f"{path}: the loaded model differs from onnxruntime by {diff:.2e} on t, q")
+    print(f"loaded {path} ({len(nodes)} convolutions; max |torch - ort| on t, q {diff:.1e})")
+
+
+def fine_tune_qat(model, args, train, calib, gen, targets, head, deadline: float, evaluate) -> dict:
+    """Quantisation-aware fine-tuning (qat.py) of the trained ``model`` in place until
+    ``deadline``, keeping the epoch with the lowest int8-simulated calibration median; returns
+    the float network with BatchNorm folded (hooks removed) and what was measured."""
+    from qat import QuantAwareModel
+
+    qat = QuantAwareModel(model)
+    with torch.no_grad():  # first activation ranges from one batch of training frames
+        model.train()
+        model(normalise(to_input(train.frames[: args.batch])))
+    qat.enabled = False
+    start = {"float": evaluate()}
+    qat.enabled = True
+    start["int8_sim"] = evaluate()
+    best = {"err": start["int8_sim"]["t_median_m"], "state": copy.deepcopy(model.state_dict()), "epoch": 0}
+    opt = torch.optim.Adam(model.parameters(), lr=args.qat_lr)
+    hist = {"epoch": [], "lr": [], "train_loss": [], "calib_t_median_m": [], "calib_r_median_deg": [], "epoch_s": []}
+    t0, epoch = time.time(), 0
+    while True:
+        f = min(1.0, (time.time() - t0) / max(1e-9, deadline - t0))
+        lr = args.qat_lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * f)))
+        for g in opt.param_groups:
+            g["lr"] = lr
+        ep_t0 = time.time()
+        tot, _, seen, cut = train_epoch(model, opt, train, args, gen, targets, deadline, head)
+        if seen == 0:
+            break
+        epoch += 1
+        m = evaluate()
+        if m["t_median_m"] < best["err"]:
+            best = {"err": m["t_median_m"], "state": copy.deepcopy(model.state_dict()), "epoch": epoch}
+        ep_s = time.time() - ep_t0
+        for k, v in (("epoch", epoch), ("lr", lr), ("train_loss", tot / seen), ("calib_t_median_m", m["t_median_m"]),
+                     ("calib_r_median_deg", m["r_median_deg"]), ("epoch_s", ep_s)):
+            hist[k].append(v)
+        print(f"qat   {epoch:4d} lr {lr:.2e} loss {tot / seen:8.4f} | epoch {ep_s:5.1f} s | calib median t (int8 "
+              f"simulated) {m['t_median_m']:7.3f} m, R {m['r_median_deg']:6.2f} deg | best {best['err']:.3f} m @ "
+              f"{best['epoch']}", flush=True)
+        if cut or time.time() + ep_s > deadline:
+            break
+    model.load_state_dict(best["state"])
+    end = {"int8_sim": evaluate()}
+    qat.enabled = False
+    end["float"] = evaluate()
+    report = {"lr": args.qat_lr, "epochs": epoch, "best_epoch": best["epoch"], "batchnorm_folded": qat.folded,
+              "wall_s": time.time() - t0, "start": start, "end": end, "activation_ranges": qat.ranges(), **hist}
+    qat.remove()
+    print(f"QAT: {epoch} epochs in {report['wall_s'] / 60:.1f} min, kept epoch {best['epoch']}; calib median t "
+          f"float {start['float']['t_median_m']:.3f} -> {end['float']['t_median_m']:.3f} m, int8 simulated "
+          f"{start['int8_sim']['t_median_m']:.3f} -> {end['int8_sim']['t_median_m']:.3f} m")
+    return report
 
 
 def main() -> int:
@@ -503,6 +636,12 @@ def main() -> int:
     ap.add_argument("--eval-every", type=int, default=1)
     ap.add_argument("--aug", type=float, default=1.0, help="photometric augmentation strength (0: off)")
     ap.add_argument("--t-scale", type=float, help="override the translation scale (m)")
+    ap.add_argument("--qat-min", type=float, default=0.0,
+                    help="minutes of quantisation-aware fine-tuning (qat.py) at the end of --budget-min (0: off)")
+    ap.add_argument("--qat-lr", type=float, default=2e-4)
+    ap.add_argument("--init-onnx", type=Path,
+                    help="start from this exported model (its BatchNorm folded) instead of training: with "
+                         "--qat-min = --budget-min, QAT of a trained model")
     ap.add_argument("--calib-epochs", type=int, default=10)
     ap.add_argument("--calib-lr", type=float, default=1e-3)
     ap.add_argument("--s-convention", choices=("variance", "paper"), default="variance")
@@ -559,14 +698,20 @@ def main() -> int:
         params = [p for p in params if p is not head.weight]
     opt = torch.optim.Adam(params, lr=args.lr, weight_decay=args.weight_decay)
 
-    budget_s = args.budget_min * 60.0
+    if args.init_onnx is not None:
+        load_exported_onnx(model, args.init_onnx, conv, hw, calib.frames[:16])
+        args.max_epochs = 0  # no float training
+        if not 0.0 < args.qat_min <= args.budget_min:
+            raise SystemExit(f"--init-onnx: --qat-min {args.qat_min} must be in (0, --budget-min {args.budget_min}]")
+    elif not 0.0 <= args.qat_min < args.budget_min:
+        raise SystemExit(f"--qat-min {args.qat_min} must be in [0, --budget-min {args.budget_min})")
+    budget_s = (args.budget_min - args.qat_min) * 60.0  # the float training's share of the budget
     history = {"epoch": [], "lr": [], "train_loss": [], "train_terms": [], "images_per_s": [],
                "epoch_s": [], "calib_t_median_m": [], "calib_r_median_deg": [], "best_epoch": None}
     best = {"err": math.inf, "state": None, "epoch": None}
     planned = args.epochs if args.epochs > 0 else None
     evals_since_best = 0
     stop_reason = "max_epochs"
-    n_batches = max(1, len(train) // args.batch)  # drop the last partial batch (BatchNorm)
 
     def lr_at(epoch: int) -> float:
         # --epochs N: the schedule runs over N epochs (deterministic). Otherwise over the
@@ -587,30 +732,8 @@ def main() -> int:
         lr = lr_at(epoch)
         for g in opt.param_groups:
             g["lr"] = lr
-        model.train()
-        perm = torch.randperm(len(train), generator=gen).numpy()
         ep_t0 = time.time()
-        tot, tot_terms, seen = 0.0, np.zeros(4), 0
-        for b in range(n_batches):
-            if time.time() - t_start > budget_s:
-                out_of_time = True
-                break
-            idx = np.sort(perm[b * args.batch : (b + 1) * args.batch])
-            x = normalise(augment(to_input(train.frames[idx]), gen, args.aug))
-            if args.channels_last:
-                x = x.contiguous(memory_format=torch.channels_last)
-            t_gt, q_gt = targets(train, idx)
-            t, q, s = model(x)
-            terms = loss_terms(t, q, t_gt, q_gt)
-            loss = nll(terms, s)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            if args.homoscedastic:
-                head.weight.grad = None
-            tot += float(loss.detach()) * len(idx)
-            tot_terms += terms.detach().sum(0).numpy()
-            seen += len(idx)
+        tot, tot_terms, seen, out_of_time = train_epoch(model, opt, train, args, gen, targets, t_start + budget_s, head)
         train_s = time.time() - ep_t0
         if seen == 0:
             stop_reason = "budget"
@@ -659,6 +782,14 @@ def main() -> int:
     model.load_state_dict(best["state"])
     model.eval()
     torch.save(best["state"], args.out / "best.pt")
+    if args.qat_min > 0:
+        def evaluate_calib() -> dict:
+            return metrics(calib, *predict(model, calib.frames), offset, scale, conv)
+
+        history["qat"] = fine_tune_qat(model, args, train, calib, gen, targets, head,
+                                       t_start + args.budget_min * 60.0, evaluate_calib)
+        model.eval()
+        torch.save(model.state_dict(), args.out / "qat.pt")
 
     # ---- results before calibration (the train split on at most --train-eval-max frames)
     splits = {"train": train.subset(args.train_eval_max), "calib": calib, "test": test}
