@@ -183,9 +183,9 @@ pub fn quantize(
         let names = head.iter().map(|h| format!("op {h} ({})", v.graph.ops[*h].kind())).collect();
         state.try_plan((vi, v), meta, samples_chw, v.calib.plan(method, f32_ops), method, names, Vec::new())?;
     }
-    // Per-tensor refinement of the best so far (all int8 or with the pose head in f32): one
-    // greedy pass over the tensors choosing each one's range among the methods' ranges, by the
-    // same end-to-end measurement (only when cheap enough).
+    // Per-tensor refinement of the best so far (all int8 or with the pose head in f32): greedy
+    // passes over the tensors choosing each one's range among the methods' ranges, by the same
+    // end-to-end measurement (only when one pass is cheap enough).
     let Some((err, base_ci, base)) = state.best.as_ref().map(|b| (b.0, b.3, b.5.clone())) else {
         return Err(crate::ConvertError::Quantize("no candidate".into()));
     };
