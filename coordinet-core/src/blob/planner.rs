@@ -31,26 +31,32 @@ impl Buffer {
     }
 }
 
+/// The placement orders of the module docs, as sort keys (smallest first; `MAX - x` sorts by `x`
+/// descending): largest first, first use, longest-lived.
+const ORDERS: [fn(&Buffer) -> [usize; 3]; 3] = [
+    |b| [usize::MAX - b.size, b.first, 0],
+    |b| [b.first, usize::MAX - b.size, 0],
+    |b| [usize::MAX - b.last.saturating_sub(b.first), b.first, usize::MAX - b.size],
+];
+
 /// Offsets for `buffers` (same order) and the arena size they need (a multiple of 16): the best
-/// of the placement orders in the module docs.
+/// of the [`ORDERS`].
 pub fn plan_greedy(buffers: &[Buffer]) -> (Vec<usize>, usize) {
-    // Sort keys, smallest first; `MAX - x` sorts by `x` descending.
-    let orders: [fn(&Buffer) -> [usize; 3]; 3] = [
-        |b| [usize::MAX - b.size, b.first, 0],
-        |b| [b.first, usize::MAX - b.size, 0],
-        |b| [usize::MAX - b.last.saturating_sub(b.first), b.first, usize::MAX - b.size],
-    ];
     let mut best: Option<(Vec<usize>, usize)> = None;
-    for key in orders {
-        let mut order: Vec<usize> = (0..buffers.len()).collect();
-        // Ties by index, so every plan is deterministic.
-        order.sort_by_key(|&i| (buffers.get(i).map(key), i));
-        let plan = place(buffers, &order);
+    for key in ORDERS {
+        let plan = place(buffers, &order_by(buffers, key));
         if best.as_ref().is_none_or(|(_, arena)| plan.1 < *arena) {
             best = Some(plan);
         }
     }
     best.unwrap_or_default()
+}
+
+/// Buffer indices sorted by `key`, ties by index (so every plan is deterministic).
+fn order_by(buffers: &[Buffer], key: fn(&Buffer) -> [usize; 3]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..buffers.len()).collect();
+    order.sort_by_key(|&i| (buffers.get(i).map(key), i));
+    order
 }
 
 /// Places `buffers` in `order` at the lowest aligned offset free of live conflicts.
@@ -127,12 +133,7 @@ mod tests {
             first,
             last,
         });
-        let order: Vec<usize> = {
-            let mut o: Vec<usize> = (0..bufs.len()).collect();
-            o.sort_by_key(|&i| (core::cmp::Reverse(bufs[i].size), bufs[i].first, i));
-            o
-        };
-        assert_eq!(place(&bufs, &order).1, 144);
+        assert_eq!(place(&bufs, &order_by(&bufs, ORDERS[0])).1, 144);
         let (offs, arena) = plan_greedy(&bufs);
         assert!(!conflicts(&bufs, &offs));
         assert_eq!((arena, lower_bound(&bufs)), (128, 128));
