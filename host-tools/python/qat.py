@@ -146,11 +146,11 @@ class QuantAwareModel:
         self.parametrized: list[nn.Conv2d] = []
         self.points: dict[str, _ActFakeQuant] = {}
         float_heads = self._float_heads(model)
-        for name, m in model.named_modules():
-            if isinstance(m, CoordConv2d) and m.conv not in float_heads:
-                self._weights(m.conv, m.conv.in_channels - 2)
-            elif isinstance(m, nn.Conv2d) and m not in float_heads and not self._inside_coordconv(model, m):
-                self._weights(m, m.in_channels)
+        coord_convs = {m.conv for m in model.modules() if isinstance(m, CoordConv2d)}
+        for m in model.modules():
+            if isinstance(m, nn.Conv2d) and m not in float_heads:
+                # A CoordConv's last two input channels are its coordinates.
+                self._weights(m, m.in_channels - 2 if m in coord_convs else m.in_channels)
         self._activations(model, float_heads, momentum)
 
     @staticmethod
@@ -166,10 +166,6 @@ class QuantAwareModel:
         dec = model.pose_decoder
         heads = [getattr(dec, n) for n in ("head_est", "head_conf", "head") if hasattr(dec, n)]
         return {_plain_conv(h) for h in heads}
-
-    @staticmethod
-    def _inside_coordconv(model: nn.Module, conv: nn.Conv2d) -> bool:
-        return any(isinstance(m, CoordConv2d) and m.conv is conv for m in model.modules())
 
     def _weights(self, conv: nn.Conv2d, real_in: int) -> None:
         parametrize.register_parametrization(conv, "weight", _WeightFakeQuant(self.switch, real_in))
@@ -200,6 +196,7 @@ class QuantAwareModel:
                 conv = getattr(dec, conv_name, None)
                 if conv is not None and _plain_conv(conv) not in float_heads:
                     self._point(f"{dec_name}.{conv_name}", _plain_conv(conv), True, momentum)
+
     @property
     def enabled(self) -> bool:
         return self.switch.enabled

@@ -467,9 +467,10 @@ def plot(history: dict, path: Path) -> None:
     ax2.xaxis.set_major_locator(MaxNLocator(integer=True))
     qat = history.get("qat")
     if qat and qat["epoch"]:
-        qe = [ep[-1] + e for e in qat["epoch"]]
+        last = ep[-1] if ep else 0  # no float epochs with --init-onnx
+        qe = [last + e for e in qat["epoch"]]
         ax1.plot(qe, qat["train_loss"], "C3.-", label="QAT fine-tuning loss (int8 simulated)")
-        ax2.plot([ep[-1]] + qe, [qat["start"]["int8_sim"]["t_median_m"]] + qat["calib_t_median_m"], "C3o-", ms=3,
+        ax2.plot([last] + qe, [qat["start"]["int8_sim"]["t_median_m"]] + qat["calib_t_median_m"], "C3o-", ms=3,
                  label="QAT: calib median t error, int8 simulated (m)")
     if history.get("best_epoch") is not None:
         for ax in (ax1, ax2):
@@ -560,10 +561,11 @@ def load_exported_onnx(model, path: Path, conv: SConvention, hw, check_frames: n
     print(f"loaded {path} ({len(nodes)} convolutions; max |torch - ort| on t, q {diff:.1e})")
 
 
-def fine_tune_qat(model, args, train, calib, gen, targets, head, deadline: float, evaluate) -> dict:
+def fine_tune_qat(model, args, train, gen, targets, head, deadline: float, evaluate) -> dict:
     """Quantisation-aware fine-tuning (qat.py) of the trained ``model`` in place until
-    ``deadline``, keeping the epoch with the lowest int8-simulated calibration median; returns
-    the float network with BatchNorm folded (hooks removed) and what was measured."""
+    ``deadline``, keeping the epoch with the lowest int8-simulated calibration median
+    (``evaluate()``); leaves the float network with BatchNorm folded (hooks removed) and returns
+    what was measured."""
     from qat import QuantAwareModel
 
     qat = QuantAwareModel(model)
@@ -690,6 +692,13 @@ def main() -> int:
           f"homoscedastic {args.homoscedastic}): {n_params} parameters, {macs['macs'] / 1e6:.2f} M MACs/frame")
     if args.channels_last:  # ~18 % faster CPU training; ONNX export uses a contiguous copy
         model = model.to(memory_format=torch.channels_last)
+    if args.init_onnx is not None:
+        if not 0.0 < args.qat_min <= args.budget_min:
+            raise SystemExit(f"--init-onnx: --qat-min {args.qat_min} must be in (0, --budget-min {args.budget_min}]")
+        load_exported_onnx(model, args.init_onnx, conv, hw, calib.frames[:16])
+        args.epochs, args.max_epochs = 0, 0  # no float training
+    elif not 0.0 <= args.qat_min < args.budget_min:
+        raise SystemExit(f"--qat-min {args.qat_min} must be in [0, --budget-min {args.budget_min})")
     head = unc_head(model)
     params = list(model.parameters())
     if args.homoscedastic:
@@ -698,13 +707,6 @@ def main() -> int:
         params = [p for p in params if p is not head.weight]
     opt = torch.optim.Adam(params, lr=args.lr, weight_decay=args.weight_decay)
 
-    if args.init_onnx is not None:
-        load_exported_onnx(model, args.init_onnx, conv, hw, calib.frames[:16])
-        args.max_epochs = 0  # no float training
-        if not 0.0 < args.qat_min <= args.budget_min:
-            raise SystemExit(f"--init-onnx: --qat-min {args.qat_min} must be in (0, --budget-min {args.budget_min}]")
-    elif not 0.0 <= args.qat_min < args.budget_min:
-        raise SystemExit(f"--qat-min {args.qat_min} must be in [0, --budget-min {args.budget_min})")
     budget_s = (args.budget_min - args.qat_min) * 60.0  # the float training's share of the budget
     history = {"epoch": [], "lr": [], "train_loss": [], "train_terms": [], "images_per_s": [],
                "epoch_s": [], "calib_t_median_m": [], "calib_r_median_deg": [], "best_epoch": None}
@@ -786,7 +788,7 @@ def main() -> int:
         def evaluate_calib() -> dict:
             return metrics(calib, *predict(model, calib.frames), offset, scale, conv)
 
-        history["qat"] = fine_tune_qat(model, args, train, calib, gen, targets, head,
+        history["qat"] = fine_tune_qat(model, args, train, gen, targets, head,
                                        t_start + args.budget_min * 60.0, evaluate_calib)
         model.eval()
         torch.save(model.state_dict(), args.out / "qat.pt")
