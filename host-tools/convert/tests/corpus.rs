@@ -17,10 +17,11 @@ use std::path::{Path, PathBuf};
 
 use coordinet_convert::commands::{ExportOptions, ExportPrecision, export};
 use coordinet_convert::engine::{Engine, rel_l2};
-use coordinet_convert::inputs::{npy_samples, read_npy};
+use coordinet_convert::inputs::npy_samples;
 use coordinet_convert::reference::quat_angle_deg;
 
-const INPUTS: usize = 4;
+mod micro;
+use micro::input_paths;
 
 /// Every fixture of the corpus, relative to `tests/fixtures/`, with the network it spells (the
 /// same weights and grid: 0 the hard-swish fixtures' network, 1 the layout fixtures', 2 the same
@@ -62,15 +63,9 @@ fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
 }
 
-fn input_paths() -> Vec<PathBuf> {
-    (0..INPUTS).map(|i| fixtures().join(format!("hardswish/input_{i}.npy"))).collect()
-}
-
 /// onnxruntime's `(t, q, s)` rows of `model`.
 fn reference(model: &str) -> Vec<Vec<f32>> {
-    let (shape, v) = read_npy(&fixtures().join(format!("{model}_reference.npy"))).unwrap();
-    assert_eq!(shape, vec![INPUTS, 11], "{model}");
-    v.chunks_exact(11).map(|c| c.to_vec()).collect()
+    micro::rows(&fixtures().join(format!("{model}_reference.npy")))
 }
 
 /// The blob of `model` and its planned activation arena over the liveness lower bound.

@@ -5,22 +5,15 @@
 //! trained weights exported once per form) and the hand-made wrong-constant look-alikes of
 //! `tests/fixtures/make_bad_onnx.py`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use coordinet_convert::ConvertError;
 use coordinet_convert::commands::{ExportOptions, ExportPrecision, export};
 use coordinet_convert::engine::{Engine, rel_l2};
-use coordinet_convert::inputs::{npy_samples, read_npy};
+use coordinet_convert::inputs::npy_samples;
 
-const INPUTS: usize = 4;
-
-fn dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/hardswish")
-}
-
-fn input_paths() -> Vec<PathBuf> {
-    (0..INPUTS).map(|i| dir().join(format!("input_{i}.npy"))).collect()
-}
+mod micro;
+use micro::{INPUTS, hardswish_dir as dir, input_paths};
 
 fn inputs() -> Vec<Vec<f32>> {
     input_paths().iter().map(|p| npy_samples(p, [3, 32, 64]).unwrap()[0].chw.clone()).collect()
@@ -33,9 +26,7 @@ fn reference(model: &str) -> Vec<Vec<f32>> {
 
 /// The (N, 11) rows t, q, s of the `.npy` file `name` in the fixture directory.
 fn rows(name: &str) -> Vec<Vec<f32>> {
-    let (shape, v) = read_npy(&dir().join(name)).unwrap();
-    assert_eq!(shape, vec![INPUTS, 11], "{name}");
-    v.chunks_exact(11).map(|c| c.to_vec()).collect()
+    micro::rows(&dir().join(name))
 }
 
 fn export_to(model: &str, out_dir: &Path, precision: ExportPrecision) -> (Vec<u8>, String) {
