@@ -8,8 +8,8 @@
 //! - `dw3x3_ref`, `dw3x3_opt`: depthwise 3x3 on 64 channels 16x28, stride 1, pad 1;
 //! - `coord3x3_opt`: the 3x3 case as a CoordConv (plus a position-dependent bias map
 //!   `[16][28][32]` i32, i.e. the coordinate channels folded in, see `coordinet_core::nn::coordconv`);
-//! - `check`: runs the reference and the optimised kernel on all three shapes, plus 5 more 1x1
-//!   and 3 depthwise shapes x 4 activation/requantisation variants, and exits 1 unless they agree bit for bit
+//! - `check`: runs the reference and the optimised kernel on all three shapes, plus 5 more 1x1,
+//!   one 3-channel 3x3 and 5 depthwise shapes x 4 activation/requantisation variants, and exits 1 unless they agree bit for bit
 //!   (this exercises the DSP assembly on the real core model).
 //!
 //! A kernel's instruction count is `count(case) - count(none)` from QEMU's insn plugin; every
@@ -124,11 +124,18 @@ fn main() -> ! {
                 Conv2dGeometry::simple(4, 4, 12, 7, 1, 1, 0),
                 Conv2dGeometry::simple(7, 9, 8, 5, 1, 2, 0),
                 Conv2dGeometry::simple(2, 3, 16, 64, 1, 1, 0),
+                // The general kernel's gathered im2col column: 3 input channels (a first layer),
+                // 3x3 stride 2 with padding 1.
+                Conv2dGeometry::simple(9, 11, 3, 16, 3, 2, 1),
                 // Depthwise (the per-pixel assembly): channels off the quads, stride 2,
                 // corner-only taps, channel multiplier 2 (general path).
                 Conv2dGeometry::simple(5, 6, 22, 22, 3, 1, 1).with_groups(22),
                 Conv2dGeometry::simple(7, 5, 16, 16, 3, 2, 2).with_groups(16),
                 Conv2dGeometry::simple(4, 4, 8, 16, 3, 1, 1).with_groups(8),
+                // Depthwise, the interior 3x3 assembly: stride 2 with padding 1 (odd size) and
+                // no padding (4 channels: one quad).
+                Conv2dGeometry::simple(9, 9, 32, 32, 3, 2, 1).with_groups(32),
+                Conv2dGeometry::simple(6, 6, 4, 4, 3, 1, 0).with_groups(4),
             ];
             let shifted = [Requant { multiplier: 1_518_500_250, shift: 1 }; MAX_C];
             let mut n_extra = 0u32;
@@ -154,7 +161,7 @@ fn main() -> ! {
                     all &= same;
                 }
             }
-            defmt::println!("kernel_bench check extra shapes: {=u32}/32 bit-exact", n_extra);
+            defmt::println!("kernel_bench check extra shapes: {=u32}/{=usize} bit-exact", n_extra, 4 * extra.len());
             all
         }
         _ => true,

@@ -251,14 +251,14 @@ macro_rules! pointwise_requant_asm {
     };
 }
 
-/// The requantisation of accumulator register `$r` in [`dw_pixel_ssat8`]: `LDM` of the
-/// channel's `[m, addend, e]` at `r4` (into `r11`, `r12`, `lr`), doubling, `ADD`, `SMMLAR`,
-/// `ASR`, `SSAT`.
+/// The requantisation of accumulator register `$r` in [`dw_pixel_ssat8`] and
+/// [`dw3x3_pixel_ssat8`]: `LDM` of the channel's `[m, addend, e]` at `$base` (into `r11`,
+/// `r12`, `lr`), doubling, `ADD`, `SMMLAR`, `ASR`, `SSAT`.
 #[rustfmt::skip]
 macro_rules! depthwise_requant_asm {
-    ($r:literal) => {
+    ($base:literal, $r:literal) => {
         concat!(
-            "ldm r4!, {{r11, r12, lr}}\n",
+            "ldm ", $base, "!, {{r11, r12, lr}}\n",
             "lsl ", $r, ", ", $r, ", #1\n",
             "add r12, r12, ", $r, ", asr #31\n",
             "smmlar ", $r, ", ", $r, ", r11, r12\n",
@@ -472,10 +472,10 @@ pub fn dw_pixel_ssat8(
                 tmp: ["r11", "r12", "lr", "{u}"], acc: ["r0", "r1", "r2", "r3"]
             ),
             "ldr r4, [sp, #8]",
-            depthwise_requant_asm!("r0"),
-            depthwise_requant_asm!("r1"),
-            depthwise_requant_asm!("r2"),
-            depthwise_requant_asm!("r3"),
+            depthwise_requant_asm!("r4", "r0"),
+            depthwise_requant_asm!("r4", "r1"),
+            depthwise_requant_asm!("r4", "r2"),
+            depthwise_requant_asm!("r4", "r3"),
             "str r4, [sp, #8]",
             "ldr r4, [sp, #12]",
             "strb r0, [r4]",
@@ -503,6 +503,129 @@ pub fn dw_pixel_ssat8(
             out("r12") _,
             out("lr") _,
             u = out(reg) _,
+            options(),
+        );
+    }
+}
+
+/// One tap of [`dw3x3_pixel_ssat8`]: the input word at `r4$off` and the weight word at
+/// `r5$off` (`$off` is empty, `, r8` or `, r8, lsl #1`: column 0, 1 or 2 of the row, `r8` = the
+/// channel count), 4 `SXTB16` (temporaries `r10`-`r12`, `lr`) and 4 `SMLAxy` into `r0`-`r3`:
+/// 10 instructions for 4 MACs (the input zero point is in the accumulator's initial value).
+#[rustfmt::skip]
+macro_rules! dw3x3_tap_asm {
+    ($off:literal) => {
+        concat!(
+            "ldr r10, [r4", $off, "]\n",
+            "ldr r11, [r5", $off, "]\n",
+            "sxtb16 r12, r10\n",
+            "sxtb16 lr, r11\n",
+            "smlabb r0, r12, lr, r0\n",
+            "smlatt r2, r12, lr, r2\n",
+            "sxtb16 r12, r10, ror #8\n",
+            "sxtb16 lr, r11, ror #8\n",
+            "smlabb r1, r12, lr, r1\n",
+            "smlatt r3, r12, lr, r3\n",
+        )
+    };
+}
+
+/// The three taps of one kernel row of [`dw3x3_pixel_ssat8`].
+macro_rules! dw3x3_row_asm {
+    () => {
+        concat!(dw3x3_tap_asm!(""), dw3x3_tap_asm!(", r8"), dw3x3_tap_asm!(", r8, lsl #1"))
+    };
+}
+
+/// One interior pixel of a 3x3 depthwise convolution (dilation 1, channel multiplier 1,
+/// `c = out.len()` channels, a multiple of 4), with the zero-point-folded initial values `acc0`
+/// and the `FastRequant` table `rq`; semantics of [`super::dw3x3_pixel_ssat8_scalar`]. The whole
+/// pixel is assembly when the preconditions hold (else the scalar version): per quad 3
+/// instructions for the initial values, 90 for the 9 taps ([`dw3x3_tap_asm`], offsets by
+/// register, so no tap table), 6 for the kernel-row steps, 5 to return to the next quad,
+/// 6 per channel for the requantisation, 6 for the stores and 3 for the loop (a 16-byte stack
+/// frame for the table, output and end pointers, as the tap loop uses every register).
+#[inline(always)]
+pub fn dw3x3_pixel_ssat8(x: &[i8], x0: usize, row: usize, w: &[i8], acc0: &[u32], rq: &[[u32; 3]], out: &mut [i8]) {
+    let c = out.len();
+    // Bytes read: input `x0 + 4q + ky row + kx c + 0..4` and weights `(3 ky + kx) c + 4q + 0..4`
+    // for `q < c / 4`, `ky, kx < 3`; the largest ends are `x0 + 2 row + 3 c` and `9 c`.
+    let x_end = row.checked_mul(2).and_then(|r| r.checked_add(x0)).and_then(|r| r.checked_add(3 * c));
+    let ok = c > 0
+        && c.is_multiple_of(4)
+        && acc0.len() >= c
+        && rq.len() >= c
+        && c.checked_mul(9).is_some_and(|n| n <= w.len())
+        && x_end.is_some_and(|e| e <= x.len())
+        && u32::try_from(row).is_ok();
+    if !ok {
+        super::dw3x3_pixel_ssat8_scalar(x, x0, row, w, acc0, rq, out);
+        return;
+    }
+    let out_p = out.as_mut_ptr();
+    // SAFETY: `c <= out.len()`: one past the last byte written.
+    let out_end = unsafe { out_p.add(c) };
+    // SAFETY: `x0 <= x_end <= x.len()`.
+    let xb = unsafe { x.as_ptr().add(x0) };
+    // SAFETY: checked above: `c` is a positive multiple of 4, the input holds `x0 + 2 row + 3 c`
+    // bytes and the weights `9 c`. Quad `q` (`r4` = `xb + 4q`, `r5` = `w + 4q` at its start)
+    // reads the words at `r4 + ky row + kx c` and `r5 + (3 ky + kx) c` (LDR allows unaligned
+    // addresses), all inside the slices by the bounds above, `acc0[4q..4q+4]` (LDM, 4-byte
+    // aligned), `rq[4q..4q+4]` (4 LDM of 3 words) and writes `out[4q..4q+4]`; after the taps
+    // `r4`/`r5` are stepped back by the two row advances and on by 4. The loop ends when the
+    // output pointer reaches `out_end` (`c / 4 >= 1` iterations). The 4-word frame pushed at
+    // entry is popped at exit (16 bytes, keeping 8-byte alignment). Only the listed registers
+    // and the flags (Q) are written.
+    unsafe {
+        asm!(
+            ".arch armv7e-m",
+            "push {{r0, r1, r2, r3}}",
+            "3:",
+            "ldr lr, [sp]",
+            "ldm lr!, {{r0, r1, r2, r3}}",
+            "str lr, [sp]",
+            dw3x3_row_asm!(),
+            "add r4, r4, r9",
+            "add r5, r5, r8, lsl #1",
+            "add r5, r5, r8",
+            dw3x3_row_asm!(),
+            "add r4, r4, r9",
+            "add r5, r5, r8, lsl #1",
+            "add r5, r5, r8",
+            dw3x3_row_asm!(),
+            "sub r4, r4, r9, lsl #1",
+            "add r4, r4, #4",
+            "sub r5, r5, r8, lsl #2",
+            "sub r5, r5, r8, lsl #1",
+            "add r5, r5, #4",
+            "ldr r10, [sp, #4]",
+            depthwise_requant_asm!("r10", "r0"),
+            depthwise_requant_asm!("r10", "r1"),
+            depthwise_requant_asm!("r10", "r2"),
+            depthwise_requant_asm!("r10", "r3"),
+            "str r10, [sp, #4]",
+            "ldr r10, [sp, #8]",
+            "strb r0, [r10], #1",
+            "strb r1, [r10], #1",
+            "strb r2, [r10], #1",
+            "strb r3, [r10], #1",
+            "str r10, [sp, #8]",
+            "ldr lr, [sp, #12]",
+            "cmp r10, lr",
+            "bne 3b",
+            "add sp, sp, #16",
+            inout("r0") acc0.as_ptr() => _,
+            inout("r1") rq.as_ptr() => _,
+            inout("r2") out_p => _,
+            inout("r3") out_end => _,
+            inout("r4") xb => _,
+            inout("r5") w.as_ptr() => _,
+            in("r8") c as u32,
+            in("r9") row as u32,
+            out("r10") _,
+            out("r11") _,
+            out("r12") _,
+            out("lr") _,
             options(),
         );
     }

@@ -6,7 +6,8 @@
 //! instructions (`SMLAD`, `SXTB16`, `SMLABB`, `SMLATT`, `SSUB16`, `SADD16`, `SMMLAR`) or short
 //! assembly loops ([`dot_groups`]/[`dot_groups_from`]: the dense/pointwise reduction, [`pointwise_block`]: a whole
 //! 4-pixel block of the 1x1 kernel with requantisation, [`widen_column`]: its im2col copy,
-//! [`dw_quad`]: the depthwise taps, [`dw_pixel_ssat8`]: a whole depthwise pixel), elsewhere
+//! [`dw_quad`]: the depthwise taps, [`dw_pixel_ssat8`]: a whole depthwise pixel,
+//! [`dw3x3_pixel_ssat8`]: a whole interior 3x3 depthwise pixel without a tap table), elsewhere
 //! plain Rust with the same bit-exact semantics (wrapping accumulation), so the host conformance
 //! tests exercise the same algorithm and data layout the device runs; the assembly itself is
 //! checked against the reference on the Cortex-M7, M4F and M55 models by
@@ -60,8 +61,8 @@ use portable as imp;
 mod sse2;
 
 pub use imp::{
-    dot_groups, dot_groups_from, dw_pixel_ssat8, dw_quad, pointwise_block, sadd16, smlabb, smlad, smlatt, smmlar,
-    ssub16, sxtb16, sxtb16_ror8, widen_column,
+    dot_groups, dot_groups_from, dw_pixel_ssat8, dw_quad, dw3x3_pixel_ssat8, pointwise_block, sadd16, smlabb, smlad,
+    smlatt, smmlar, ssub16, sxtb16, sxtb16_ror8, widen_column,
 };
 
 /// Most taps of a [`TapTable`].
@@ -184,6 +185,47 @@ fn dw_pixel_ssat8_scalar(
         }
     }
 }
+
+/// Semantics of [`dw3x3_pixel_ssat8`] (one interior pixel of a 3x3 depthwise convolution with
+/// dilation 1 and channel multiplier 1, `c = out.len()` channels): for each channel `ch`,
+/// `acc = acc0[ch] + sum over ky, kx < 3 of x[x0 + ky row + kx c + ch] * w[(3 ky + kx) c + ch]`
+/// (wrapping; the input zero point is folded into `acc0`), then
+/// `out[ch] = SSAT8(SMMLAR(2 acc, m, addend + (2 acc >> 31)) >> e)` with `rq[ch] = [m, addend, e]`.
+/// Channels whose operands are out of bounds are left unwritten. Channel-contiguous, so it
+/// vectorises on the host.
+fn dw3x3_pixel_ssat8_scalar(x: &[i8], x0: usize, row: usize, w: &[i8], acc0: &[u32], rq: &[[u32; 3]], out: &mut [i8]) {
+    let c = out.len();
+    let mut c0 = 0;
+    while c0 < c {
+        let n = DW3X3_BLOCK.min(c - c0);
+        let mut acc_block = [0i32; DW3X3_BLOCK];
+        let acc = &mut acc_block[..n];
+        let Some(init) = acc0.get(c0..c0 + n) else { return };
+        for (a, &v) in acc.iter_mut().zip(init) {
+            *a = v as i32;
+        }
+        let mut complete = true;
+        for tap in 0..9usize {
+            let xo = (tap / 3).checked_mul(row).and_then(|o| o.checked_add(x0 + (tap % 3) * c + c0));
+            let wo = tap * c + c0;
+            let (Some(xs), Some(ws)) = (xo.and_then(|o| x.get(o..o + n)), w.get(wo..wo + n)) else {
+                complete = false;
+                break;
+            };
+            for ((a, &xv), &wv) in acc.iter_mut().zip(xs).zip(ws) {
+                *a = a.wrapping_add(i32::from(xv) * i32::from(wv));
+            }
+        }
+        let (Some(r), true) = (rq.get(c0..c0 + n), complete) else { return };
+        for ((y, &a), r) in out[c0..c0 + n].iter_mut().zip(acc.iter()).zip(r) {
+            *y = pointwise_requant_ssat8(a.wrapping_mul(2), &[0, r[0], r[1], r[2]]);
+        }
+        c0 += n;
+    }
+}
+
+/// Channels per stack accumulator block of [`dw3x3_pixel_ssat8_scalar`].
+const DW3X3_BLOCK: usize = 64;
 
 /// Portable `widen_column`: for each group `g`, pixel `j`'s words `SXTB16(x)`, `SXTB16(x, ROR 8)`.
 #[inline(always)]
@@ -321,6 +363,44 @@ mod tests {
                 .map(|b| expand_weight_word(load_word(b)))
                 .collect();
             proptest::prop_assert_eq!(accumulated(init, |acc| dot_groups_raw(&row, &cols, acc)), scalar_sums(init, &w, &cols));
+        }
+
+        /// The interior 3x3 pixel (zero point folded into the initial values, offsets by
+        /// register) equals the tap-table pixel with the zero point applied per product.
+        #[test]
+        fn dw3x3_pixel_equals_tap_table_pixel(
+            quads in 1usize..24, in_w in 3usize..9, x0_px in 0usize..4, extra in 0usize..9,
+            zp in -128i32..128, seed in proptest::prelude::any::<u64>(),
+        ) {
+            let mut rng = crate::nn::test_support::Xorshift::new(seed);
+            let mut next = move || rng.next_u64();
+            let c = 4 * quads;
+            let (row, x0) = (in_w * c, x0_px * c);
+            let xl = x0 + 2 * row + 3 * c + extra;
+            let x: std::vec::Vec<i8> = (0..xl).map(|_| next() as i8).collect();
+            let w: std::vec::Vec<i8> = (0..9 * c).map(|_| next() as i8).collect();
+            let bias: std::vec::Vec<i32> = (0..c).map(|_| (next() as i32) >> 12).collect();
+            let rq: std::vec::Vec<[u32; 3]> =
+                (0..c).map(|_| [(next() as u32) >> 1, (next() as u32) >> 10, 1 + next() as u32 % 22]).collect();
+            let acc0: std::vec::Vec<u32> = (0..c)
+                .map(|ch| {
+                    let wsum: i32 = (0..9).map(|t| i32::from(w[t * c + ch])).sum();
+                    bias[ch].wrapping_sub(zp * wsum) as u32
+                })
+                .collect();
+            let mut t = TapTable::new(xl, 9 * c, c);
+            for tap in 0..9 {
+                proptest::prop_assert!(t.push(x0 + (tap / 3) * row + (tap % 3) * c, tap * c));
+            }
+            let zp_pair = pack_i16x2(zp as i16, zp as i16);
+            let mut want = std::vec![0i8; c];
+            dw_pixel_ssat8_scalar(&x, &w, &t, quads, zp_pair, &bias, &rq, &mut want);
+            let mut got = std::vec![0i8; c];
+            dw3x3_pixel_ssat8(&x, x0, row, &w, &acc0, &rq, &mut got);
+            proptest::prop_assert_eq!(&got, &want);
+            let mut scalar = std::vec![0i8; c];
+            dw3x3_pixel_ssat8_scalar(&x, x0, row, &w, &acc0, &rq, &mut scalar);
+            proptest::prop_assert_eq!(scalar, want);
         }
 
         /// The whole-pixel depthwise kernel equals the per-quad scalar form.

@@ -126,6 +126,13 @@ pub fn dw_pixel_ssat8(
     }
 }
 
+/// One interior 3x3 depthwise pixel with fast requantisation (portable): the channel-contiguous
+/// `super::dw3x3_pixel_ssat8_scalar` itself.
+#[inline(always)]
+pub fn dw3x3_pixel_ssat8(x: &[i8], x0: usize, row: usize, w: &[i8], acc0: &[u32], rq: &[[u32; 3]], out: &mut [i8]) {
+    super::dw3x3_pixel_ssat8_scalar(x, x0, row, w, acc0, rq, out);
+}
+
 /// Channels per stack accumulator block of the portable [`dw_pixel_ssat8`].
 const DW_BLOCK: usize = 64;
 

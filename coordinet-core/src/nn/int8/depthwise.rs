@@ -1,24 +1,32 @@
 //! Optimised int8 depthwise convolution (one input channel per group, weights HWO).
 //!
-//! Bit-exact with [`crate::nn::reference::conv2d_i8`]. Per output pixel the rows of the in-bounds
-//! taps (input pixel HWC, weight tap HWO) are gathered once (taps in the padding are skipped, so
-//! borders need no special case); then 4 channels at a time are accumulated in registers over
-//! all taps: one word load each, `SXTB16` into even/odd channel pairs, `SSUB16` for the input
-//! zero point, `SMLABB`/`SMLATT` into the 4 accumulators, and requantised with multipliers
+//! Bit-exact with [`crate::nn::reference::conv2d_i8`]. Two paths share one requantisation table
 //! prepared once per call (in scratch): when every channel allows it (`fast_requant_applies`),
-//! in the short [`FastRequant`] form of the pointwise kernel (`SMMLAR` + shift, ~5 instructions
-//! per output), else as [`PreparedRequant`]. With the fast form, the int8 range as the clamp, no
-//! LUT and no position bias, the whole pixel (all quads, requantisation and stores) is one
-//! assembly block ([`crate::nn::dsp::dw_pixel_ssat8`]). Channel multipliers other than 1,
-//! kernels with more than 16 taps and the channels past the last multiple of 4 are accumulated
-//! one by one in scratch.
+//! the short [`FastRequant`] form of the pointwise kernel (`SMMLAR` + shift, ~5 instructions per
+//! output), else [`PreparedRequant`].
+//!
+//! - **Interior 3x3** (`interior_3x3_applies`: 3x3, dilation 1, channel multiplier 1, channels a
+//!   multiple of 4, fast requantisation, the int8 range as the clamp, no LUT, no position bias):
+//!   the pixels whose window lies inside the input. The input zero point is folded into the
+//!   initial values once per call (`bias - zp * sum w`, an exact identity of the integer sum),
+//!   and a whole pixel is one assembly block ([`crate::nn::dsp::dw3x3_pixel_ssat8`]) that
+//!   addresses the 9 taps by register offsets (no tap table): 10 instructions per tap and quad.
+//! - **Everything else** (the border pixels, other kernels and epilogues): per output pixel the
+//!   rows of the in-bounds taps (input pixel HWC, weight tap HWO) are gathered once (taps in the
+//!   padding are skipped, so borders need no special case); then 4 channels at a time are
+//!   accumulated in registers over all taps: one word load each, `SXTB16` into even/odd channel
+//!   pairs, `SSUB16` for the input zero point, `SMLABB`/`SMLATT` into the 4 accumulators. With the
+//!   fast form, the int8 range as the clamp, no LUT and no position bias, the whole pixel is one
+//!   assembly block ([`crate::nn::dsp::dw_pixel_ssat8`]). Channel multipliers other than 1,
+//!   kernels with more than 16 taps and the channels past the last multiple of 4 are accumulated
+//!   one by one in scratch.
 //!
 //! Scratch: [`scratch_words`] = `4 * out_c` words (accumulators + prepared multipliers).
 
 use super::Operands;
 use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
-use crate::nn::dsp::{MAX_TAPS, TapTable, dw_pixel_ssat8, dw_quad, pack_i16x2};
+use crate::nn::dsp::{MAX_TAPS, TapTable, dw_pixel_ssat8, dw_quad, dw3x3_pixel_ssat8, pack_i16x2};
 use crate::nn::requant::{FastRequant, PreparedRequant};
 use crate::nn::shape::{Conv2dGeometry, ShapeError, valid_taps};
 use core::num::NonZeroUsize;
@@ -40,19 +48,106 @@ pub(super) fn scratch_words(g: &Conv2dGeometry) -> usize {
 pub(super) fn depthwise_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Operands<'_>) -> Result<(), ShapeError> {
     // `out_c` is a positive multiple of `groups` in a validated geometry.
     let mult = NonZeroUsize::new(g.out_per_group()).ok_or(ShapeError::GroupsMismatch)?;
+    let Operands { input, weights, bias, output, scratch } = ops;
+    let (acc_all, prepared) = scratch.split_at_mut(g.out_c.min(scratch.len()));
+    let prepared = prepared.as_chunks_mut::<3>().0;
     // One copy of the loop nest per activation kind and requantisation form, so the per-value
     // work is the requantisation, one clamp and one store.
-    if fast_requant_applies(g, params, ops.bias) {
+    if fast_requant_applies(g, params, bias) {
+        prepare(prepared, params, true);
+        let interior = interior_3x3_applies(g, params);
+        let ops = Operands { input, weights, bias, output: &mut *output, scratch: &mut *acc_all };
         // |acc| < 2^30 (checked), so `2 acc` is exact; `FastRequant` includes `zp_out`. With the
         // whole int8 range as the clamp, a pixel is one assembly block (`ssat_pixel`).
         let rq = |a: i32, w: &[u32; 3]| FastRequant::from_words(w).apply(a.wrapping_mul(2));
-        with_epilogue!(params, |finish, full| dw_impl(g, mult, params, ops, true, full, |a, w| finish(rq(a, w))));
+        with_epilogue!(params, |finish, full| {
+            let mode = Mode { ssat_pixel: full, skip_interior: interior };
+            dw_impl(g, mult, params, ops, prepared, mode, |a, w| finish(rq(a, w)))
+        });
+        if interior {
+            dw_interior_3x3(g, params.input_zero_point, input, weights, bias, output, acc_all, prepared);
+        }
         return Ok(());
     }
+    prepare(prepared, params, false);
     let zp_out = params.output_zero_point;
+    let ops = Operands { input, weights, bias, output, scratch: acc_all };
     let rq = |a: i32, w: &[u32; 3]| PreparedRequant::from_words(w).apply(a).saturating_add(zp_out);
-    with_epilogue!(params, |finish, _full| dw_impl(g, mult, params, ops, false, false, |a, w| finish(rq(a, w))));
+    let mode = Mode { ssat_pixel: false, skip_interior: false };
+    with_epilogue!(params, |finish, _full| dw_impl(g, mult, params, ops, prepared, mode, |a, w| finish(rq(a, w))));
     Ok(())
+}
+
+/// The per-channel requantisation table in scratch: the [`FastRequant`] words where `fast`
+/// (every channel allows it, [`fast_requant_applies`]), else the [`PreparedRequant`] words.
+fn prepare(prepared: &mut [[u32; 3]], params: &ConvI8Params<'_>, fast: bool) {
+    for (p, &r) in prepared.iter_mut().zip(params.requant) {
+        *p = match FastRequant::new(r, params.output_zero_point) {
+            Some(f) if fast => f.to_words(),
+            _ => PreparedRequant::new(r).to_words(),
+        };
+    }
+}
+
+/// `true` if the interior pixels can take [`dw_interior_3x3`] (given the fast requantisation):
+/// a 3x3 kernel with dilation 1, channel multiplier 1, a multiple of 4 channels, the int8 range
+/// as the clamp, no activation table and no position bias.
+fn interior_3x3_applies(g: &Conv2dGeometry, params: &ConvI8Params<'_>) -> bool {
+    (g.k_h, g.k_w, g.dilation_h, g.dilation_w) == (3, 3, 1, 1)
+        && g.out_c == g.in_c
+        && g.out_c.is_multiple_of(4)
+        && params.lut.is_none()
+        && (params.act_min, params.act_max) == (-128, 127)
+        && params.position_bias.is_none()
+}
+
+/// The output pixels whose 3x3 window lies inside the input ([`interior_3x3_applies`]), one
+/// [`dw3x3_pixel_ssat8`] call each: the input zero point is folded into the initial values once
+/// per call, `acc0[c] = bias[c] - zp * sum over taps of w[tap][c]` (in `acc0`, the scratch's
+/// accumulator words), so the taps are plain products; the integer sum is the reference's,
+/// `bias + sum (x - zp) w` (wrapping arithmetic, an exact identity). `prepared` holds the
+/// [`FastRequant`] words.
+#[allow(clippy::too_many_arguments)]
+fn dw_interior_3x3(
+    g: &Conv2dGeometry,
+    zp: i32,
+    input: &[i8],
+    weights: &[i8],
+    bias: &[i32],
+    output: &mut [i8],
+    acc0: &mut [u32],
+    prepared: &[[u32; 3]],
+) {
+    let c = g.out_c;
+    for (ch, (a, &b)) in acc0.iter_mut().zip(bias).enumerate() {
+        let wsum: i32 = (0..9).filter_map(|t| weights.get(t * c + ch)).map(|&w| i32::from(w)).sum();
+        *a = b.wrapping_sub(zp.wrapping_mul(wsum)) as u32;
+    }
+    let full = |o: usize, stride: usize, pad: usize, input: usize| valid_taps(o, stride, 1, pad, 3, input) == (0, 3);
+    let rows = (0..g.out_h).filter(|&oy| full(oy, g.stride_h, g.pad_top, g.in_h));
+    let first_col = (0..g.out_w).find(|&ox| full(ox, g.stride_w, g.pad_left, g.in_w));
+    let Some(ox0) = first_col else { return };
+    let ox1 = (ox0..g.out_w).find(|&ox| !full(ox, g.stride_w, g.pad_left, g.in_w)).unwrap_or(g.out_w);
+    let row = g.in_w * c;
+    for oy in rows {
+        let iy = oy * g.stride_h - g.pad_top;
+        for ox in ox0..ox1 {
+            let x0 = (iy * g.in_w + ox * g.stride_w - g.pad_left) * c;
+            let p = oy * g.out_w + ox;
+            if let Some(out_px) = output.get_mut(p * c..(p + 1) * c) {
+                dw3x3_pixel_ssat8(input, x0, row, weights, acc0, prepared, out_px);
+            }
+        }
+    }
+}
+
+/// How [`dw_impl`] runs: `ssat_pixel`, the requantisation table holds [`FastRequant`] words
+/// and the clamp is the int8 range (a whole pixel in assembly); `skip_interior`, the pixels
+/// with all 9 taps in bounds are left to [`dw_interior_3x3`].
+#[derive(Clone, Copy)]
+struct Mode {
+    ssat_pixel: bool,
+    skip_interior: bool,
 }
 
 /// `true` if every channel can use [`FastRequant`]: no position bias, a right shift in its
@@ -66,30 +161,24 @@ fn fast_requant_applies(g: &Conv2dGeometry, params: &ConvI8Params<'_>, bias: &[i
         && bias.iter().all(|&b| i64::from(b).abs() < limit)
 }
 
-/// `mult`: the channel multiplier `out_c / groups`.
+/// `mult`: the channel multiplier `out_c / groups`; `ops.scratch`: the accumulator words
+/// (`out_c`); `prepared`: the requantisation table ([`prepare`]).
 #[inline(always)]
 fn dw_impl(
     g: &Conv2dGeometry,
     mult: NonZeroUsize,
     params: &ConvI8Params<'_>,
     ops: Operands<'_>,
-    fast: bool,
-    ssat_pixel: bool,
+    prepared: &[[u32; 3]],
+    mode: Mode,
     finish: impl Fn(i32, &[u32; 3]) -> i8,
 ) {
-    let Operands { input, weights, bias, output, scratch } = ops;
+    let Operands { input, weights, bias, output, scratch: acc_all } = ops;
+    let Mode { ssat_pixel, skip_interior } = mode;
     let c_all = g.out_c;
     let c_in = g.in_c;
     let zp = params.input_zero_point;
     let zp_pair = pack_i16x2(zp as i16, zp as i16);
-    let (acc_all, prepared) = scratch.split_at_mut(c_all.min(scratch.len()));
-    let prepared = prepared.as_chunks_mut::<3>().0;
-    for (p, &r) in prepared.iter_mut().zip(params.requant) {
-        *p = match FastRequant::new(r, params.output_zero_point) {
-            Some(f) if fast => f.to_words(),
-            _ => PreparedRequant::new(r).to_words(),
-        };
-    }
     let quads = if mult.get() == 1 { c_all / 4 } else { 0 };
     for oy in 0..g.out_h {
         let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
@@ -99,6 +188,9 @@ fn dw_impl(
             let Some(out_px) = output.get_mut(p * c_all..(p + 1) * c_all) else { continue };
             let pb = params.position_bias.and_then(|pb| pb.get(p * c_all..(p + 1) * c_all));
             let nv = (ky1 - ky0) * (kx1 - kx0);
+            if skip_interior && nv == 9 {
+                continue;
+            }
             let fast = quads > 0 && nv <= MAX_TAPS;
             let mut table = TapTable::new(input.len(), weights.len(), 4 * quads);
             if fast {
@@ -209,6 +301,22 @@ mod tests {
         };
         assert!(fast_requant_applies(g, &params, &bias));
         assert_int8_matches_reference(g, &params, &input, &weights, &bias);
+    }
+
+    /// The interior 3x3 path on the model's shapes (16 to 64 channels, stride 1 and 2, padding
+    /// 0 and 1, odd and even sizes): it applies, and optimised == reference.
+    #[test]
+    fn interior_3x3_bit_exact() {
+        for (i, &(h, w, c, stride, pad)) in
+            [(8, 10, 16, 1, 1), (9, 7, 32, 2, 1), (6, 6, 64, 1, 0), (5, 11, 4, 2, 0), (3, 3, 8, 1, 0)]
+                .iter()
+                .enumerate()
+        {
+            let g = Conv2dGeometry::simple(h, w, c, c, 3, stride, pad).with_groups(c);
+            let rq = [Requant { multiplier: 1 << 30, shift: -3 }; 1];
+            assert!(interior_3x3_applies(&g, &plain_i8_params(&rq)));
+            case(&g, 17 + i as u64, 0);
+        }
     }
 
     #[test]

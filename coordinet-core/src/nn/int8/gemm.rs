@@ -15,13 +15,15 @@
 //!    input zero point, so it cancels against the effective bias exactly), in the same order:
 //!    for reduction group `g` and pixel `j`, words `(x0, x2)` and `(x1, x3)` at `(g * 4 + j) * 2`.
 //!    This costs about one instruction per value when `in_c / groups` is a multiple of 4 (word
-//!    copy + 2 `SXTB16`) and is amortised over all channels of the chunk; other channel counts use
-//!    a per-value copy. An unpadded 1x1 convolution (the fast 1x1 path) copies one input pixel per
+//!    copy + 2 `SXTB16`) and is amortised over all channels of the chunk; other channel counts (the
+//!    first layer's 3) gather the pixel's reduction vector raw into a stack buffer first (about a
+//!    byte copy per value), and only reductions longer than 160 values use a per-value insert. An unpadded 1x1 convolution (the fast 1x1 path) copies one input pixel per
 //!    output pixel with no tap arithmetic.
 //! 3. Per output channel: [`crate::nn::dsp::dot_groups`] (assembly on the DSP targets): per 4
 //!    reduction steps and 4 pixels (16 MACs) 1 `LDRD` (weights), 2 `LDM` (inputs), 8 `SMLAD`,
 //!    unrolled 4 times: 46 instructions per 64 MACs (0.72 per MAC); then requantisation of the
-//!    4 accumulators. On x86-64 the reduction is SSE2 `PMADDWD` (`dsp::sse2`), and when the
+//!    4 accumulators, in the short [`FastRequant`] form when every channel allows it and there is
+//!    no position bias (`fast_requant_applies`), else as [`PreparedRequant`]. On x86-64 the reduction is SSE2 `PMADDWD` (`dsp::sse2`), and when the
 //!    expanded weights of a group need more than one chunk, the raw weight rows are read instead
 //!    ([`crate::nn::dsp::dot_groups_raw`], sign extension in registers), so that the im2col block
 //!    is built once per pixel block and group rather than once per chunk (same scratch formula).
@@ -33,7 +35,7 @@ use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{
     RAW_ROWS_FAST, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, sxtb16, sxtb16_ror8,
 };
-use crate::nn::requant::PreparedRequant;
+use crate::nn::requant::{FastRequant, PreparedRequant};
 use crate::nn::rows::row_pairs;
 use crate::nn::shape::{Conv2dGeometry, ShapeError, valid_taps};
 use core::num::NonZeroUsize;
@@ -131,6 +133,9 @@ fn im2col(
         }
         let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
         let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
+        if !fast && gather_column(g, zp, input, grp, (oy, ox), (ky0, ky1), (kx0, kx1), cols, j) {
+            continue;
+        }
         for ky in 0..g.k_h {
             let row_inside = ky >= ky0 && ky < ky1;
             if row_runs && row_inside && kx0 == 0 && kx1 == g.k_w {
@@ -176,13 +181,69 @@ fn im2col(
     }
 }
 
+/// Most reduction values [`gather_column`] takes (a multiple of 4; ResNet's first layer, 7x7 x 3
+/// channels = 147 values, fits).
+const GATHER_MAX: usize = 160;
+
+/// Pixel column `j` of the im2col block when `in_per_group` is not a multiple of 4 (e.g. the first
+/// layer's 3 channels): the pixel's whole reduction vector (tap-major, padding = the input zero
+/// point) is gathered raw into a stack buffer, one byte run per kernel row when the taps of a row
+/// are contiguous (one group, dilation 1) and per tap otherwise, then widened by [`copy_run`]:
+/// the same words the per-value [`put_half`] writes, at about a byte copy per value. `false`
+/// (nothing written) when the reduction is longer than [`GATHER_MAX`].
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn gather_column(
+    g: &Conv2dGeometry,
+    zp: i32,
+    input: &[i8],
+    grp: usize,
+    (oy, ox): (usize, usize),
+    (ky0, ky1): (usize, usize),
+    (kx0, kx1): (usize, usize),
+    cols: &mut [[u32; COLS]],
+    j: usize,
+) -> bool {
+    let ipg = g.in_per_group();
+    let k_len = g.reduction_len();
+    if k_len > GATHER_MAX {
+        return false;
+    }
+    let mut buf = [zp as i8; GATHER_MAX];
+    let contiguous = g.groups == 1 && g.dilation_w == 1;
+    // No run at all when no tap of a row is inside the input (`kx0 == kx1`).
+    let n_kx = kx1 - kx0;
+    let (taps_per_run, runs) = if contiguous { (n_kx, usize::from(n_kx > 0)) } else { (1, n_kx) };
+    let len = taps_per_run * ipg;
+    for ky in ky0..ky1 {
+        let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
+        for r in 0..runs {
+            let kx = kx0 + r;
+            let ix = ox * g.stride_w + kx * g.dilation_w - g.pad_left;
+            let src = (iy * g.in_w + ix) * g.in_c + grp * ipg;
+            let k0 = (ky * g.k_w + kx) * ipg;
+            if let (Some(s), Some(d)) = (input.get(src..src + len), buf.get_mut(k0..k0 + len)) {
+                for (d, &s) in d.iter_mut().zip(s) {
+                    *d = s;
+                }
+            }
+        }
+    }
+    let groups = k_len.div_ceil(4);
+    copy_run(buf.get(..4 * groups).unwrap_or(&[]), cols.get_mut(..groups).unwrap_or(&mut []), j);
+    true
+}
+
 /// Requantises the accumulators of channels `c0 .. c0 + accs.len()` for the block's pixels
 /// `start .. start + n` into the (contiguous) output rows. Out of line so that it gets its own
 /// registers; specialised per activation kind.
+/// `fast`: `prepared` holds [`FastRequant`] words (which include the output zero point), else
+/// [`PreparedRequant`] words.
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
 fn write_block(
     params: &ConvI8Params<'_>,
+    fast: bool,
     prepared: &[[u32; 3]],
     accs: &[[u32; N]],
     output: &mut [i8],
@@ -193,7 +254,25 @@ fn write_block(
 ) {
     let zp = params.output_zero_point;
     let at = (out_c, start, n, c0);
-    with_epilogue!(params, |finish, _full| store(prepared, accs, output, at, |v| finish(v.saturating_add(zp))))
+    if fast {
+        // |acc| < 2^30 (`fast_requant_applies`), so `2 acc` is exact.
+        let rq = |w: &[u32; 3], a: i32| FastRequant::from_words(w).apply(a.wrapping_mul(2));
+        with_epilogue!(params, |finish, _full| store(prepared, accs, output, at, rq, finish))
+    } else {
+        let rq = |w: &[u32; 3], a: i32| PreparedRequant::from_words(w).apply(a).saturating_add(zp);
+        with_epilogue!(params, |finish, _full| store(prepared, accs, output, at, rq, finish))
+    }
+}
+
+/// `true` if every channel can use [`FastRequant`] in [`gemm_conv`]: no position bias, a right
+/// shift in its range, and `|bias| + K 2^15 < 2^30` (`|x - zp| <= 255`, `|w| <= 128`), so the
+/// exact accumulator satisfies `|acc| < 2^30`.
+fn fast_requant_applies(g: &Conv2dGeometry, params: &ConvI8Params<'_>, bias: &[i32]) -> bool {
+    let k = g.reduction_len() as i64;
+    let limit = (1i64 << 30) - k.saturating_mul(1 << 15);
+    params.position_bias.is_none()
+        && params.requant.iter().all(|&r| FastRequant::new(r, params.output_zero_point).is_some())
+        && bias.iter().all(|&b| i64::from(b).abs() < limit)
 }
 
 /// `at = (out_c, start, n, c0)`: the output row length, the block's first pixel and pixel count,
@@ -204,6 +283,7 @@ fn store(
     accs: &[[u32; N]],
     output: &mut [i8],
     (out_c, start, n, c0): (usize, usize, usize, usize),
+    rq: impl Fn(&[u32; 3], i32) -> i32,
     f: impl Fn(i32) -> i8,
 ) {
     let first = start * out_c + c0;
@@ -218,12 +298,11 @@ fn store(
         });
         if let Some((r0, r1, r2, r3)) = rows {
             let outs = r0.iter_mut().zip(r1.iter_mut()).zip(r2.iter_mut()).zip(r3.iter_mut());
-            for ((((y0, y1), y2), y3), (a, rq)) in outs.zip(accs.iter().zip(prepared)) {
-                let rq = PreparedRequant::from_words(rq);
-                *y0 = f(rq.apply(a[0] as i32));
-                *y1 = f(rq.apply(a[1] as i32));
-                *y2 = f(rq.apply(a[2] as i32));
-                *y3 = f(rq.apply(a[3] as i32));
+            for ((((y0, y1), y2), y3), (a, w)) in outs.zip(accs.iter().zip(prepared)) {
+                *y0 = f(rq(w, a[0] as i32));
+                *y1 = f(rq(w, a[1] as i32));
+                *y2 = f(rq(w, a[2] as i32));
+                *y3 = f(rq(w, a[3] as i32));
             }
             return;
         }
@@ -231,8 +310,8 @@ fn store(
     for j in 0..n.min(N) {
         let base = (start + j) * out_c + c0;
         let Some(row) = output.get_mut(base..base + accs.len()) else { return };
-        for ((y, a), rq) in row.iter_mut().zip(accs).zip(prepared) {
-            *y = f(PreparedRequant::from_words(rq).apply(a[j] as i32));
+        for ((y, a), w) in row.iter_mut().zip(accs).zip(prepared) {
+            *y = f(rq(w, a[j] as i32));
         }
     }
 }
@@ -252,8 +331,12 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
     let (eff_bias, rest) = scratch.split_at_mut(g.out_c.min(scratch.len()));
     let (prepared, rest) = rest.split_at_mut((3 * g.out_c).min(rest.len()));
     let prepared = prepared.as_chunks_mut::<3>().0;
+    let fast = fast_requant_applies(g, params, bias);
     for (p, &r) in prepared.iter_mut().zip(params.requant) {
-        *p = PreparedRequant::new(r).to_words();
+        *p = match FastRequant::new(r, params.output_zero_point) {
+            Some(f) if fast => f.to_words(),
+            _ => PreparedRequant::new(r).to_words(),
+        };
     }
     let opg = g.out_per_group();
     // Where the raw-row reduction is a vector kernel (x86-64) and the expanded weights of a
@@ -321,7 +404,7 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
                     }
                 }
                 let accs = acc_buf.get(..c1 - c0).unwrap_or(&[]);
-                write_block(params, rqs, accs, output, g.out_c, start, n, c0);
+                write_block(params, fast, rqs, accs, output, g.out_c, start, n, c0);
                 start += n;
             }
             c0 = c1;
