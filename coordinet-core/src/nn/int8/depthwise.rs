@@ -1,7 +1,8 @@
 //! Optimised int8 depthwise convolution (one input channel per group, weights HWO).
 //!
 //! Bit-exact with [`crate::nn::reference::conv2d_i8`]. Two paths share one requantisation table
-//! prepared once per call (in scratch): when every channel allows it (`fast_requant_applies`),
+//! prepared once per call (in scratch): when every channel but at most 8 allows it
+//! (`fast_requant_plan`; those few are recomputed afterwards, `recompute_slow_channels`),
 //! the short [`FastRequant`] form of the pointwise kernel (`SMMLAR` + shift, ~5 instructions per
 //! output), else [`PreparedRequant`].
 //!
@@ -53,7 +54,7 @@ pub(super) fn depthwise_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: O
     let prepared = prepared.as_chunks_mut::<3>().0;
     // One copy of the loop nest per activation kind and requantisation form, so the per-value
     // work is the requantisation, one clamp and one store.
-    if fast_requant_applies(g, params, bias) {
+    if let Some(slow) = fast_requant_plan(g, params, bias) {
         prepare(prepared, params, true);
         let interior = interior_3x3_applies(g, params);
         let ops = Operands { input, weights, bias, output: &mut *output, scratch: &mut *acc_all };
@@ -67,6 +68,11 @@ pub(super) fn depthwise_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: O
         if interior {
             dw_interior_3x3(g, params.input_zero_point, input, weights, bias, output, acc_all, prepared);
         }
+        if !slow.channels().is_empty() {
+            with_epilogue!(params, |finish, _full| recompute_slow_channels(
+                g, mult, params, input, weights, bias, output, &slow, finish
+            ));
+        }
         return Ok(());
     }
     prepare(prepared, params, false);
@@ -79,7 +85,9 @@ pub(super) fn depthwise_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: O
 }
 
 /// The per-channel requantisation table in scratch: the [`FastRequant`] words where `fast`
-/// (every channel allows it, [`fast_requant_applies`]), else the [`PreparedRequant`] words.
+/// ([`fast_requant_plan`]), else the [`PreparedRequant`] words. A slow channel of a fast call
+/// gets its `PreparedRequant` words, which the fast paths read as some `FastRequant` (a
+/// placeholder value, recomputed by [`recompute_slow_channels`]).
 fn prepare(prepared: &mut [[u32; 3]], params: &ConvI8Params<'_>, fast: bool) {
     for (p, &r) in prepared.iter_mut().zip(params.requant) {
         *p = match FastRequant::new(r, params.output_zero_point) {
@@ -150,15 +158,85 @@ struct Mode {
     skip_interior: bool,
 }
 
-/// `true` if every channel can use [`FastRequant`]: no position bias, a right shift in its
-/// range, and `|bias| + taps * 2^15 < 2^30` (`|x - zp| <= 255`, `|w| <= 128`), so the exact
-/// accumulator satisfies `|acc| < 2^30`.
-fn fast_requant_applies(g: &Conv2dGeometry, params: &ConvI8Params<'_>, bias: &[i32]) -> bool {
+/// Most channels of a call that may fail the [`FastRequant`] conditions while the others use it.
+const MAX_SLOW_CHANNELS: usize = 8;
+
+/// The channels of a call that cannot use [`FastRequant`] (at most [`MAX_SLOW_CHANNELS`]).
+struct SlowChannels {
+    list: [usize; MAX_SLOW_CHANNELS],
+    len: usize,
+}
+
+impl SlowChannels {
+    fn channels(&self) -> &[usize] {
+        &self.list[..self.len.min(MAX_SLOW_CHANNELS)]
+    }
+}
+
+/// `Some(slow)` if there is no position bias and all channels but the (at most
+/// [`MAX_SLOW_CHANNELS`]) `slow` ones can use [`FastRequant`]: a right shift in its range and
+/// `|bias| + taps * 2^15 < 2^30` (`|x - zp| <= 255`, `|w| <= 128`), so the exact accumulator
+/// satisfies `|acc| < 2^30`. A channel with a large weight next to small ones (the sample model's
+/// blocks 4 and 6: one weight of 158 and 243 before folding) needs a left shift and would
+/// otherwise send the whole layer to the general requantisation.
+fn fast_requant_plan(g: &Conv2dGeometry, params: &ConvI8Params<'_>, bias: &[i32]) -> Option<SlowChannels> {
+    if params.position_bias.is_some() {
+        return None;
+    }
     let taps = (g.k_h as i64).saturating_mul(g.k_w as i64);
     let limit = (1i64 << 30) - taps.saturating_mul(1 << 15);
-    params.position_bias.is_none()
-        && params.requant.iter().all(|&r| FastRequant::new(r, params.output_zero_point).is_some())
-        && bias.iter().all(|&b| i64::from(b).abs() < limit)
+    let mut slow = SlowChannels { list: [0; MAX_SLOW_CHANNELS], len: 0 };
+    for (o, (&r, &b)) in params.requant.iter().zip(bias).enumerate() {
+        if FastRequant::new(r, params.output_zero_point).is_some() && i64::from(b).abs() < limit {
+            continue;
+        }
+        *slow.list.get_mut(slow.len)? = o;
+        slow.len += 1;
+    }
+    Some(slow)
+}
+
+/// Recomputes the `slow` channels of every output pixel (the fast paths wrote placeholders for
+/// them) as the reference does: `bias + sum over the in-bounds taps of (x - zp) w`, the general
+/// requantisation, the output zero point and `finish` (the clamp and table). About 10
+/// instructions per tap, for a few channels only.
+#[allow(clippy::too_many_arguments)]
+fn recompute_slow_channels(
+    g: &Conv2dGeometry,
+    mult: NonZeroUsize,
+    params: &ConvI8Params<'_>,
+    input: &[i8],
+    weights: &[i8],
+    bias: &[i32],
+    output: &mut [i8],
+    slow: &SlowChannels,
+    finish: impl Fn(i32) -> i8,
+) {
+    let zp = params.input_zero_point;
+    for &o in slow.channels() {
+        let (Some(&r), Some(&b)) = (params.requant.get(o), bias.get(o)) else { continue };
+        let rq = PreparedRequant::new(r);
+        let ci = o / mult;
+        for oy in 0..g.out_h {
+            let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
+            for ox in 0..g.out_w {
+                let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
+                let mut acc = b;
+                for ky in ky0..ky1 {
+                    let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
+                    for kx in kx0..kx1 {
+                        let ix = ox * g.stride_w + kx * g.dilation_w - g.pad_left;
+                        let x = input.get((iy * g.in_w + ix) * g.in_c + ci).map_or(zp, |&v| i32::from(v));
+                        let w = weights.get((ky * g.k_w + kx) * g.out_c + o).map_or(0, |&v| i32::from(v));
+                        acc = acc.wrapping_add((x - zp) * w);
+                    }
+                }
+                if let Some(y) = output.get_mut((oy * g.out_w + ox) * g.out_c + o) {
+                    *y = finish(rq.apply(acc).saturating_add(params.output_zero_point));
+                }
+            }
+        }
+    }
 }
 
 /// `mult`: the channel multiplier `out_c / groups`; `ops.scratch`: the accumulator words
@@ -299,7 +377,7 @@ mod tests {
             lut: (act == 2).then_some(&lut),
             position_bias: None,
         };
-        assert!(fast_requant_applies(g, &params, &bias));
+        assert!(fast_requant_plan(g, &params, &bias).is_some_and(|s| s.channels().is_empty()));
         assert_int8_matches_reference(g, &params, &input, &weights, &bias);
     }
 
@@ -320,14 +398,59 @@ mod tests {
     }
 
     #[test]
-    fn fast_requant_declined_when_bias_or_shift_out_of_range() {
+    fn slow_channels_listed_up_to_the_limit() {
         let g = Conv2dGeometry::simple(3, 3, 4, 4, 3, 1, 1).with_groups(4);
         let rq = [Requant { multiplier: 1 << 30, shift: -3 }; 4];
         let p = plain_i8_params(&rq);
-        assert!(fast_requant_applies(&g, &p, &[0; 4]));
-        assert!(!fast_requant_applies(&g, &p, &[0, 1 << 30, 0, 0]));
+        let slow = |p: &ConvI8Params<'_>, bias: &[i32]| fast_requant_plan(&g, p, bias).map(|s| s.channels().to_vec());
+        assert_eq!(slow(&p, &[0; 4]), Some(vec![]));
+        assert_eq!(slow(&p, &[0, 1 << 30, 0, 0]), Some(vec![1]));
         let rq0 = [Requant { multiplier: 1 << 30, shift: 0 }; 4];
-        assert!(!fast_requant_applies(&g, &ConvI8Params { requant: &rq0, ..p }, &[0; 4]));
+        assert_eq!(slow(&ConvI8Params { requant: &rq0, ..p }, &[0; 4]), Some(vec![0, 1, 2, 3]));
+        let pb = [0i32; 36];
+        assert_eq!(slow(&ConvI8Params { position_bias: Some(&pb), ..p }, &[0; 4]), None);
+        let g12 = Conv2dGeometry::simple(3, 3, 12, 12, 3, 1, 1).with_groups(12);
+        let rq12 = [Requant { multiplier: 1 << 30, shift: 1 }; 12];
+        let p12 = ConvI8Params { requant: &rq12, ..p };
+        assert!(fast_requant_plan(&g12, &p12, &[0; 12]).is_none(), "12 slow channels > {MAX_SLOW_CHANNELS}");
+    }
+
+    /// A few channels that need the general requantisation (shift 0, a left shift, a bias too
+    /// large for the fast form) among fast ones, on the interior path, the tap-table path, a
+    /// channel multiplier of 2 and with a clamp and a LUT: optimised == reference.
+    #[test]
+    fn slow_channels_bit_exact() {
+        let lut: [i8; 256] = core::array::from_fn(|i| (i as u8).wrapping_mul(91) as i8);
+        let shapes = [(8, 10, 16, 1, 1, 1), (9, 7, 32, 2, 1, 1), (5, 6, 6, 1, 1, 2)];
+        for (i, &(h, w, c, stride, pad, mult)) in shapes.iter().enumerate() {
+            let g = Conv2dGeometry::simple(h, w, c, c * mult, 3, stride, pad).with_groups(c);
+            let mut rng = Xorshift::new(40 + i as u64);
+            let input = rng.bytes(g.input_len());
+            let weights = rng.bytes(g.weight_len());
+            let mut bias: Vec<i32> = (0..g.out_c).map(|_| i32::from(rng.byte()) * 1021).collect();
+            bias[2] = 1 << 30;
+            let requant: Vec<Requant> = (0..g.out_c)
+                .map(|o| match o {
+                    3 => Requant { multiplier: 1_518_500_250, shift: 0 },
+                    5 => Requant { multiplier: 1_100_000_000, shift: 1 },
+                    _ => Requant { multiplier: (1 << 30) + (o as i32) * 7_001_537, shift: -7 - (o as i32 % 5) },
+                })
+                .collect();
+            for act in 0..3u8 {
+                let params = ConvI8Params {
+                    input_zero_point: -3,
+                    output_zero_point: 5,
+                    requant: &requant,
+                    act_min: if act == 0 { -128 } else { -20 },
+                    act_max: if act == 0 { 127 } else { 90 },
+                    lut: (act == 2).then_some(&lut),
+                    position_bias: None,
+                };
+                let slow = fast_requant_plan(&g, &params, &bias).map(|s| s.channels().to_vec());
+                assert_eq!(slow, Some(vec![2, 3, 5]));
+                assert_int8_matches_reference(&g, &params, &input, &weights, &bias);
+            }
+        }
     }
 
     proptest! {
