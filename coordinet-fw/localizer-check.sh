@@ -24,7 +24,8 @@ root=$(cd .. && pwd)
 machines=${MACHINES:-mps2-an500 mps2-an386}
 target=thumbv7em-none-eabihf
 target_dir=${CARGO_TARGET_DIR:-target}
-elf=$(pwd)/$target_dir/$target/release/localizer
+[[ $target_dir == /* ]] || target_dir=$(pwd)/$target_dir
+elf=$target_dir/$target/release/localizer
 coordinet=${COORDINET:-$root/target/debug/coordinet}
 blob=$root/models/sample/coordinet-sample-int8.cnb
 region_addr=0x00300000

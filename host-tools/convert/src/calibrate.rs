@@ -1,13 +1,21 @@
 //! Post-training static calibration: activation ranges from calibration inputs.
 //!
 //! Every calibration sample runs through the f32 [`Interpreter`]; per value we keep the global
-//! min/max (pass 1) and a 2048-bin histogram over that range (pass 2). Three range methods:
+//! min/max and each sample's min/max (pass 1) and a 2048-bin histogram over the global range
+//! (pass 2). Four range methods:
 //!
 //! - [`RangeMethod::MinMax`]: the observed extremes (no clipping; coarse steps when outliers exist).
 //! - [`RangeMethod::Percentile`]: the `p` and `1 - p` quantiles (e.g. 99.99 %), clipping outliers.
 //! - [`RangeMethod::Mse`]: the clipping range minimising the expected squared error of int8
 //!   quantisation of the histogram (rounding noise `scale^2 / 12` inside, clipping error outside),
 //!   searched over ranges shrunk from the min/max.
+//! - [`RangeMethod::FrameQuantile`]: the `p` quantile of the per-sample maxima (and the `1 - p`
+//!   quantile of the per-sample minima), so that a few samples with exploding activations (the
+//!   sample model's occluded frames reach 10 to 100 times the usual maxima from its fifth block
+//!   on) are clipped instead of stretching the int8 grid of every other sample. The histogram
+//!   methods cannot do this: the outlier samples contribute whole feature maps, far more values
+//!   than a 99.99 % percentile cuts, and the 2048 bins over the stretched range leave the usual
+//!   values a few bins.
 //!
 //! Which one is best depends on the model; the exporter measures each end to end (int8 blob vs
 //! f32 pose vector on the calibration set) and keeps the best ([`crate::quantize`]).
@@ -34,6 +42,12 @@ pub enum RangeMethod {
     },
     /// Minimum expected quantisation MSE.
     Mse,
+    /// Quantile `p` of the per-sample maxima and `1 - p` of the per-sample minima (`p` in
+    /// percent, e.g. 90).
+    FrameQuantile {
+        /// Upper quantile in percent.
+        percent: f64,
+    },
 }
 
 impl std::fmt::Display for RangeMethod {
@@ -42,6 +56,7 @@ impl std::fmt::Display for RangeMethod {
             RangeMethod::MinMax => write!(f, "minmax"),
             RangeMethod::Percentile { percent } => write!(f, "percentile({percent})"),
             RangeMethod::Mse => write!(f, "mse"),
+            RangeMethod::FrameQuantile { percent } => write!(f, "frame-quantile({percent})"),
         }
     }
 }
@@ -51,19 +66,41 @@ impl std::fmt::Display for RangeMethod {
 struct Stats {
     min: f32,
     max: f32,
+    /// Each sample's minimum and maximum, in sample order.
+    sample_extremes: Vec<(f32, f32)>,
     hist: Vec<u64>,
 }
 
 impl Stats {
     fn new() -> Self {
-        Stats { min: f32::INFINITY, max: f32::NEG_INFINITY, hist: Vec::new() }
+        Stats { min: f32::INFINITY, max: f32::NEG_INFINITY, sample_extremes: Vec::new(), hist: Vec::new() }
     }
 
+    /// One sample's values (pass 1).
     fn observe_extremes(&mut self, v: &[f32]) {
+        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
         for &x in v {
-            self.min = self.min.min(x);
-            self.max = self.max.max(x);
+            lo = lo.min(x);
+            hi = hi.max(x);
         }
+        self.min = self.min.min(lo);
+        self.max = self.max.max(hi);
+        self.sample_extremes.push((lo, hi));
+    }
+
+    /// The `p` quantile (`p` in [0, 1], nearest rank) of the per-sample maxima and the `1 - p`
+    /// quantile of the per-sample minima.
+    fn sample_quantiles(&self, p: f64) -> (f32, f32) {
+        let mut lows: Vec<f32> = self.sample_extremes.iter().map(|e| e.0).collect();
+        let mut highs: Vec<f32> = self.sample_extremes.iter().map(|e| e.1).collect();
+        if highs.is_empty() {
+            return (self.min, self.max);
+        }
+        lows.sort_by(f32::total_cmp);
+        highs.sort_by(f32::total_cmp);
+        let n = highs.len();
+        let rank = ((p * n as f64).ceil() as usize).clamp(1, n) - 1;
+        (lows[n - 1 - rank], highs[rank])
     }
 
     fn bin_width(&self) -> f64 {
@@ -148,6 +185,11 @@ impl Stats {
                     }
                 }
                 (best.1, best.2)
+            }
+            RangeMethod::FrameQuantile { percent } => {
+                let (qlo, qhi) = self.sample_quantiles((percent / 100.0).clamp(0.5, 1.0));
+                let lo = if self.min < 0.0 { qlo.min(0.0) } else { self.min };
+                (lo, qhi.max(lo))
             }
         }
     }
@@ -300,6 +342,35 @@ mod tests {
         assert!(hi < 1.1 && hi > 0.9, "{hi}");
         let (_, hm) = s.range(RangeMethod::Mse);
         assert!(hm < 50.0, "{hm}");
+    }
+
+    /// 64 samples, 3 of them with a feature map 100 times the usual scale (the sample model's
+    /// occluded frames): the histogram methods stretch to cover them, the per-sample quantile
+    /// clips those samples and keeps the usual range.
+    #[test]
+    fn frame_quantile_clips_outlier_samples() {
+        let mut s = Stats::new();
+        let sample = |k: usize| -> Vec<f32> {
+            let scale = if k % 20 == 7 { 100.0 } else { 1.0 + (k % 5) as f32 * 0.01 };
+            (0..2000).map(|i| (i as f32 / 2000.0 - 0.25) * scale).collect()
+        };
+        for k in 0..64 {
+            s.observe_extremes(&sample(k));
+        }
+        for k in 0..64 {
+            s.observe_histogram(&sample(k));
+        }
+        let (lo, hi) = s.range(RangeMethod::FrameQuantile { percent: 90.0 });
+        assert!((-0.27..=-0.24).contains(&lo) && (0.74..=0.78).contains(&hi), "{lo} {hi}");
+        let (_, hp) = s.range(RangeMethod::Percentile { percent: 99.99 });
+        assert!(hp > 50.0, "the 99.99 % percentile keeps the outliers: {hp}");
+        // With no outlier sample the per-sample quantile is close to the global range.
+        let mut u = Stats::new();
+        for k in 0..10 {
+            u.observe_extremes(&sample(5 * k));
+        }
+        let (ul, uh) = u.range(RangeMethod::FrameQuantile { percent: 90.0 });
+        assert!(ul <= -0.249 && (0.74..=0.75).contains(&uh), "{ul} {uh}");
     }
 
     #[test]

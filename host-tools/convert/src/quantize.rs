@@ -18,8 +18,12 @@ use crate::error::Result;
 use crate::ir::{Graph, Op};
 
 /// The methods tried by default.
-pub const DEFAULT_METHODS: [RangeMethod; 3] =
-    [RangeMethod::MinMax, RangeMethod::Percentile { percent: 99.99 }, RangeMethod::Mse];
+pub const DEFAULT_METHODS: [RangeMethod; 4] = [
+    RangeMethod::MinMax,
+    RangeMethod::Percentile { percent: 99.99 },
+    RangeMethod::FrameQuantile { percent: 90.0 },
+    RangeMethod::Mse,
+];
 
 /// One measured candidate.
 #[derive(Debug, Clone, Serialize)]
@@ -93,8 +97,9 @@ struct Search {
 
 /// Per-tensor refinement runs when the best whole-model method is above this mean error...
 pub const REFINE_THRESHOLD: f64 = 0.01;
-/// ... and its estimated cost (one pass) is below this.
-pub const REFINE_BUDGET: std::time::Duration = std::time::Duration::from_secs(120);
+/// ... and its estimated cost (one pass: every tensor against every other method's range) is
+/// below this (the sample model: 127 tensors x 3 alternatives, about 110 s on this machine).
+pub const REFINE_BUDGET: std::time::Duration = std::time::Duration::from_secs(300);
 /// Greedy passes at most (fewer when a pass changes nothing).
 pub const REFINE_PASSES: usize = 3;
 

@@ -44,7 +44,7 @@ pub struct ExportOptions {
     pub t_scale: Option<[f32; 3]>,
     /// Translation offset recorded in the blob (m); default 0.
     pub t_offset: Option<[f32; 3]>,
-    /// Range methods to try (default: min/max, percentile 99.99 %, MSE).
+    /// Range methods to try (default: [`crate::quantize::DEFAULT_METHODS`]).
     pub methods: Vec<RangeMethod>,
     /// Show progress bars (only when stderr is a terminal).
     pub progress: bool,
