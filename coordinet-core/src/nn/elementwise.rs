@@ -7,7 +7,7 @@
 //! to `[act_min, act_max]`.
 
 use crate::nn::activation::{Activation, QuantParams};
-use crate::nn::requant::Requant;
+use crate::nn::requant::{FastRequant, Requant};
 use crate::nn::rows::row_pairs;
 use crate::nn::shape::{ShapeError, check_len, elements};
 use core::num::NonZeroUsize;
@@ -98,6 +98,19 @@ pub fn add_i8(p: &AddI8Params, a: &[i8], b: &[i8], out: &mut [i8]) -> Result<(),
     // applications per element, with the same values (Cortex-M7, sample model's adds: 97 → 42
     // instructions per element).
     let (ta, tb) = (add_term_table(p, p.a_requant, p.a_zero_point), add_term_table(p, p.b_requant, p.b_zero_point));
+    let (lo, hi) = (i32::from(p.act_min), i32::from(p.act_max));
+    // The short requantisation needs `|sum| < 2^30`: with TFLite's parameters each term is at
+    // most `255 * 2^20 / 2` (input multipliers <= 1/2), checked here on the tables for any
+    // validated parameters.
+    let max_abs = |t: &[i32; 256]| t.iter().map(|v| i64::from(*v).abs()).max().unwrap_or(0);
+    let fast = FastRequant::new(p.out_requant, p.out_zero_point).filter(|_| max_abs(&ta) + max_abs(&tb) < 1 << 30);
+    if let Some(rq) = fast {
+        for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+            let sum = ta[table_index(x)] + tb[table_index(y)];
+            *o = rq.apply(sum * 2).clamp(lo, hi) as i8;
+        }
+        return Ok(());
+    }
     for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
         let sum = ta[table_index(x)] + tb[table_index(y)];
         *o = crate::nn::requant::requantize_to_i8(sum, p.out_requant, p.out_zero_point, p.act_min, p.act_max);
@@ -197,6 +210,17 @@ pub fn mul_channel_broadcast_i8(
         || p.act_min > p.act_max
     {
         return Err(ShapeError::BadQuantization);
+    }
+    // `|prod| <= 255 * 255 < 2^16`, so the short requantisation applies whenever its shift does.
+    if let Some(rq) = FastRequant::new(p.requant, p.out_zero_point) {
+        let (lo, hi) = (i32::from(p.act_min), i32::from(p.act_max));
+        for (orow, arow) in row_pairs(out, ch, a, ch) {
+            for ((o, &x), &s) in orow.iter_mut().zip(arow).zip(b) {
+                let prod = (i32::from(x) - p.a_zero_point) * (i32::from(s) - p.b_zero_point);
+                *o = rq.apply(prod * 2).clamp(lo, hi) as i8;
+            }
+        }
+        return Ok(());
     }
     for (orow, arow) in row_pairs(out, ch, a, ch) {
         for ((o, &x), &s) in orow.iter_mut().zip(arow).zip(b) {
@@ -326,6 +350,29 @@ mod tests {
     extern crate std;
 
     proptest::proptest! {
+        /// `mul_channel_broadcast_i8` (short requantisation where it applies) equals the
+        /// general per-element formula for every pair of int8 values and random quantisations.
+        #[test]
+        fn mul_i8_equals_the_per_element_formula(
+            sa in 1e-3f32..1.0, sb in 1e-4f32..1.0, so in 1e-3f32..1.0,
+            za in -128i32..=127, zb in -128i32..=127, zo in -128i32..=127,
+            lo in -128i8..=0, hi in 0i8..=127,
+        ) {
+            let q = |scale, zero_point| QuantParams { scale, zero_point };
+            let Some(p) = MulI8Params::from_quant(q(sa, za), q(sb, zb), q(so, zo), lo, hi) else { return Ok(()) };
+            // 256 positions x 256 channels: every (a, b) pair once.
+            let a: std::vec::Vec<i8> = (-128..=127).flat_map(|x| [x; 256]).collect();
+            let b: std::vec::Vec<i8> = (-128..=127).collect();
+            let mut o = std::vec![0i8; a.len()];
+            mul_channel_broadcast_i8(256, 256, &p, &a, &b, &mut o).unwrap();
+            for (i, &got) in o.iter().enumerate() {
+                let (x, s) = (a[i], b[i % 256]);
+                let prod = (i32::from(x) - p.a_zero_point) * (i32::from(s) - p.b_zero_point);
+                let want = crate::nn::requant::requantize_to_i8(prod, p.requant, p.out_zero_point, lo, hi);
+                proptest::prop_assert_eq!(got, want, "a {} b {}", x, s);
+            }
+        }
+
         /// The table form of `add_i8` equals TFLite's per-element formula (three multiplier
         /// applications per element) for every pair of int8 values and random quantisations.
         #[test]
