@@ -132,7 +132,8 @@ macro_rules! dot_groups_loop_asm {
 /// `acc[j] += sum over groups g < min(w.len(), cols.len())` of the 4 products of the
 /// pre-expanded weight pair `w[g] = (w0 w2, w1 w3)` with pixel `j` of `cols[g]` (see
 /// [`super::mac_group`]). Groups are done 4 per loop iteration in assembly (LLVM spills the
-/// accumulators otherwise), the last `n % 4` by [`super::mac_group`]. Per group: 1 `LDRD`
+/// accumulators otherwise), the last `n % 4` one per iteration (the first layer's 27-value
+/// reduction is 7 groups). Per group: 1 `LDRD`
 /// (weights), 2 `LDM` (4 words = 2 pixels each), 8 `SMLAD`; `CMP` + `BNE` per 4 groups:
 /// 46 instructions per 64 MACs.
 #[inline(always)]
@@ -164,9 +165,41 @@ pub fn dot_groups(w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]], acc: &mut [i3
         *acc = [a0, a1, a2, a3];
     }
     if n4 < n {
-        for (wp, c) in w[n4..n].iter().zip(&cols[n4..n]) {
-            super::mac_group(*wp, c, acc);
+        let [mut a0, mut a1, mut a2, mut a3] = *acc;
+        // SAFETY: `n4 < n <= w.len()`: both pointers are within `w`.
+        let (wp, wend) = unsafe { (w.as_ptr().add(n4), w.as_ptr().add(n)) };
+        // SAFETY: `n4 < n <= cols.len()`: within `cols`.
+        let xp = unsafe { cols.as_ptr().add(n4) };
+        // SAFETY: the loop body runs `n - n4` (1 to 3) times: it tests `wp != wend` after each
+        // group, and `wend - wp` is a positive multiple of 8 bytes. An iteration reads 2 words at
+        // `wp` (one element of `w`, 4-byte aligned for LDRD) and 8 words at `xp` (one element of
+        // `cols`, 4-byte aligned for LDM), both in bounds as `n <= w.len(), cols.len()`. LDM
+        // register lists are ascending. Only the listed registers and the flags are written;
+        // memory is only read, the stack untouched.
+        unsafe {
+            asm!(
+                ".arch armv7e-m",
+                "2:",
+                dot_group_asm!(),
+                "cmp r4, r12",
+                "bne 2b",
+                inout("r0") a0,
+                inout("r1") a1,
+                inout("r2") a2,
+                inout("r3") a3,
+                inout("r4") wp => _,
+                inout("r5") xp => _,
+                in("r12") wend,
+                out("r8") _,
+                out("r9") _,
+                out("r10") _,
+                out("r11") _,
+                w0 = out(reg) _,
+                w1 = out(reg) _,
+                options(nostack, readonly),
+            );
         }
+        *acc = [a0, a1, a2, a3];
     }
 }
 

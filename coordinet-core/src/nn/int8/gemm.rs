@@ -33,7 +33,7 @@ use super::blocking::{COLS, N, chunk_channels};
 use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{
-    RAW_ROWS_FAST, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, sxtb16, sxtb16_ror8,
+    RAW_ROWS_FAST, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, smlad, sxtb16, sxtb16_ror8,
 };
 use crate::nn::requant::{FastRequant, PreparedRequant};
 use crate::nn::rows::row_pairs;
@@ -47,19 +47,28 @@ pub(super) fn scratch_words(g: &Conv2dGeometry) -> usize {
     4 * g.out_c + (2 * groups4 + N) * chunk_channels(g) + groups4 * COLS
 }
 
-/// Expands one OHWI weight row into `SMLAD` pairs (the last word zero-padded).
-fn expand_row(row: &[i8], dst: &mut [[u32; 2]]) {
+/// Expands one OHWI weight row into `SMLAD` pairs (the last word zero-padded); returns the sum of
+/// the row's weights (for the effective bias), accumulated from the expanded pairs with two
+/// `SMLAD` against `(1, 1)` per word instead of a second pass over the bytes.
+fn expand_row(row: &[i8], dst: &mut [[u32; 2]]) -> i32 {
+    let ones = pack_i16x2(1, 1);
+    let mut sum = 0i32;
     let (w4, tail) = row.as_chunks::<4>();
     for (d, w) in dst.iter_mut().zip(w4) {
-        *d = expand_weight_word(load_word(w));
+        let [lo, hi] = expand_weight_word(load_word(w));
+        *d = [lo, hi];
+        sum = smlad(hi, ones, smlad(lo, ones, sum));
     }
     if !tail.is_empty() {
         let mut b = [0i8; 4];
         b[..tail.len()].copy_from_slice(tail);
         if let Some(d) = dst.get_mut(w4.len()) {
-            *d = expand_weight_word(load_word(&b));
+            let [lo, hi] = expand_weight_word(load_word(&b));
+            *d = [lo, hi];
+            sum = smlad(hi, ones, smlad(lo, ones, sum));
         }
     }
+    sum
 }
 
 /// Writes the 16-bit value `v` of reduction index `k`, pixel `j` into the im2col block.
@@ -122,6 +131,7 @@ fn im2col(
     // With one group and dense columns, the k_w taps of a kernel row are one contiguous run of
     // k_w * in_c values in both the input and the reduction order.
     let row_runs = fast && g.groups == 1 && g.dilation_w == 1;
+    let mut gather = [zp as i8; GATHER_MAX];
     for j in 0..n {
         let p = start + j;
         let (oy, ox) = (p / out_w, p % out_w);
@@ -133,7 +143,7 @@ fn im2col(
         }
         let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
         let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
-        if !fast && gather_column(g, zp, input, grp, (oy, ox), (ky0, ky1), (kx0, kx1), cols, j) {
+        if !fast && gather_column(g, zp, input, grp, (oy, ox), (ky0, ky1), (kx0, kx1), &mut gather, cols, j) {
             continue;
         }
         for ky in 0..g.k_h {
@@ -191,6 +201,10 @@ const GATHER_MAX: usize = 160;
 /// are contiguous (one group, dilation 1) and per tap otherwise, then widened by [`copy_run`]:
 /// the same words the per-value [`put_half`] writes, at about a byte copy per value. `false`
 /// (nothing written) when the reduction is longer than [`GATHER_MAX`].
+///
+/// `buf` is the caller's, filled with the input zero point once per block: a pixel with every tap
+/// inside the input overwrites all `K` values, a border pixel first resets them to the zero
+/// point, and the padding up to the last group of 4 is never written.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn gather_column(
@@ -201,6 +215,7 @@ fn gather_column(
     (oy, ox): (usize, usize),
     (ky0, ky1): (usize, usize),
     (kx0, kx1): (usize, usize),
+    buf: &mut [i8; GATHER_MAX],
     cols: &mut [[u32; COLS]],
     j: usize,
 ) -> bool {
@@ -209,7 +224,11 @@ fn gather_column(
     if k_len > GATHER_MAX {
         return false;
     }
-    let mut buf = [zp as i8; GATHER_MAX];
+    if (ky0, ky1, kx0, kx1) != (0, g.k_h, 0, g.k_w) {
+        for v in buf.iter_mut().take(k_len) {
+            *v = zp as i8;
+        }
+    }
     let contiguous = g.groups == 1 && g.dilation_w == 1;
     // No run at all when no tap of a row is inside the input (`kx0 == kx1`).
     let n_kx = kx1 - kx0;
@@ -354,10 +373,13 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
     let acc_buf = acc_buf.as_chunks_mut::<N>().0;
     let wexp = wexp.as_chunks_mut::<2>().0;
     let cols = cols.as_chunks_mut::<COLS>().0;
-    // Effective bias: bias - zp * sum(w) (wrapping, like the accumulation itself).
-    for ((e, &b), row) in eff_bias.iter_mut().zip(bias).zip(weights.chunks_exact(k)) {
-        let s: i32 = row.iter().map(|&w| i32::from(w)).sum();
-        *e = b.wrapping_sub(zp.wrapping_mul(s)) as u32;
+    // Effective bias: bias - zp * sum(w) (wrapping, like the accumulation itself); where the
+    // weights are expanded, the sums come from the expansion (below).
+    if raw {
+        for ((e, &b), row) in eff_bias.iter_mut().zip(bias).zip(weights.chunks_exact(k)) {
+            let s: i32 = row.iter().map(|&w| i32::from(w)).sum();
+            *e = b.wrapping_sub(zp.wrapping_mul(s)) as u32;
+        }
     }
     let npix = g.out_h * g.out_w;
     for grp in 0..g.groups {
@@ -367,8 +389,10 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
             let c1 = (c0 + chunk).min(group_end);
             let rows = weights.get(c0 * k..c1 * k).unwrap_or(&[]);
             if !raw {
-                for (dst, row) in row_pairs(&mut *wexp, groups4_nz, rows, k_nz) {
-                    expand_row(row, dst);
+                let ebs = eff_bias.get_mut(c0..c1).unwrap_or(&mut []).iter_mut().zip(bias.get(c0..c1).unwrap_or(&[]));
+                for ((dst, row), (e, &b)) in row_pairs(&mut *wexp, groups4_nz, rows, k_nz).zip(ebs) {
+                    let s = expand_row(row, dst);
+                    *e = b.wrapping_sub(zp.wrapping_mul(s)) as u32;
                 }
             }
             let ebs = eff_bias.get(c0..c1).unwrap_or(&[]);
