@@ -9,7 +9,8 @@
 //!    contiguous) is expanded to 16 bits for `SMLAD`: word `g` of the row, `[w0, w1, w2, w3]`
 //!    = weights `4g..4g+4` (the last one zero-padded), becomes the pair `SXTB16(w) = (w0, w2)`,
 //!    `SXTB16(w, ROR 8) = (w1, w3)`. The input zero point is folded into a per-channel effective
-//!    bias `bias[o] - zp * sum(w[o])`.
+//!    bias `bias[o] - zp * sum(w[o])`, the sum taken from the expanded pairs (two `SMLAD` against
+//!    `(1, 1)` per word; a separate pass where the raw rows are read instead).
 //! 2. Output pixels in blocks of [`PIXELS_PER_BLOCK`](super::blocking::PIXELS_PER_BLOCK) (4): the block's input windows are copied
 //!    once per chunk into an im2col buffer of sign-extended 16-bit values, *raw* (padding = the
 //!    input zero point, so it cancels against the effective bias exactly), in the same order:
@@ -17,14 +18,16 @@
 //!    This costs about one instruction per value when `in_c / groups` is a multiple of 4 (word
 //!    copy + 2 `SXTB16`) and is amortised over all channels of the chunk; other channel counts (the
 //!    first layer's 3) gather the pixel's reduction vector raw into a stack buffer first (about a
-//!    byte copy per value), and only reductions longer than 160 values use a per-value insert. An unpadded 1x1 convolution (the fast 1x1 path) copies one input pixel per
-//!    output pixel with no tap arithmetic.
+//!    byte copy per value), and only reductions longer than 160 values use a per-value insert.
+//!    An unpadded 1x1 convolution (the fast 1x1 path) copies one input pixel per output pixel
+//!    with no tap arithmetic.
 //! 3. Per output channel: [`crate::nn::dsp::dot_groups`] (assembly on the DSP targets): per 4
 //!    reduction steps and 4 pixels (16 MACs) 1 `LDRD` (weights), 2 `LDM` (inputs), 8 `SMLAD`,
 //!    unrolled 4 times: 46 instructions per 64 MACs (0.72 per MAC); then requantisation of the
 //!    4 accumulators, in the short [`FastRequant`] form when every channel allows it and there is
-//!    no position bias (`fast_requant_applies`), else as [`PreparedRequant`]. On x86-64 the reduction is SSE2 `PMADDWD` (`dsp::sse2`), and when the
-//!    expanded weights of a group need more than one chunk, the raw weight rows are read instead
+//!    no position bias (`fast_requant_applies`), else as [`PreparedRequant`]. On x86-64 the
+//!    reduction is SSE2 `PMADDWD` (`dsp::sse2`), and when the expanded weights of a group need
+//!    more than one chunk, the raw weight rows are read instead
 //!    ([`crate::nn::dsp::dot_groups_raw`], sign extension in registers), so that the im2col block
 //!    is built once per pixel block and group rather than once per chunk (same scratch formula).
 
