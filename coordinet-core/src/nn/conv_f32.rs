@@ -117,15 +117,34 @@ fn partial_sums<const P: usize>(
                 *d = *v;
             }
         }
-        for j in 0..P {
-            for c in 0..CHANNELS {
-                for l in 0..4 {
-                    s[j][c][l] += wm[c][l] * xm[j][l];
+        // Written out for `P <= 4` pixels and the 2 channels with constant indices, not as loops:
+        // the firmware builds for size (`opt-level = "s"`), where LLVM keeps even 2-trip loops and
+        // then the accumulators in memory (about 9 instructions per MAC on the Cortex-M7).
+        macro_rules! pixel {
+            ($j:literal) => {
+                if let (Some(xj), Some([s0, s1])) = (xm.get($j), s.get_mut($j)) {
+                    mac4(s0, &wm[0], xj);
+                    mac4(s1, &wm[1], xj);
                 }
-            }
+            };
         }
+        pixel!(0);
+        pixel!(1);
+        pixel!(2);
+        pixel!(3);
     }
     *out = s;
+}
+
+const _: () = assert!(CHANNELS == 2 && PIXELS <= 4, "partial_sums is written out for 2 channels and <= 4 pixels");
+
+/// `acc[l] += w[l] * x[l]` for the 4 lanes, written out (see [`partial_sums`]).
+#[inline(always)]
+fn mac4(acc: &mut [f32; 4], w: &[f32; 4], x: &[f32; 4]) {
+    acc[0] += w[0] * x[0];
+    acc[1] += w[1] * x[1];
+    acc[2] += w[2] * x[2];
+    acc[3] += w[3] * x[3];
 }
 
 /// Optimised f32 convolution. Lengths as [`crate::nn::reference::conv2d_f32`]: `input`
