@@ -105,9 +105,16 @@ pub fn add_i8(p: &AddI8Params, a: &[i8], b: &[i8], out: &mut [i8]) -> Result<(),
     let max_abs = |t: &[i32; 256]| t.iter().map(|v| i64::from(*v).abs()).max().unwrap_or(0);
     let fast = FastRequant::new(p.out_requant, p.out_zero_point).filter(|_| max_abs(&ta) + max_abs(&tb) < 1 << 30);
     if let Some(rq) = fast {
-        for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
-            let sum = ta[table_index(x)] + tb[table_index(y)];
-            *o = rq.apply(sum * 2).clamp(lo, hi) as i8;
+        let add = |x: i8, y: i8| rq.apply((ta[table_index(x)] + tb[table_index(y)]) * 2);
+        if (lo, hi) == (-128, 127) {
+            // A separate loop, so that the clamp is one `SSAT` on the DSP targets.
+            for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+                *o = add(x, y).clamp(-128, 127) as i8;
+            }
+        } else {
+            for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+                *o = add(x, y).clamp(lo, hi) as i8;
+            }
         }
         return Ok(());
     }
@@ -214,10 +221,17 @@ pub fn mul_channel_broadcast_i8(
     // `|prod| <= 255 * 255 < 2^16`, so the short requantisation applies whenever its shift does.
     if let Some(rq) = FastRequant::new(p.requant, p.out_zero_point) {
         let (lo, hi) = (i32::from(p.act_min), i32::from(p.act_max));
+        let mul = |x: i8, s: i8| rq.apply((i32::from(x) - p.a_zero_point) * (i32::from(s) - p.b_zero_point) * 2);
         for (orow, arow) in row_pairs(out, ch, a, ch) {
-            for ((o, &x), &s) in orow.iter_mut().zip(arow).zip(b) {
-                let prod = (i32::from(x) - p.a_zero_point) * (i32::from(s) - p.b_zero_point);
-                *o = rq.apply(prod * 2).clamp(lo, hi) as i8;
+            if (lo, hi) == (-128, 127) {
+                // A separate loop, so that the clamp is one `SSAT` on the DSP targets.
+                for ((o, &x), &s) in orow.iter_mut().zip(arow).zip(b) {
+                    *o = mul(x, s).clamp(-128, 127) as i8;
+                }
+            } else {
+                for ((o, &x), &s) in orow.iter_mut().zip(arow).zip(b) {
+                    *o = mul(x, s).clamp(lo, hi) as i8;
+                }
             }
         }
         return Ok(());
@@ -356,9 +370,10 @@ mod tests {
         fn mul_i8_equals_the_per_element_formula(
             sa in 1e-3f32..1.0, sb in 1e-4f32..1.0, so in 1e-3f32..1.0,
             za in -128i32..=127, zb in -128i32..=127, zo in -128i32..=127,
-            lo in -128i8..=0, hi in 0i8..=127,
+            lo in -128i8..=0, hi in 0i8..=127, full in proptest::bool::ANY,
         ) {
             let q = |scale, zero_point| QuantParams { scale, zero_point };
+            let (lo, hi) = if full { (-128, 127) } else { (lo, hi) };
             let Some(p) = MulI8Params::from_quant(q(sa, za), q(sb, zb), q(so, zo), lo, hi) else { return Ok(()) };
             // 256 positions x 256 channels: every (a, b) pair once.
             let a: std::vec::Vec<i8> = (-128..=127).flat_map(|x| [x; 256]).collect();
@@ -379,9 +394,10 @@ mod tests {
         fn add_i8_tables_equal_the_per_element_formula(
             sa in 1e-3f32..1.0, sb in 1e-3f32..1.0, so in 1e-3f32..1.0,
             za in -128i32..=127, zb in -128i32..=127, zo in -128i32..=127,
-            lo in -128i8..=0, hi in 0i8..=127,
+            lo in -128i8..=0, hi in 0i8..=127, full in proptest::bool::ANY,
         ) {
             let q = |scale, zero_point| QuantParams { scale, zero_point };
+            let (lo, hi) = if full { (-128, 127) } else { (lo, hi) };
             let Some(p) = AddI8Params::from_quant(q(sa, za), q(sb, zb), q(so, zo), lo, hi) else { return Ok(()) };
             let a: std::vec::Vec<i8> = (-128..=127).flat_map(|x| [x; 256]).collect();
             let b: std::vec::Vec<i8> = (0..256).flat_map(|_| -128..=127).collect();
