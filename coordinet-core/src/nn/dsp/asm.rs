@@ -105,15 +105,22 @@ macro_rules! dot_groups_loop {
 }
 
 /// The whole `asm!` of the [`dot_groups`] / [`dot_groups_from`] reduction: the instructions
-/// `setup`, then 4 groups per iteration (weights at `r4` from `w`, pixels at `r5` from `cols`,
-/// the accumulators `r0`-`r3` bound by the operands `acc`) until the weight pointer reaches
-/// `end` (`r12`). Used inside an `unsafe` block that states the loop's memory accesses.
+/// `setup`, then 4 groups per iteration (or the given `loop`: one group per iteration for the
+/// tail) with the weights at `r4` from `w`, the pixels at `r5` from `cols` and the accumulators
+/// `r0`-`r3` bound by the operands `acc`, until the weight pointer reaches `end` (`r12`). Used
+/// inside an `unsafe` block that states the loop's memory accesses.
 macro_rules! dot_groups_loop_asm {
     (setup: [$($setup:literal),*], acc: [$($acc:tt)*], w: $wp:expr, cols: $xp:expr, end: $wend:expr) => {
+        dot_groups_loop_asm!(
+            setup: [$($setup),*], loop: [dot_groups_loop!()], acc: [$($acc)*], w: $wp, cols: $xp, end: $wend
+        )
+    };
+    (setup: [$($setup:literal),*], loop: [$($body:tt)*], acc: [$($acc:tt)*], w: $wp:expr, cols: $xp:expr,
+     end: $wend:expr) => {
         asm!(
             ".arch armv7e-m",
             $($setup,)*
-            dot_groups_loop!(),
+            $($body)*,
             $($acc)*,
             inout("r4") $wp => _,
             inout("r5") $xp => _,
@@ -177,26 +184,13 @@ pub fn dot_groups(w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]], acc: &mut [i3
         // register lists are ascending. Only the listed registers and the flags are written;
         // memory is only read, the stack untouched.
         unsafe {
-            asm!(
-                ".arch armv7e-m",
-                "2:",
-                dot_group_asm!(),
-                "cmp r4, r12",
-                "bne 2b",
-                inout("r0") a0,
-                inout("r1") a1,
-                inout("r2") a2,
-                inout("r3") a3,
-                inout("r4") wp => _,
-                inout("r5") xp => _,
-                in("r12") wend,
-                out("r8") _,
-                out("r9") _,
-                out("r10") _,
-                out("r11") _,
-                w0 = out(reg) _,
-                w1 = out(reg) _,
-                options(nostack, readonly),
+            dot_groups_loop_asm!(
+                setup: [],
+                loop: [concat!("2:\n", dot_group_asm!(), "\ncmp r4, r12\nbne 2b")],
+                acc: [inout("r0") a0, inout("r1") a1, inout("r2") a2, inout("r3") a3],
+                w: wp,
+                cols: xp,
+                end: wend
             );
         }
         *acc = [a0, a1, a2, a3];
@@ -297,6 +291,21 @@ macro_rules! depthwise_requant_asm {
             "smmlar ", $r, ", ", $r, ", r11, r12\n",
             "asr ", $r, ", ", $r, ", lr\n",
             "ssat ", $r, ", #8, ", $r,
+        )
+    };
+}
+
+/// [`depthwise_requant_asm`] for the quad's 4 accumulators `r0`-`r3`, table pointer `$base`.
+macro_rules! depthwise_requant_quad_asm {
+    ($base:literal) => {
+        concat!(
+            depthwise_requant_asm!($base, "r0"),
+            "\n",
+            depthwise_requant_asm!($base, "r1"),
+            "\n",
+            depthwise_requant_asm!($base, "r2"),
+            "\n",
+            depthwise_requant_asm!($base, "r3"),
         )
     };
 }
@@ -505,10 +514,7 @@ pub fn dw_pixel_ssat8(
                 tmp: ["r11", "r12", "lr", "{u}"], acc: ["r0", "r1", "r2", "r3"]
             ),
             "ldr r4, [sp, #8]",
-            depthwise_requant_asm!("r4", "r0"),
-            depthwise_requant_asm!("r4", "r1"),
-            depthwise_requant_asm!("r4", "r2"),
-            depthwise_requant_asm!("r4", "r3"),
+            depthwise_requant_quad_asm!("r4"),
             "str r4, [sp, #8]",
             "ldr r4, [sp, #12]",
             "strb r0, [r4]",
@@ -570,6 +576,14 @@ macro_rules! dw3x3_row_asm {
     };
 }
 
+/// From one kernel row of [`dw3x3_pixel_ssat8`] to the next: the input pointer `r4` by the row
+/// stride `r9`, the weight pointer `r5` by 3 taps of `r8` channels.
+macro_rules! dw3x3_next_row_asm {
+    () => {
+        concat!("add r4, r4, r9\n", "add r5, r5, r8, lsl #1\n", "add r5, r5, r8")
+    };
+}
+
 /// One interior pixel of a 3x3 depthwise convolution (dilation 1, channel multiplier 1,
 /// `c = out.len()` channels, a multiple of 4), with the zero-point-folded initial values `acc0`
 /// and the `FastRequant` table `rq`; semantics of [`super::dw3x3_pixel_ssat8_scalar`]. The whole
@@ -618,13 +632,9 @@ pub fn dw3x3_pixel_ssat8(x: &[i8], x0: usize, row: usize, w: &[i8], acc0: &[u32]
             "ldm lr!, {{r0, r1, r2, r3}}",
             "str lr, [sp]",
             dw3x3_row_asm!(),
-            "add r4, r4, r9",
-            "add r5, r5, r8, lsl #1",
-            "add r5, r5, r8",
+            dw3x3_next_row_asm!(),
             dw3x3_row_asm!(),
-            "add r4, r4, r9",
-            "add r5, r5, r8, lsl #1",
-            "add r5, r5, r8",
+            dw3x3_next_row_asm!(),
             dw3x3_row_asm!(),
             "sub r4, r4, r9, lsl #1",
             "add r4, r4, #4",
@@ -632,10 +642,7 @@ pub fn dw3x3_pixel_ssat8(x: &[i8], x0: usize, row: usize, w: &[i8], acc0: &[u32]
             "sub r5, r5, r8, lsl #1",
             "add r5, r5, #4",
             "ldr r10, [sp, #4]",
-            depthwise_requant_asm!("r10", "r0"),
-            depthwise_requant_asm!("r10", "r1"),
-            depthwise_requant_asm!("r10", "r2"),
-            depthwise_requant_asm!("r10", "r3"),
+            depthwise_requant_quad_asm!("r10"),
             "str r10, [sp, #4]",
             "ldr r10, [sp, #8]",
             "strb r0, [r10], #1",
