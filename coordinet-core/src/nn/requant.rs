@@ -215,6 +215,26 @@ impl FastRequant {
     }
 }
 
+/// The [`FastRequant`] of one convolution channel, or `None` unless `r` has the short form and
+/// the exact accumulator stays within `|acc| < 2^30` (the form's precondition) for any input:
+/// `|bias| + reduction_len * 2^15 < 2^30`, as every product `(x - zp) w` has `|x - zp| <= 255`
+/// and `|w| <= 128`. The one place the int8 convolution kernels check this bound.
+pub fn fast_requant_for_channel(r: Requant, zp_out: i32, bias: i32, reduction_len: usize) -> Option<FastRequant> {
+    let products = (reduction_len as i64).saturating_mul(1 << 15);
+    let fits = i64::from(bias).abs() < (1i64 << 30).saturating_sub(products);
+    FastRequant::new(r, zp_out).filter(|_| fits)
+}
+
+/// A channel's words in a kernel's requantisation table: the [`FastRequant`] words when `fast`
+/// (the kernel checked that the form applies) and the channel has them, else the
+/// [`PreparedRequant`] words.
+pub fn table_words(r: Requant, zp_out: i32, fast: bool) -> [u32; 3] {
+    match FastRequant::new(r, zp_out) {
+        Some(f) if fast => f.to_words(),
+        _ => PreparedRequant::new(r).to_words(),
+    }
+}
+
 /// Requantises an int32 accumulator to int8: `clamp(zp_out + requant(acc), act_min, act_max)`.
 #[inline(always)]
 pub fn requantize_to_i8(acc: i32, requant: Requant, output_zero_point: i32, act_min: i8, act_max: i8) -> i8 {

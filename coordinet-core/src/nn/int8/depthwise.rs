@@ -28,7 +28,7 @@ use super::Operands;
 use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{MAX_TAPS, TapTable, dw_pixel_ssat8, dw_quad, dw3x3_pixel_ssat8, pack_i16x2};
-use crate::nn::requant::{FastRequant, PreparedRequant};
+use crate::nn::requant::{FastRequant, PreparedRequant, fast_requant_for_channel, table_words};
 use crate::nn::shape::{Conv2dGeometry, ShapeError, valid_taps};
 use core::num::NonZeroUsize;
 
@@ -90,10 +90,7 @@ pub(super) fn depthwise_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: O
 /// placeholder value, recomputed by [`recompute_slow_channels`]).
 fn prepare(prepared: &mut [[u32; 3]], params: &ConvI8Params<'_>, fast: bool) {
     for (p, &r) in prepared.iter_mut().zip(params.requant) {
-        *p = match FastRequant::new(r, params.output_zero_point) {
-            Some(f) if fast => f.to_words(),
-            _ => PreparedRequant::new(r).to_words(),
-        };
+        *p = table_words(r, params.output_zero_point, fast);
     }
 }
 
@@ -183,11 +180,10 @@ fn fast_requant_plan(g: &Conv2dGeometry, params: &ConvI8Params<'_>, bias: &[i32]
     if params.position_bias.is_some() {
         return None;
     }
-    let taps = (g.k_h as i64).saturating_mul(g.k_w as i64);
-    let limit = (1i64 << 30) - taps.saturating_mul(1 << 15);
+    let taps = g.k_h.saturating_mul(g.k_w);
     let mut slow = SlowChannels { list: [0; MAX_SLOW_CHANNELS], len: 0 };
     for (o, (&r, &b)) in params.requant.iter().zip(bias).enumerate() {
-        if FastRequant::new(r, params.output_zero_point).is_some() && i64::from(b).abs() < limit {
+        if fast_requant_for_channel(r, params.output_zero_point, b, taps).is_some() {
             continue;
         }
         *slow.list.get_mut(slow.len)? = o;

@@ -38,7 +38,7 @@ use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{
     RAW_ROWS_FAST, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, smlad, sxtb16, sxtb16_ror8,
 };
-use crate::nn::requant::{FastRequant, PreparedRequant};
+use crate::nn::requant::{FastRequant, PreparedRequant, fast_requant_for_channel, table_words};
 use crate::nn::rows::row_pairs;
 use crate::nn::shape::{Conv2dGeometry, ShapeError, valid_taps};
 use core::num::NonZeroUsize;
@@ -112,7 +112,8 @@ fn copy_run(px: &[i8], dst: &mut [[u32; COLS]], j: usize) {
 }
 
 /// Fills the im2col block for the pixels `start .. start + n` (n <= 4) of group `grp`.
-/// `out_w`: the output width.
+/// `out_w`: the output width; `gather`: [`gather_column`]'s buffer, filled with the input zero
+/// point once per call of [`gemm_conv`].
 #[allow(clippy::too_many_arguments)]
 fn im2col(
     g: &Conv2dGeometry,
@@ -122,6 +123,7 @@ fn im2col(
     grp: usize,
     start: usize,
     n: usize,
+    gather: &mut [i8; GATHER_MAX],
     cols: &mut [[u32; COLS]],
 ) {
     // A block has at most `N` pixels (this bounds the column index `2 j + 1 < COLS`).
@@ -134,7 +136,6 @@ fn im2col(
     // With one group and dense columns, the k_w taps of a kernel row are one contiguous run of
     // k_w * in_c values in both the input and the reduction order.
     let row_runs = fast && g.groups == 1 && g.dilation_w == 1;
-    let mut gather = [zp as i8; GATHER_MAX];
     for j in 0..n {
         let p = start + j;
         let (oy, ox) = (p / out_w, p % out_w);
@@ -146,7 +147,7 @@ fn im2col(
         }
         let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
         let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
-        if !fast && gather_column(g, zp, input, grp, (oy, ox), (ky0, ky1), (kx0, kx1), &mut gather, cols, j) {
+        if !fast && gather_column(g, zp, input, grp, (oy, ox), (ky0, ky1), (kx0, kx1), gather, cols, j) {
             continue;
         }
         for ky in 0..g.k_h {
@@ -205,7 +206,7 @@ const GATHER_MAX: usize = 160;
 /// the same words the per-value [`put_half`] writes, at about a byte copy per value. `false`
 /// (nothing written) when the reduction is longer than [`GATHER_MAX`].
 ///
-/// `buf` is the caller's, filled with the input zero point once per block: a pixel with every tap
+/// `buf` is the caller's, filled with the input zero point once per call: a pixel with every tap
 /// inside the input overwrites all `K` values, a border pixel first resets them to the zero
 /// point, and the padding up to the last group of 4 is never written.
 #[allow(clippy::too_many_arguments)]
@@ -286,15 +287,16 @@ fn write_block(
     }
 }
 
-/// `true` if every channel can use [`FastRequant`] in [`gemm_conv`]: no position bias, a right
-/// shift in its range, and `|bias| + K 2^15 < 2^30` (`|x - zp| <= 255`, `|w| <= 128`), so the
-/// exact accumulator satisfies `|acc| < 2^30`.
+/// `true` if every channel can use [`FastRequant`] in [`gemm_conv`]: no position bias and
+/// [`fast_requant_for_channel`] over the reduction length `K`.
 fn fast_requant_applies(g: &Conv2dGeometry, params: &ConvI8Params<'_>, bias: &[i32]) -> bool {
-    let k = g.reduction_len() as i64;
-    let limit = (1i64 << 30) - k.saturating_mul(1 << 15);
+    let k = g.reduction_len();
     params.position_bias.is_none()
-        && params.requant.iter().all(|&r| FastRequant::new(r, params.output_zero_point).is_some())
-        && bias.iter().all(|&b| i64::from(b).abs() < limit)
+        && params
+            .requant
+            .iter()
+            .zip(bias)
+            .all(|(&r, &b)| fast_requant_for_channel(r, params.output_zero_point, b, k).is_some())
 }
 
 /// `at = (out_c, start, n, c0)`: the output row length, the block's first pixel and pixel count,
@@ -355,10 +357,7 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
     let prepared = prepared.as_chunks_mut::<3>().0;
     let fast = fast_requant_applies(g, params, bias);
     for (p, &r) in prepared.iter_mut().zip(params.requant) {
-        *p = match FastRequant::new(r, params.output_zero_point) {
-            Some(f) if fast => f.to_words(),
-            _ => PreparedRequant::new(r).to_words(),
-        };
+        *p = table_words(r, params.output_zero_point, fast);
     }
     let opg = g.out_per_group();
     // Where the raw-row reduction is a vector kernel (x86-64) and the expanded weights of a
@@ -385,6 +384,7 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
         }
     }
     let npix = g.out_h * g.out_w;
+    let mut gather = [zp as i8; GATHER_MAX];
     for grp in 0..g.groups {
         let mut c0 = grp * opg;
         let group_end = c0 + opg;
@@ -403,7 +403,7 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
             let mut start = 0;
             while start < npix {
                 let n = N.min(npix - start);
-                im2col(g, out_w, zp, input, grp, start, n, cols);
+                im2col(g, out_w, zp, input, grp, start, n, &mut gather, cols);
                 if raw {
                     let rows = rows.chunks_exact(k);
                     for (i, ((row, &eb), acc_out)) in rows.zip(ebs).zip(acc_buf.iter_mut()).enumerate() {

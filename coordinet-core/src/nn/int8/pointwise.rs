@@ -39,13 +39,10 @@ use super::blocking::{COLS, N, chunk_channels};
 use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{dot_groups_from, expand_weight_word, load_word, pointwise_block, sadd16, smlad, widen_column};
-use crate::nn::requant::FastRequant;
+use crate::nn::requant::{FastRequant, fast_requant_for_channel};
 use crate::nn::rows::row_pairs;
 use crate::nn::shape::Conv2dGeometry;
 use core::num::NonZeroUsize;
-
-/// Exclusive bound on `|accumulator|` (so that `2 x` fits in an `i32`).
-const ACC_LIMIT: i64 = 1 << 30;
 
 /// `true` if the geometry has the pointwise shape [`conv1x1_i8`] takes (the per-channel
 /// conditions are checked per call).
@@ -79,16 +76,11 @@ pub(super) fn conv1x1_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: &mu
     // (`out_w >= 1`); as `NonZeroUsize` the row splits and pixel divisions have no panic path.
     let dims = (NonZeroUsize::new(g.in_c), NonZeroUsize::new(g.in_c / 4), NonZeroUsize::new(g.out_w));
     let (Some(k), Some(groups4), Some(out_w)) = dims else { return false };
-    // Accumulator bound without a pass over the weights: |w| <= 128, |x - zp| <= 255, so
-    // |acc| <= |bias| + 128 * 255 * k < |bias| + 2^15 k.
-    let limit = ACC_LIMIT - (1i64 << 15) * g.in_c as i64;
+    // Accumulator bound without a pass over the weights (`fast_requant_for_channel`).
     let Some((chan, rest)) = scratch.split_at_mut_checked(4 * g.out_c) else { return false };
     let chan = chan.as_chunks_mut::<4>().0;
     for (c, (&b, &r)) in chan.iter_mut().zip(bias.iter().zip(params.requant)) {
-        let Some(fr) = FastRequant::new(r, params.output_zero_point) else { return false };
-        if i64::from(b).abs() >= limit {
-            return false;
-        }
+        let Some(fr) = fast_requant_for_channel(r, params.output_zero_point, b, g.in_c) else { return false };
         let [m, a, e] = fr.to_words();
         // Word 0 (the doubled effective bias) is filled per weight chunk.
         *c = [b as u32, m, a, e];
