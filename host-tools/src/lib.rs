@@ -20,7 +20,7 @@
 //! - [`firmware`]: the work behind `decode`: the firmware's records (`coordinet_app::wire`) as
 //!   the host's trajectories, measurements and reports, and their comparison with a replay;
 //!   [`camera_frames`]: rendered RGB frames in the camera formats, for `frames`.
-//! - [`progress`]: progress bars that stay silent off a terminal; [`output`]: the one path for
+//! - [`threads`]: the `--threads` option of the frame-parallel commands; [`progress`]: progress bars that stay silent off a terminal; [`output`]: the one path for
 //!   stdout and stderr (no panic when a stream fails).
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
@@ -37,5 +37,6 @@ pub mod output;
 pub mod progress;
 pub mod replay;
 pub mod simulation;
+pub mod threads;
 pub mod trajectory;
 pub mod values;

@@ -153,6 +153,31 @@ fn library_replay_matches_the_set() {
     assert_eq!(again.outputs, result.network.outputs);
 }
 
+/// `--threads 1` and `--threads 3` give the same replay and calibration, byte for byte except the
+/// timing fields.
+#[test]
+fn threads_do_not_change_the_results() {
+    let (tmp, _set) = temp_set();
+    let mut docs = Vec::new();
+    for n in ["1", "3"] {
+        let out = format!("replay{n}");
+        let replay = ["replay", blob_arg(), "--frames", "set", "--threads", n, "--json", "-o", &out];
+        let mut doc = json_stdout(&mut coordinet_in(tmp.path(), &replay));
+        doc["frames_per_second"] = serde_json::Value::Null;
+        doc["network"]["seconds"] = serde_json::Value::Null;
+        let cal = format!("cal{n}.cnb");
+        let calibrate = ["calibrate", blob_arg(), "--frames", "set", "--threads", n, "-o", &cal];
+        coordinet_in(tmp.path(), &calibrate).assert().success();
+        docs.push((doc, std::fs::read(tmp.path().join(cal)).unwrap()));
+    }
+    assert_eq!(docs[0], docs[1]);
+    for bad in ["0", "257", "x"] {
+        let replay = ["replay", blob_arg(), "--frames", "set", "--threads", bad, "-o", "r"];
+        coordinet_in(tmp.path(), &replay).assert().code(2).stderr(predicate::str::contains("--threads"));
+    }
+    assert!(!tmp.path().join("r").exists());
+}
+
 #[test]
 fn bad_inputs_are_exit_2_naming_the_file() {
     let (tmp, set) = temp_set();

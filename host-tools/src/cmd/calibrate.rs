@@ -67,7 +67,10 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
         .map_err(|e| CliError::input(format!("{}: not a valid blob: {e:?}", set.model.display())))?;
     let dataset = set.read_dataset()?;
     let bar = crate::progress::bar(dataset.frames.n, "frames");
-    let (out, report) = calibration::calibrate(&blob, &dataset, args.fit, &|| bar.inc(1)).map_err(|e| set.error(e))?;
+    let (out, report) = set
+        .threads
+        .install(|| calibration::calibrate(&blob, &dataset, args.fit, &|| bar.inc(1)))?
+        .map_err(|e| set.error(e))?;
     bar.finish_and_clear();
     let mut file = PendingFile::create(&args.output).map_err(CliError::writing)?;
     file.writer().write_all(&out).map_err(|e| CliError::writing(file.wrap(e)))?;

@@ -7,6 +7,7 @@ use crate::io::{
     dataset::{Dataset, read_dataset},
 };
 use crate::replay::{self, Configuration, Precision, ReplayError, ReplayOptions, calibration, output};
+use crate::threads::ThreadsArg;
 use crate::values::BlobPrecision;
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
@@ -50,6 +51,9 @@ pub struct SetArgs {
     /// Ground truth (TUM or any trajectory `eval` reads) [default: DIR/poses.tum].
     #[arg(long, value_name = "GT")]
     pub gt: Option<PathBuf>,
+    /// The worker threads for the frames.
+    #[command(flatten)]
+    pub threads: ThreadsArg,
 }
 
 impl SetArgs {
@@ -130,7 +134,8 @@ pub fn run(args: &ReplayArgs) -> Result<(), CliError> {
     let options = options(args)?;
     let dataset = set.read_dataset()?;
     let bar = crate::progress::bar(dataset.frames.n, "frames");
-    let result = replay::replay(&blob, &dataset, &options, &|| bar.inc(1)).map_err(|e| set.error(e))?;
+    let result =
+        set.threads.install(|| replay::replay(&blob, &dataset, &options, &|| bar.inc(1)))?.map_err(|e| set.error(e))?;
     bar.finish_and_clear();
     let files = output::write_outputs(&result, &dataset, Some(&set.model), &args.output).map_err(|e| set.error(e))?;
     if args.json {

@@ -3,6 +3,7 @@
 
 use super::onnx_common::print;
 use crate::exit::CliError;
+use crate::threads::ThreadsArg;
 use clap::Args;
 use coordinet_convert::commands::{Thresholds, VerifyOptions};
 use std::path::PathBuf;
@@ -38,6 +39,9 @@ pub struct VerifyArgs {
     /// Threshold on the max log-variance difference.
     #[arg(long, value_name = "S")]
     pub max_s: Option<f64>,
+    /// The worker threads for the inputs.
+    #[command(flatten)]
+    pub threads: ThreadsArg,
     /// Print as JSON.
     #[arg(long)]
     pub json: bool,
@@ -59,7 +63,7 @@ pub fn run(args: &VerifyArgs) -> Result<(), CliError> {
         thresholds: None,
         progress: crate::progress::enabled(),
     };
-    let mut report = coordinet_convert::commands::verify(&o)?;
+    let mut report = args.threads.install(|| coordinet_convert::commands::verify(&o))??;
     // Each --max-* given replaces the default of the blob's precision for its difference only.
     if args.max_t.is_some() || args.max_q.is_some() || args.max_s.is_some() {
         let d = report.thresholds;

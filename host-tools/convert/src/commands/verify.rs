@@ -4,6 +4,7 @@
 
 use std::path::PathBuf;
 
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::engine::Engine;
@@ -107,7 +108,7 @@ impl std::fmt::Display for VerifyReport {
 pub fn verify(opts: &VerifyOptions) -> Result<VerifyReport> {
     let reference = TractReference::new(&opts.onnx)?;
     let bytes = std::fs::read(&opts.blob).map_err(|e| ConvertError::read(&opts.blob, e))?;
-    let mut engine = Engine::new(&bytes).map_err(|e| e.in_blob(&opts.blob))?;
+    let engine = Engine::new(&bytes).map_err(|e| e.in_blob(&opts.blob))?;
     let meta = *engine.model()?.metadata();
     let [h, w, c] = meta.input_hwc.map(|d| d as usize);
     if [c, h, w] != reference.input_chw {
@@ -124,23 +125,34 @@ pub fn verify(opts: &VerifyOptions) -> Result<VerifyReport> {
     let int8 = engine.is_int8()?;
     let thresholds = opts.thresholds.unwrap_or(if int8 { Thresholds::INT8 } else { Thresholds::F32 });
     let pb = crate::progress::bar(samples.len() as u64, "verifying", opts.progress);
-    let (mut t, mut q, mut s) = (Diff::default(), Diff::default(), Diff::default());
     let maxabs =
         |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (f64::from(*x) - f64::from(*y)).abs()).fold(0.0, f64::max);
-    for x in &samples {
-        let r = reference.run(&x.chw)?;
-        let o = engine.run_normalized(&x.chw)?.output;
-        // The ONNX model's outputs, as the blob reports them: translation de-normalised
-        // (`raw * t_scale + t_offset`), log-variances with the calibration factors.
-        let r_t: [f32; 3] = core::array::from_fn(|i| r.t[i] * t_scale[i] + t_offset[i]);
-        let r_s: [f32; 4] = core::array::from_fn(|i| r.s[i] + calibration[i].ln());
-        for (d, v) in
-            [(&mut t, maxabs(&o.t, &r_t)), (&mut q, quat_angle_deg(&o.q, &r.q)), (&mut s, maxabs(&o.log_var, &r_s))]
-        {
+    // Samples in parallel (one engine per worker thread), collected in input order and reduced in
+    // that order below, so the report does not depend on the number of threads.
+    let diffs = samples
+        .par_iter()
+        .map_init(
+            // The bytes validated above, so a worker's engine is built from a checked blob.
+            || Engine::new(&bytes).map_err(|e| e.to_string()),
+            |engine, x| -> Result<[f64; 3]> {
+                let engine = engine.as_mut().map_err(|e| ConvertError::Interface(e.clone()))?;
+                let r = reference.run(&x.chw)?;
+                let o = engine.run_normalized(&x.chw)?.output;
+                // The ONNX model's outputs, as the blob reports them: translation de-normalised
+                // (`raw * t_scale + t_offset`), log-variances with the calibration factors.
+                let r_t: [f32; 3] = core::array::from_fn(|i| r.t[i] * t_scale[i] + t_offset[i]);
+                let r_s: [f32; 4] = core::array::from_fn(|i| r.s[i] + calibration[i].ln());
+                pb.inc(1);
+                Ok([maxabs(&o.t, &r_t), quat_angle_deg(&o.q, &r.q), maxabs(&o.log_var, &r_s)])
+            },
+        )
+        .collect::<Result<Vec<_>>>()?;
+    let (mut t, mut q, mut s) = (Diff::default(), Diff::default(), Diff::default());
+    for [dt, dq, ds] in diffs {
+        for (d, v) in [(&mut t, dt), (&mut q, dq), (&mut s, ds)] {
             d.max = d.max.max(v);
             d.mean += v / samples.len() as f64;
         }
-        pb.inc(1);
     }
     pb.finish_and_clear();
     let report = VerifyReport {
