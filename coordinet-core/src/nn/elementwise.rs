@@ -93,6 +93,21 @@ pub fn add_i8(p: &AddI8Params, a: &[i8], b: &[i8], out: &mut [i8]) -> Result<(),
     check_len("b", a.len(), b.len())?;
     check_len("out", a.len(), out.len())?;
     p.validate()?;
+    // On an x86-64 host with AVX2 the leading multiple of 8 elements runs 8 at a time (same
+    // bits); the rest, and everything on the embedded targets, below.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    let (a, b, out) = {
+        use crate::nn::x86_avx2::{OutputStage, add};
+        let q = add::AddQuant {
+            zero_points: [p.a_zero_point, p.b_zero_point],
+            left_shift: p.left_shift,
+            inputs: [p.a_requant, p.b_requant],
+            output: p.out_requant,
+            stage: OutputStage { zero_point: p.out_zero_point, min: i32::from(p.act_min), max: i32::from(p.act_max) },
+        };
+        let done = add::add_i8(&q, a, b, out);
+        (a.get(done..).unwrap_or(&[]), b.get(done..).unwrap_or(&[]), out.get_mut(done..).unwrap_or(&mut []))
+    };
     // Each input's rescaled term depends on its own byte only: two 256-entry tables (2 KiB of
     // stack, 512 multiplier applications per call) replace two of the three multiplier
     // applications per element, with the same values (Cortex-M7, sample model's adds: 97 → 42

@@ -68,6 +68,8 @@ pub mod elementwise;
 pub mod head;
 pub mod int8;
 pub mod pool;
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+pub mod x86_avx2;
 
 #[cfg(test)]
 mod conformance_tests;
@@ -85,7 +87,7 @@ pub use elementwise::{
     mul_channel_broadcast_i8, requantize_i8, slice_channels,
 };
 pub use head::{CwapGeometry, CwapWeighting, cwap_f32, cwap_i8, normalize_quaternion};
-pub use int8::{PIXELS_PER_BLOCK, conv2d_i8, conv2d_i8_scratch_words};
+pub use int8::{PIXELS_PER_BLOCK, conv2d_i8, conv2d_i8_mcu, conv2d_i8_scratch_words};
 pub use pack::{pack_conv_weights_f32, pack_conv_weights_i8, quantize_weights_per_channel};
 pub use pool::{
     avg_pool_f32, avg_pool_i8, global_avg_pool_f32, global_avg_pool_i8, global_avg_pool_i8_to_f32, max_pool_f32,

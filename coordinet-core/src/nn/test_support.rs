@@ -7,7 +7,7 @@ use std::vec;
 use std::vec::Vec;
 
 use super::requant::Requant;
-use super::{Conv2dGeometry, ConvI8Params, conv2d_i8, conv2d_i8_scratch_words, reference};
+use super::{Conv2dGeometry, ConvI8Params, conv2d_i8, conv2d_i8_mcu, conv2d_i8_scratch_words, reference};
 
 /// Xorshift64 (13, 7, 17): small, seeded, reproducible test data.
 pub(crate) struct Xorshift(u64);
@@ -65,8 +65,9 @@ pub(crate) fn reference_i8(
     want
 }
 
-/// Asserts that [`conv2d_i8`] (output and scratch pre-filled with junk) gives the reference's
-/// bits.
+/// Asserts that [`conv2d_i8`] and the embedded targets' kernels [`conv2d_i8_mcu`] (output and
+/// scratch pre-filled with junk) give the reference's bits (on an x86-64 host with `std` and
+/// AVX2 the two are different code).
 pub(crate) fn assert_int8_matches_reference(
     g: &Conv2dGeometry,
     params: &ConvI8Params<'_>,
@@ -75,8 +76,10 @@ pub(crate) fn assert_int8_matches_reference(
     bias: &[i32],
 ) {
     let want = reference_i8(g, params, input, weights, bias);
-    let mut got = vec![0x55i8; g.output_len()];
-    let mut scratch = vec![0xDEAD_BEEFu32; conv2d_i8_scratch_words(g)];
-    conv2d_i8(g, params, input, weights, bias, &mut got, &mut scratch).unwrap();
-    assert_eq!(got, want, "geometry {g:?}");
+    for kernels in [conv2d_i8, conv2d_i8_mcu] {
+        let mut got = vec![0x55i8; g.output_len()];
+        let mut scratch = vec![0xDEAD_BEEFu32; conv2d_i8_scratch_words(g)];
+        kernels(g, params, input, weights, bias, &mut got, &mut scratch).unwrap();
+        assert_eq!(got, want, "geometry {g:?}");
+    }
 }

@@ -14,6 +14,12 @@ use std::path::PathBuf;
 use coordinet_convert::commands::{ExportOptions, ExportPrecision, export};
 use coordinet_convert::engine::{Engine, rel_l2};
 use coordinet_convert::inputs::{npy_samples, read_npy};
+use coordinet_core::blob::AlignedBuf;
+
+/// A blob file in aligned memory.
+fn aligned(path: &std::path::Path) -> std::io::Result<AlignedBuf> {
+    Ok(AlignedBuf::from_bytes(&std::fs::read(path)?))
+}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -32,8 +38,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let rep8 = export(&i8_opts)?;
     println!("{rep8}  (export {:.1} s)", t0.elapsed().as_secs_f64());
     let (shape, refs) = read_npy(&refdir.join("reference_outputs.npy"))?;
-    let mut ef = Engine::new(&std::fs::read(&f32_opts.output)?)?;
-    let mut ei = Engine::new(&std::fs::read(&i8_opts.output)?)?;
+    let (f32_blob, i8_blob) = (aligned(&f32_opts.output)?, aligned(&i8_opts.output)?);
+    let (mut ef, mut ei) = (Engine::new(&f32_blob)?, Engine::new(&i8_blob)?);
     let (mut wt, mut wq, mut ws, mut wi, mut si) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
     for (i, r) in refs.chunks_exact(11).enumerate().take(shape[0]) {
         let x = &npy_samples(&refdir.join(format!("inputs/input_{i}.npy")), rep.input_chw)?[0].chw;

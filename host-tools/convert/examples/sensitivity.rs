@@ -7,6 +7,7 @@ use coordinet_convert::calibrate::{Calibration, RangeMethod};
 use coordinet_convert::emit::{Precision, emit};
 use coordinet_convert::engine::{Engine, rel_l2};
 use coordinet_convert::inputs::{chw_to_hwc, load_samples};
+use coordinet_core::blob::AlignedBuf;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -32,7 +33,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let measure = |f32_ops: Vec<bool>| -> Result<f64, Box<dyn std::error::Error>> {
         let plan = cal.plan(method, f32_ops);
         let (bytes, _) = emit(&graph, &Precision::Int8(&plan), Default::default())?;
-        let mut e = Engine::new(&bytes)?;
+        let blob = AlignedBuf::from_bytes(&bytes);
+        let mut e = Engine::new(&blob)?;
         let mut sum = 0.0;
         for (s, r) in samples.iter().zip(&cal.reference_pose) {
             sum += rel_l2(&e.run_normalized(&s.chw)?.raw_pose, r);
@@ -49,7 +51,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             p.ranges[v] = mm.ranges[v];
             p.pre_ranges[v] = mm.pre_ranges[v];
             let (bytes, _) = emit(&graph, &Precision::Int8(&p), Default::default())?;
-            let mut e = Engine::new(&bytes)?;
+            let blob = AlignedBuf::from_bytes(&bytes);
+            let mut e = Engine::new(&blob)?;
             let mut sum = 0.0;
             for (s, r) in samples.iter().zip(&cal.reference_pose) {
                 sum += rel_l2(&e.run_normalized(&s.chw)?.raw_pose, r);

@@ -13,9 +13,10 @@ use coordinet_core::nn::QuantParams;
 use crate::error::{ConvertError, Result};
 use crate::inputs::chw_to_hwc;
 
-/// A blob copied to aligned memory with its arena.
-pub struct Engine {
-    blob: AlignedBuf,
+/// A validated blob and its arena: the blob is parsed (every check, the CRC over all its bytes
+/// included) once, in [`Engine::new`], and then run any number of times.
+pub struct Engine<'a> {
+    model: Model<'a>,
     arena: AlignedBuf,
 }
 
@@ -28,42 +29,37 @@ pub struct EngineOutput {
     pub raw_pose: [f32; 7],
 }
 
-impl Engine {
-    /// Validates `bytes` and allocates the arena.
-    pub fn new(bytes: &[u8]) -> Result<Self> {
-        let blob = AlignedBuf::from_bytes(bytes);
-        let m = Model::parse(blob.as_bytes())?;
-        let arena = AlignedBuf::from_bytes(&vec![0u8; m.arena_bytes().max(16)]);
-        Ok(Engine { blob, arena })
+impl<'a> Engine<'a> {
+    /// Validates `blob` and allocates the arena. [`AlignedBuf::from_bytes`] gives the blob the
+    /// alignment the format needs; one buffer can serve any number of engines (one per thread).
+    pub fn new(blob: &'a AlignedBuf) -> Result<Self> {
+        let model = Model::parse(blob.as_bytes())?;
+        let arena = AlignedBuf::from_bytes(&vec![0u8; model.arena_bytes().max(16)]);
+        Ok(Engine { model, arena })
     }
 
-    /// The parsed model (cheap: parsing is validation over borrowed bytes).
-    pub fn model(&self) -> Result<Model<'_>> {
-        Ok(Model::parse(self.blob.as_bytes())?)
-    }
-
-    /// The blob bytes.
-    pub fn bytes(&self) -> &[u8] {
-        self.blob.as_bytes()
+    /// The parsed model.
+    pub fn model(&self) -> Result<Model<'a>> {
+        Ok(self.model)
     }
 
     /// Whether the input tensor is int8.
     pub fn is_int8(&self) -> Result<bool> {
-        let m = self.model()?;
+        let m = self.model;
         let t = m.tensor(m.metadata().input_tensor as usize).ok_or(ConvertError::Reference("no input".into()))?;
         Ok(t.dtype == DType::I8)
     }
 
     /// Runs raw pixels `[H, W, C]` (normalised by the blob).
     pub fn run_pixels(&mut self, hwc: &[f32]) -> Result<EngineOutput> {
-        let model = Model::parse(self.blob.as_bytes())?;
+        let model = self.model;
         let output = model::run(&model, hwc, self.arena.as_bytes_mut())?;
         Ok(EngineOutput { output, raw_pose: raw_pose(&model, self.arena.as_bytes())? })
     }
 
     /// Runs an already normalised `[C, H, W]` input exactly.
     pub fn run_normalized(&mut self, chw: &[f32]) -> Result<EngineOutput> {
-        let model = Model::parse(self.blob.as_bytes())?;
+        let model = self.model;
         let meta = *model.metadata();
         let [h, w, c] = meta.input_hwc.map(|d| d as usize);
         if chw.len() != h * w * c {

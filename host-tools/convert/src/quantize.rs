@@ -54,7 +54,8 @@ pub struct Quantized {
 }
 
 fn measure(bytes: &[u8], samples_chw: &[Vec<f32>], reference: &[Vec<f32>]) -> Result<(f64, f64)> {
-    let mut engine = Engine::new(bytes)?;
+    let aligned = coordinet_core::blob::AlignedBuf::from_bytes(bytes);
+    let mut engine = Engine::new(&aligned)?;
     let mut sum = 0.0;
     let mut max: f64 = 0.0;
     for (x, r) in samples_chw.iter().zip(reference) {

@@ -19,6 +19,7 @@ use coordinet_convert::commands::{ExportOptions, ExportPrecision, export};
 use coordinet_convert::engine::{Engine, rel_l2};
 use coordinet_convert::inputs::npy_samples;
 use coordinet_convert::reference::quat_angle_deg;
+use coordinet_core::blob::AlignedBuf;
 
 mod micro;
 use micro::input_paths;
@@ -86,7 +87,8 @@ type Outputs = [Vec<f32>; 3];
 
 /// The blob's `(t, q, s)` on the four inputs.
 fn outputs(bytes: &[u8]) -> Vec<Outputs> {
-    let mut engine = Engine::new(bytes).unwrap();
+    let blob = AlignedBuf::from_bytes(bytes);
+    let mut engine = Engine::new(&blob).unwrap();
     input_paths()
         .iter()
         .map(|p| {

@@ -11,6 +11,7 @@ use coordinet_convert::ConvertError;
 use coordinet_convert::commands::{ExportOptions, ExportPrecision, export};
 use coordinet_convert::engine::{Engine, rel_l2};
 use coordinet_convert::inputs::npy_samples;
+use coordinet_core::blob::AlignedBuf;
 
 mod micro;
 use micro::{INPUTS, hardswish_dir as dir, input_paths};
@@ -56,7 +57,8 @@ fn check_f32_against(model: &str, reference_model: &str) {
 /// The f32 blob `bytes` of `model` against `rows` (t, q, s per input, from `against`): relative
 /// error of t, q, s at most `bound` on every input.
 fn assert_outputs_close(model: &str, bytes: &[u8], rows: &[Vec<f32>], bound: f64, against: &str) {
-    let mut engine = Engine::new(bytes).unwrap();
+    let blob = AlignedBuf::from_bytes(bytes);
+    let mut engine = Engine::new(&blob).unwrap();
     for (x, r) in inputs().iter().zip(rows) {
         let o = engine.run_normalized(x).unwrap().output;
         let (et, eq, es) = (rel_l2(&o.t, &r[0..3]), rel_l2(&o.q, &r[3..7]), rel_l2(&o.log_var, &r[7..11]));
@@ -72,6 +74,7 @@ fn check_int8(model: &str) {
     let (q, report) = export_to(model, tmp.path(), ExportPrecision::Int8);
     let (f, _) = export_to(model, tmp.path(), ExportPrecision::F32);
     eprintln!("{report}");
+    let (q, f) = (AlignedBuf::from_bytes(&q), AlignedBuf::from_bytes(&f));
     let (mut qi, mut fl) = (Engine::new(&q).unwrap(), Engine::new(&f).unwrap());
     assert!(qi.is_int8().unwrap() && !fl.is_int8().unwrap());
     let (mut sum, mut worst) = (0.0, 0.0f64);
@@ -168,6 +171,7 @@ fn external_data_converts_to_the_network_of_the_embedded_file() {
     let tmp = tempfile::tempdir().unwrap();
     let (a, _) = export_to(external, tmp.path(), ExportPrecision::F32);
     let (b, _) = export_to("micro_hs_module_dynamo", tmp.path(), ExportPrecision::F32);
+    let (a, b) = (AlignedBuf::from_bytes(&a), AlignedBuf::from_bytes(&b));
     let (mut ea, mut eb) = (Engine::new(&a).unwrap(), Engine::new(&b).unwrap());
     for x in &inputs() {
         let (oa, ob) = (ea.run_normalized(x).unwrap().output, eb.run_normalized(x).unwrap().output);
@@ -195,7 +199,8 @@ fn check_against_tract(model: &str) {
     let tract = coordinet_convert::reference::TractReference::new(&path).unwrap();
     let tmp = tempfile::tempdir().unwrap();
     let (bytes, _) = export_to(model, tmp.path(), ExportPrecision::F32);
-    let mut engine = Engine::new(&bytes).unwrap();
+    let blob = AlignedBuf::from_bytes(&bytes);
+    let mut engine = Engine::new(&blob).unwrap();
     for x in &inputs() {
         let (o, r) = (engine.run_normalized(x).unwrap().output, tract.run(x).unwrap());
         let (et, eq, es) = (rel_l2(&o.t, &r.t), rel_l2(&o.q, &r.q), rel_l2(&o.log_var, &r.s));

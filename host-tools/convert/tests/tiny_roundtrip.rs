@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use coordinet_convert::commands::{ExportOptions, ExportPrecision, export};
 use coordinet_convert::engine::{Engine, rel_l2};
 use coordinet_convert::inputs::{npy_samples, read_npy};
+use coordinet_core::blob::AlignedBuf;
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures")
@@ -39,7 +40,8 @@ fn export_to(model: &str, dir: &Path, precision: ExportPrecision) -> Vec<u8> {
 fn check_f32(model: &str) {
     let dir = tempfile::tempdir().unwrap();
     let bytes = export_to(model, dir.path(), ExportPrecision::F32);
-    let mut engine = Engine::new(&bytes).unwrap();
+    let blob = AlignedBuf::from_bytes(&bytes);
+    let mut engine = Engine::new(&blob).unwrap();
     for (x, r) in inputs().iter().zip(reference()) {
         let o = engine.run_normalized(x).unwrap().output;
         let (et, eq, es) = (rel_l2(&o.t, &r[0..3]), rel_l2(&o.q, &r[3..7]), rel_l2(&o.log_var, &r[7..11]));
@@ -71,6 +73,7 @@ fn tiny_int8_pose_within_two_percent_of_f32() {
     let dir = tempfile::tempdir().unwrap();
     let f = export_to("tiny_coordinet.onnx", dir.path(), ExportPrecision::Int8);
     let g = export_to("tiny_coordinet.onnx", dir.path(), ExportPrecision::F32);
+    let (f, g) = (AlignedBuf::from_bytes(&f), AlignedBuf::from_bytes(&g));
     let (mut qi, mut fl) = (Engine::new(&f).unwrap(), Engine::new(&g).unwrap());
     assert!(qi.is_int8().unwrap() && !fl.is_int8().unwrap());
     let (mut sum, mut worst) = (0.0, 0.0f64);

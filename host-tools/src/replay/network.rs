@@ -6,6 +6,7 @@ use super::ReplayError;
 use crate::io::dataset::Frames;
 use crate::trajectory::{Measurement, StampedPose};
 use coordinet_convert::engine::Engine;
+use coordinet_core::blob::AlignedBuf;
 use coordinet_core::geom::Pose;
 use rayon::prelude::*;
 
@@ -89,7 +90,8 @@ impl NetworkRun {
 
 /// Validates `blob` and reports its precision and input shape.
 pub fn blob_info(blob: &[u8]) -> Result<(Precision, [u32; 3], [f32; 4]), ReplayError> {
-    let engine = Engine::new(blob).map_err(|e| ReplayError::Model(e.to_string()))?;
+    let aligned = AlignedBuf::from_bytes(blob);
+    let engine = Engine::new(&aligned).map_err(|e| ReplayError::Model(e.to_string()))?;
     let model = engine.model().map_err(|e| ReplayError::Model(e.to_string()))?;
     let meta = model.metadata();
     let int8 = engine.is_int8().map_err(|e| ReplayError::Model(e.to_string()))?;
@@ -107,11 +109,12 @@ pub fn run_frames(blob: &[u8], frames: &Frames, progress: &(dyn Fn() + Sync)) ->
     if [h, w, c] != [frames.h, frames.w, 3] {
         return Err(ReplayError::InputShape { frames: [frames.h, frames.w, 3], blob: [h, w, c] });
     }
+    let aligned = AlignedBuf::from_bytes(blob);
     let start = std::time::Instant::now();
     let outputs = (0..frames.n)
         .into_par_iter()
         .map_init(
-            || (Engine::new(blob), vec![0.0f32; h * w * c]),
+            || (Engine::new(&aligned), vec![0.0f32; h * w * c]),
             |(engine, pixels), i| {
                 let engine = engine.as_mut().map_err(|e| ReplayError::Model(e.to_string()))?;
                 let frame =

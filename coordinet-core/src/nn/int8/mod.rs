@@ -35,6 +35,10 @@ pub fn conv2d_i8_scratch_words(g: &Conv2dGeometry) -> usize {
 /// Optimised int8 convolution. Lengths: `input` `g.input_len()`, `weights` `g.weight_len()`
 /// (packed, [`crate::nn::pack`]), `bias` `g.out_c`, `output` `g.output_len()`, `scratch` at least
 /// [`conv2d_i8_scratch_words`] words (contents on entry irrelevant, clobbered).
+///
+/// With `std` on x86-64 a CPU with AVX2 runs dense convolutions on the host fast path
+/// (`nn::x86_avx2::conv`: im2col and `VPMADDWD` tiles, same bits); everything else, and every call on the
+/// embedded targets, runs [`conv2d_i8_mcu`].
 pub fn conv2d_i8(
     g: &Conv2dGeometry,
     params: &ConvI8Params<'_>,
@@ -44,6 +48,54 @@ pub fn conv2d_i8(
     output: &mut [i8],
     scratch: &mut [u32],
 ) -> Result<(), ShapeError> {
+    let ops = checked_operands(g, params, input, weights, bias, output, scratch)?;
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    if !depthwise::handles(g) && crate::nn::x86_avx2::conv::handles(g) {
+        let Operands { input, weights, bias, output, .. } = ops;
+        let ops = crate::nn::x86_avx2::conv::ConvOperands { input, weights, bias, output };
+        crate::nn::x86_avx2::conv::conv(g, params, ops);
+        return Ok(());
+    }
+    run_mcu_kernels(g, params, ops)
+}
+
+/// [`conv2d_i8`] on the kernels the Cortex-M targets run (depthwise, pointwise, general), on any
+/// target: what the host tests and benchmarks call to check and time the embedded code paths.
+pub fn conv2d_i8_mcu(
+    g: &Conv2dGeometry,
+    params: &ConvI8Params<'_>,
+    input: &[i8],
+    weights: &[i8],
+    bias: &[i32],
+    output: &mut [i8],
+    scratch: &mut [u32],
+) -> Result<(), ShapeError> {
+    let ops = checked_operands(g, params, input, weights, bias, output, scratch)?;
+    run_mcu_kernels(g, params, ops)
+}
+
+/// The first leaf kernel of the embedded targets that takes the call.
+#[inline(always)]
+fn run_mcu_kernels(g: &Conv2dGeometry, params: &ConvI8Params<'_>, mut ops: Operands<'_>) -> Result<(), ShapeError> {
+    if depthwise::handles(g) {
+        depthwise::depthwise_i8(g, params, ops)?;
+    } else if !pointwise::conv1x1_i8(g, params, &mut ops) {
+        gemm::gemm_conv(g, params, ops)?;
+    }
+    Ok(())
+}
+
+/// The geometry, the parameters and every slice length checked once; the scratch cut to its size.
+#[inline(always)]
+fn checked_operands<'a>(
+    g: &Conv2dGeometry,
+    params: &ConvI8Params<'_>,
+    input: &'a [i8],
+    weights: &'a [i8],
+    bias: &'a [i32],
+    output: &'a mut [i8],
+    scratch: &'a mut [u32],
+) -> Result<Operands<'a>, ShapeError> {
     // `Conv2dGeometry::validate_operands` written out: calling it from here changes the fat-LTO
     // inlining inside the leaf kernels on the Cortex-M targets (+0.1 % executed instructions on
     // the 3x3 and 1x1 benchmarks of `coordinet-fw/kernel-bench.sh`).
@@ -53,17 +105,11 @@ pub fn conv2d_i8(
     check_len("bias", g.bias_len(), bias.len())?;
     check_len("output", g.output_len(), output.len())?;
     params.validate(g)?;
-    let need = conv2d_i8_scratch_words(g);
+    let (need, have) = (conv2d_i8_scratch_words(g), scratch.len());
     let Some(scratch) = scratch.get_mut(..need) else {
-        return Err(ShapeError::LengthMismatch { what: "scratch", expected: need, actual: scratch.len() });
+        return Err(ShapeError::LengthMismatch { what: "scratch", expected: need, actual: have });
     };
-    let mut ops = Operands { input, weights, bias, output, scratch };
-    if depthwise::handles(g) {
-        depthwise::depthwise_i8(g, params, ops)?;
-    } else if !pointwise::conv1x1_i8(g, params, &mut ops) {
-        gemm::gemm_conv(g, params, ops)?;
-    }
-    Ok(())
+    Ok(Operands { input, weights, bias, output, scratch })
 }
 
 /// The slices of one call, their lengths checked by the dispatcher: what every leaf kernel takes

@@ -14,6 +14,7 @@ use crate::engine::Engine;
 use crate::error::{ConvertError, Result};
 use crate::inputs::{chw_to_hwc, load_samples};
 use crate::reference::TractReference;
+use coordinet_core::blob::AlignedBuf;
 
 /// Options of `bench`.
 #[derive(Debug, Clone)]
@@ -139,6 +140,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
     let (i8_blob, _) = emit(&graph, &Precision::Int8(&plan), MetadataSpec::default())?;
     let reference = TractReference::new(&opts.model)?;
     let x = calib[0].clone();
+    let (f32_blob, i8_blob) = (AlignedBuf::from_bytes(&f32_blob), AlignedBuf::from_bytes(&i8_blob));
     let mut ef = Engine::new(&f32_blob)?;
     let mut ei = Engine::new(&i8_blob)?;
     let pb = crate::progress::bar(3, "benchmarking", opts.progress);

@@ -288,7 +288,8 @@ pub fn export(opts: &ExportOptions) -> Result<ExportReport> {
         }
     };
     let blob_ops = {
-        let e = crate::engine::Engine::new(&bytes)?;
+        let aligned = coordinet_core::blob::AlignedBuf::from_bytes(&bytes);
+        let e = crate::engine::Engine::new(&aligned)?;
         e.model()?.op_count()
     };
     write_atomically(&opts.output, &bytes)?;

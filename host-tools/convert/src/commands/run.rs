@@ -54,7 +54,8 @@ impl std::fmt::Display for RunReport {
 /// Runs `run`.
 pub fn run(opts: &RunOptions) -> Result<RunReport> {
     let bytes = std::fs::read(&opts.model).map_err(|e| ConvertError::read(&opts.model, e))?;
-    let mut engine = Engine::new(&bytes).map_err(|e| e.in_blob(&opts.model))?;
+    let aligned = coordinet_core::blob::AlignedBuf::from_bytes(&bytes);
+    let mut engine = Engine::new(&aligned).map_err(|e| e.in_blob(&opts.model))?;
     let meta = *engine.model()?.metadata();
     let [h, w, c] = meta.input_hwc.map(|d| d as usize);
     let ext = opts.input.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).unwrap_or_default();

@@ -11,6 +11,7 @@ use crate::engine::Engine;
 use crate::error::{ConvertError, Result};
 use crate::inputs::load_samples;
 use crate::reference::{TractReference, quat_angle_deg};
+use coordinet_core::blob::AlignedBuf;
 
 /// Thresholds on the max differences.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -108,7 +109,8 @@ impl std::fmt::Display for VerifyReport {
 pub fn verify(opts: &VerifyOptions) -> Result<VerifyReport> {
     let reference = TractReference::new(&opts.onnx)?;
     let bytes = std::fs::read(&opts.blob).map_err(|e| ConvertError::read(&opts.blob, e))?;
-    let engine = Engine::new(&bytes).map_err(|e| e.in_blob(&opts.blob))?;
+    let aligned = AlignedBuf::from_bytes(&bytes);
+    let engine = Engine::new(&aligned).map_err(|e| e.in_blob(&opts.blob))?;
     let meta = *engine.model()?.metadata();
     let [h, w, c] = meta.input_hwc.map(|d| d as usize);
     if [c, h, w] != reference.input_chw {
@@ -133,7 +135,7 @@ pub fn verify(opts: &VerifyOptions) -> Result<VerifyReport> {
         .par_iter()
         .map_init(
             // The bytes validated above, so a worker's engine is built from a checked blob.
-            || Engine::new(&bytes).map_err(|e| e.to_string()),
+            || Engine::new(&aligned).map_err(|e| e.to_string()),
             |engine, x| -> Result<[f64; 3]> {
                 let engine = engine.as_mut().map_err(|e| ConvertError::Interface(e.clone()))?;
                 let r = reference.run(&x.chw)?;
