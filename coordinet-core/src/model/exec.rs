@@ -174,11 +174,15 @@ fn i8s(b: &[u8]) -> &[i8] {
     bytemuck::cast_slice(b)
 }
 
-/// Runs one bound kernel on its arena view.
-fn exec_kernel(kernel: &Kernel<'_>, v: OpArena<'_>) -> Result<(), Failure> {
+/// Runs one bound kernel on its arena view; `host_f32`: f32 convolutions through
+/// [`nn::conv2d_f32_host`] (see [`run_with_hook`]).
+fn exec_kernel(kernel: &Kernel<'_>, v: OpArena<'_>, host_f32: bool) -> Result<(), Failure> {
     let [a, b, c, d] = v.inputs;
     let out = v.output;
     let res: Result<(), ShapeError> = match *kernel {
+        Kernel::ConvF32 { g, params, weights, bias } if host_f32 => {
+            nn::conv2d_f32_host(&g, &params, f32_in(a)?, weights, bias, f32_out(out)?)
+        }
         Kernel::ConvF32 { g, params, weights, bias } => {
             nn::conv2d_f32(&g, &params, f32_in(a)?, weights, bias, f32_out(out)?)
         }
@@ -287,6 +291,19 @@ enum Failure {
     Internal,
 }
 
+/// How the executor runs f32 convolutions.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum F32Convolutions {
+    /// The embedded kernels ([`nn::conv2d_f32`]): the same bits on every target and machine.
+    #[default]
+    Exact,
+    /// For an f32 blob, [`nn::conv2d_f32_host`]: with `std` on x86-64 a GEMM, within the f32
+    /// tolerance of [`Self::Exact`], its bits depending on the machine's kernels. An int8 blob's
+    /// f32 heads still run [`Self::Exact`], so int8 outputs stay the same bits everywhere.
+    HostGemm,
+}
+
 /// Runs `model`, calling `hook` around every op. See the module docs for the error contract.
 pub fn run_with_hook(
     model: &Model<'_>,
@@ -294,15 +311,28 @@ pub fn run_with_hook(
     arena: &mut [u8],
     hook: &mut impl OpHook,
 ) -> Result<Output, RunError> {
+    run_with_options(model, input, arena, hook, F32Convolutions::Exact)
+}
+
+/// [`run_with_hook`] with the choice of f32 convolutions.
+pub fn run_with_options(
+    model: &Model<'_>,
+    input: Input<'_>,
+    arena: &mut [u8],
+    hook: &mut impl OpHook,
+    f32_convolutions: F32Convolutions,
+) -> Result<Output, RunError> {
     let arena = aligned(arena, model.arena_bytes())?;
     load_input(model, input, arena)?;
+    let host_f32 = f32_convolutions == F32Convolutions::HostGemm
+        && model.tensor(model.metadata().input_tensor as usize).is_some_and(|t| t.dtype == DType::F32);
     for index in 0..model.op_count() {
         let internal = RunError::Internal { op: index };
         let op = bind(model, index).map_err(|_| internal)?;
         let code = model.op(index).map(|o| o.code).ok_or(internal)?;
         let view = carve(arena, model.activation_bytes(), op.output, &op.inputs).ok_or(internal)?;
         hook.op_start(index, code);
-        exec_kernel(&op.kernel, view).map_err(|f| match f {
+        exec_kernel(&op.kernel, view, host_f32).map_err(|f| match f {
             Failure::NonFinite => RunError::NonFinite { op: index },
             Failure::Internal => internal,
         })?;

@@ -29,7 +29,7 @@ mod arena;
 mod exec;
 mod output;
 
-pub use exec::{NoHook, OpHook, TensorData, run, run_i8, run_with_hook};
+pub use exec::{F32Convolutions, NoHook, OpHook, TensorData, run, run_i8, run_with_hook, run_with_options};
 pub use output::{Input, Output, RunError};
 
 #[cfg(doc)]

@@ -9,7 +9,8 @@
 //! `in_c / groups` values keeps four partial sums (lane `l` takes elements `4 m + l`, in `m`
 //! order), combines them as `(s0 + s1) + (s2 + s3)` and adds the `len % 4` tail in order; then
 //! the activation. No fused multiply-add (Rust never contracts). The result is therefore
-//! bit-identical whichever path computes it, on the host and on the Cortex-M targets.
+//! bit-identical whichever of these paths computes it, on the host and on the Cortex-M targets.
+//! ([`conv2d_f32_host`] is the opt-in exception: a GEMM on x86-64 hosts, for f32 blobs.)
 //!
 //! ## Paths
 //!
@@ -159,6 +160,31 @@ pub fn conv2d_f32(
     output: &mut [f32],
 ) -> Result<(), ShapeError> {
     conv2d_f32_paths(g, params, input, weights, bias, output, true)
+}
+
+/// [`conv2d_f32`], except that with `std` on x86-64 dense convolutions (one group, more than one
+/// input channel) run on the host path (`nn::x86_avx2::conv_f32`: im2col and a packed GEMM, in
+/// another summation order, so within the f32 tolerance of [`conv2d_f32`], not bit-identical).
+/// The executor uses it only when asked to (`model::F32Convolutions::HostGemm`) and only for
+/// f32 blobs; everything that must give the same bits on every machine (an int8 blob's f32
+/// heads, calibration runs, the converter) calls [`conv2d_f32`].
+pub fn conv2d_f32_host(
+    g: &Conv2dGeometry,
+    params: &ConvF32Params<'_>,
+    input: &[f32],
+    weights: &[f32],
+    bias: &[f32],
+    output: &mut [f32],
+) -> Result<(), ShapeError> {
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    if crate::nn::x86_avx2::conv_f32::handles(g) {
+        g.validate_operands(input.len(), weights.len(), bias.len(), output.len())?;
+        params.validate(g)?;
+        if crate::nn::x86_avx2::conv_f32::conv(g, params, input, weights, bias, output) {
+            return Ok(());
+        }
+    }
+    conv2d_f32(g, params, input, weights, bias, output)
 }
 
 /// [`conv2d_f32`] without the register blocking: one output pixel at a time, taps outer (the

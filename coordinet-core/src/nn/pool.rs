@@ -46,22 +46,27 @@ fn windows(
 
 fn max_pool<T: Copy + PartialOrd>(g: &PoolGeometry, input: &[T], output: &mut [T]) -> Result<(), ShapeError> {
     check(g, input.len(), output.len())?;
-    let (n_in, n_out) = (input.len(), output.len());
-    let at = |i: usize| input.get(i).copied().ok_or(out_of_range("input", g.input_len(), n_in));
+    let (n_in, n_out, c) = (input.len(), output.len(), g.channels);
+    let row = |y: usize, x: usize| {
+        let at = (y * g.in_w + x) * c;
+        input.get(at..at + c).ok_or(out_of_range("input", g.input_len(), n_in))
+    };
     windows(g, |base, (y0, y1), (x0, x1)| {
-        let out = output.get_mut(base..base + g.channels).ok_or(out_of_range("output", g.output_len(), n_out))?;
-        for (c, o) in out.iter_mut().enumerate() {
-            let mut m = at((y0 * g.in_w + x0) * g.channels + c)?;
-            for y in y0..y1 {
-                for x in x0..x1 {
-                    let v = at((y * g.in_w + x) * g.channels + c)?;
+        let out = output.get_mut(base..base + c).ok_or(out_of_range("output", g.output_len(), n_out))?;
+        // The first tap's pixel, then every tap in (y, x) order, channels innermost (contiguous
+        // rows, so the compiler can vectorise the update).
+        for (o, &v) in out.iter_mut().zip(row(y0, x0)?) {
+            *o = v;
+        }
+        for y in y0..y1 {
+            for x in x0..x1 {
+                for (o, &v) in out.iter_mut().zip(row(y, x)?) {
                     // NaN propagates as in PyTorch (a NaN is never replaced).
-                    if v > m || v.partial_cmp(&v).is_none() {
-                        m = v;
+                    if v > *o || v.partial_cmp(&v).is_none() {
+                        *o = v;
                     }
                 }
             }
-            *o = m;
         }
         Ok(())
     })

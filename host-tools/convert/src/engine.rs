@@ -7,7 +7,7 @@
 
 use coordinet_core::blob::format::DType;
 use coordinet_core::blob::{AlignedBuf, Model};
-use coordinet_core::model::{self, Output};
+use coordinet_core::model::{self, F32Convolutions, Input, NoHook, Output};
 use coordinet_core::nn::QuantParams;
 
 use crate::error::{ConvertError, Result};
@@ -18,6 +18,7 @@ use crate::inputs::chw_to_hwc;
 pub struct Engine<'a> {
     model: Model<'a>,
     arena: AlignedBuf,
+    f32_convolutions: F32Convolutions,
 }
 
 /// One run's answer plus the raw 7-value pose (before quaternion normalisation).
@@ -35,7 +36,14 @@ impl<'a> Engine<'a> {
     pub fn new(blob: &'a AlignedBuf) -> Result<Self> {
         let model = Model::parse(blob.as_bytes())?;
         let arena = AlignedBuf::from_bytes(&vec![0u8; model.arena_bytes().max(16)]);
-        Ok(Engine { model, arena })
+        Ok(Engine { model, arena, f32_convolutions: F32Convolutions::Exact })
+    }
+
+    /// The engine running an f32 blob's convolutions as `f32_convolutions` says (default
+    /// [`F32Convolutions::Exact`]: the embedded kernels' bits; `HostGemm` is faster on x86-64 and
+    /// within the f32 tolerance, its bits machine-dependent).
+    pub fn with_f32_convolutions(self, f32_convolutions: F32Convolutions) -> Self {
+        Engine { f32_convolutions, ..self }
     }
 
     /// The parsed model.
@@ -53,7 +61,7 @@ impl<'a> Engine<'a> {
     /// Runs raw pixels `[H, W, C]` (normalised by the blob).
     pub fn run_pixels(&mut self, hwc: &[f32]) -> Result<EngineOutput> {
         let model = self.model;
-        let output = model::run(&model, hwc, self.arena.as_bytes_mut())?;
+        let output = self.run(Input::Pixels(hwc))?;
         Ok(EngineOutput { output, raw_pose: raw_pose(&model, self.arena.as_bytes())? })
     }
 
@@ -71,12 +79,19 @@ impl<'a> Engine<'a> {
             let (scale, zero_point) = t.scale_zero_point().ok_or(ConvertError::Reference("input quant".into()))?;
             let q = QuantParams { scale, zero_point };
             let qi: Vec<i8> = hwc.iter().map(|&v| q.quantize(v)).collect();
-            model::run_i8(&model, &qi, self.arena.as_bytes_mut())?
+            self.run(Input::Quantized(&qi))?
         } else {
             let px: Vec<f32> = hwc.iter().enumerate().map(|(i, &v)| v * meta.std[i % c] + meta.mean[i % c]).collect();
-            model::run(&model, &px, self.arena.as_bytes_mut())?
+            self.run(Input::Pixels(&px))?
         };
         Ok(EngineOutput { output, raw_pose: raw_pose(&model, self.arena.as_bytes())? })
+    }
+}
+
+impl Engine<'_> {
+    /// One run of the executor with this engine's options.
+    fn run(&mut self, input: Input<'_>) -> Result<Output> {
+        Ok(model::run_with_options(&self.model, input, self.arena.as_bytes_mut(), &mut NoHook, self.f32_convolutions)?)
     }
 }
 

@@ -1,19 +1,23 @@
-//! Host fast paths for x86-64 with AVX2, chosen at run time (`std` only:
-//! `is_x86_feature_detected!`): the dense int8 convolution ([`conv`]) and the int8 residual add
-//! ([`add`]). Their dispatchers are [`crate::nn::conv2d_i8`] and [`crate::nn::add_i8`]; the
-//! embedded targets never compile this module.
+//! Host fast paths for x86-64 (`std` only), chosen at run time: the dense int8 convolution
+//! ([`conv`]) and the int8 residual add ([`add`]) on AVX2 (`is_x86_feature_detected!`), and the
+//! dense f32 convolution ([`conv_f32`]) through `matrixmultiply`, which picks its own AVX2/FMA
+//! kernels. Their dispatchers are [`crate::nn::conv2d_i8`], [`crate::nn::add_i8`] and
+//! [`crate::nn::conv2d_f32`]; the embedded targets never compile this module.
 //!
-//! Both are bit-identical with the portable kernels and the reference: the same exact integer
-//! arithmetic, and the same requantisation, here 8 lanes at a time by [`requantize8`] (the scalar
-//! [`crate::nn::requant::Requant::apply`] lane by lane, checked against it on the edge values).
+//! The int8 paths are bit-identical with the portable kernels and the reference: the same exact
+//! integer arithmetic, and the same requantisation, here 8 lanes at a time by [`requantize8`]
+//! (the scalar [`crate::nn::requant::Requant::apply`] lane by lane, checked against it on the
+//! edge values). The f32 path sums in another order (module docs of [`conv_f32`]).
 //!
 //! This folder is one of the named kernel places with `unsafe`: calls into `#[target_feature]`
-//! functions, sound because the feature was detected first, and unchecked indexing in the
-//! convolution's inner loop over lengths checked once per tile.
+//! functions, sound because the feature was detected first, unchecked indexing in the int8
+//! convolution's inner loop over lengths checked once per tile, and the `sgemm` call over slices
+//! whose lengths match its strides.
 #![allow(unsafe_code)]
 
 pub mod add;
 pub mod conv;
+pub mod conv_f32;
 
 use core::arch::x86_64::{
     __m256i, _mm256_add_epi32, _mm256_add_epi64, _mm256_and_si256, _mm256_blend_epi32, _mm256_cmpgt_epi32,

@@ -15,6 +15,7 @@ use crate::error::{ConvertError, Result};
 use crate::inputs::{chw_to_hwc, load_samples};
 use crate::reference::TractReference;
 use coordinet_core::blob::AlignedBuf;
+use coordinet_core::model::F32Convolutions;
 
 /// Options of `bench`.
 #[derive(Debug, Clone)]
@@ -42,7 +43,7 @@ pub struct Timing {
     pub min_ms: f64,
     /// Slowest, ms.
     pub max_ms: f64,
-    /// Median relative to tract's median.
+    /// The median over the rounds of this engine's time divided by tract's in the same round.
     pub ratio_to_tract: f64,
 }
 
@@ -64,7 +65,11 @@ pub struct BenchReport {
 impl std::fmt::Display for BenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let [c, h, w] = self.input_chw;
-        writeln!(f, "bench {} [1, {c}, {h}, {w}], {} thread(s), {} runs each", self.model, self.threads, self.runs)?;
+        writeln!(
+            f,
+            "bench {} [1, {c}, {h}, {w}], {} thread(s), {} interleaved rounds (ratio: median of the per-round ratios)",
+            self.model, self.threads, self.runs
+        )?;
         writeln!(f, "  {:<22} {:>10} {:>10} {:>10} {:>9}", "engine", "median ms", "min ms", "max ms", "vs tract")?;
         for t in &self.timings {
             writeln!(
@@ -90,17 +95,33 @@ pub fn synthetic_inputs(chw: [usize; 3], n: usize, seed: u64) -> Vec<Vec<f32>> {
     (0..n).map(|_| (0..len).map(|_| ((0..4).map(|_| next()).sum::<f64>() - 2.0) as f32 * 1.7).collect()).collect()
 }
 
-fn time(runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<(f64, f64, f64)> {
-    f()?; // warm-up
-    let mut v = Vec::with_capacity(runs);
-    for _ in 0..runs {
-        let t0 = Instant::now();
+/// Times the engines in interleaved rounds (one run of each per round, after one warm-up round),
+/// so that a change in the machine's load during the benchmark affects all of them alike: each
+/// engine's times in ms, in round order. `round` is called after each round.
+fn time_interleaved<const N: usize>(
+    runs: usize,
+    mut engines: [&mut dyn FnMut() -> Result<()>; N],
+    round: impl Fn(),
+) -> Result<[Vec<f64>; N]> {
+    for f in engines.iter_mut() {
         f()?;
-        v.push(t0.elapsed().as_secs_f64() * 1e3);
     }
+    let mut times: [Vec<f64>; N] = core::array::from_fn(|_| Vec::with_capacity(runs));
+    for _ in 0..runs {
+        for (f, v) in engines.iter_mut().zip(times.iter_mut()) {
+            let t0 = Instant::now();
+            f()?;
+            v.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+        round();
+    }
+    Ok(times)
+}
+
+/// The median of `v` (not empty).
+fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
-    let median = if v.len() % 2 == 1 { v[v.len() / 2] } else { 0.5 * (v[v.len() / 2 - 1] + v[v.len() / 2]) };
-    Ok((median, v[0], v[v.len() - 1]))
+    if v.len() % 2 == 1 { v[v.len() / 2] } else { 0.5 * (v[v.len() / 2 - 1] + v[v.len() / 2]) }
 }
 
 /// Most timed runs per engine (`--runs`).
@@ -141,21 +162,23 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
     let reference = TractReference::new(&opts.model)?;
     let x = calib[0].clone();
     let (f32_blob, i8_blob) = (AlignedBuf::from_bytes(&f32_blob), AlignedBuf::from_bytes(&i8_blob));
-    let mut ef = Engine::new(&f32_blob)?;
+    let mut ef = Engine::new(&f32_blob)?.with_f32_convolutions(F32Convolutions::HostGemm);
     let mut ei = Engine::new(&i8_blob)?;
-    let pb = crate::progress::bar(3, "benchmarking", opts.progress);
-    let tract = time(runs, || reference.run(&x).map(|_| ()))?;
-    pb.inc(1);
-    let ours_f32 = time(runs, || ef.run_normalized(&x).map(|_| ()))?;
-    pb.inc(1);
-    let ours_i8 = time(runs, || ei.run_normalized(&x).map(|_| ()))?;
+    let pb = crate::progress::bar(runs as u64, "benchmark rounds", opts.progress);
+    let [tract, ours_f32, ours_i8] = time_interleaved(
+        runs,
+        [&mut || reference.run(&x).map(|_| ()), &mut || ef.run_normalized(&x).map(|_| ()), &mut || {
+            ei.run_normalized(&x).map(|_| ())
+        }],
+        || pb.inc(1),
+    )?;
     pb.finish_and_clear();
-    let timing = |engine: &str, (median, min, max): (f64, f64, f64)| Timing {
+    let timing = |engine: &str, t: &[f64]| Timing {
         engine: engine.into(),
-        median_ms: median,
-        min_ms: min,
-        max_ms: max,
-        ratio_to_tract: median / tract.0,
+        median_ms: median(t.to_vec()),
+        min_ms: t.iter().copied().fold(f64::INFINITY, f64::min),
+        max_ms: t.iter().copied().fold(0.0, f64::max),
+        ratio_to_tract: median(t.iter().zip(&tract).map(|(a, b)| a / b).collect()),
     };
     Ok(BenchReport {
         model: opts.model.display().to_string(),
@@ -163,9 +186,9 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         threads: 1,
         runs,
         timings: vec![
-            timing("tract 0.23 (optimised)", tract),
-            timing("coordinet f32", ours_f32),
-            timing("coordinet int8", ours_i8),
+            timing("tract 0.23 (optimised)", &tract),
+            timing("coordinet f32 (host GEMM)", &ours_f32),
+            timing("coordinet int8", &ours_i8),
         ],
     })
 }

@@ -1,0 +1,172 @@
+//! The dense f32 convolution on the host: im2col (skipped for an unpadded stride-1 1x1, whose
+//! input already is the matrix), then one matrix product by `matrixmultiply::sgemm` (packed
+//! panels, its own run-time choice of AVX2/FMA kernels) into the output pre-filled with the bias
+//! and the position bias, then the activation.
+//!
+//! Unlike the int8 paths this one is not bit-identical with the embedded kernels: the products
+//! are summed in another order, with fused multiply-adds. The f32 contract is a tolerance
+//! (`1e-5` relative to onnxruntime, the converter's tests; the conformance suite's f32 bound),
+//! which the module's test checks against the reference on random geometries.
+
+use std::cell::RefCell;
+use std::vec::Vec;
+
+use crate::nn::conv_params::ConvF32Params;
+use crate::nn::shape::{Conv2dGeometry, valid_taps};
+
+std::thread_local! {
+    /// The im2col matrix of the current call, reused across calls on this thread.
+    static COLUMNS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// `true` if this path takes the convolution: one group with more than one input channel (the
+/// OHWI weight layout).
+pub fn handles(g: &Conv2dGeometry) -> bool {
+    g.groups == 1 && g.in_c > 1
+}
+
+/// The convolution of [`crate::nn::conv2d_f32`] when [`handles`] is true. The slice lengths are
+/// the caller's checked ones; `false` (nothing written) if they are not.
+pub fn conv(
+    g: &Conv2dGeometry,
+    params: &ConvF32Params<'_>,
+    input: &[f32],
+    weights: &[f32],
+    bias: &[f32],
+    output: &mut [f32],
+) -> bool {
+    let (pixels, k, oc) = (g.out_h * g.out_w, g.reduction_len(), g.out_c);
+    if input.len() != g.input_len() || weights.len() != oc * k || bias.len() != oc || output.len() != pixels * oc {
+        return false;
+    }
+    for (p, row) in output.chunks_exact_mut(oc).enumerate() {
+        row.copy_from_slice(bias);
+        if let Some(pb) = params.position_bias.and_then(|m| m.get(p * oc..(p + 1) * oc)) {
+            for (y, b) in row.iter_mut().zip(pb) {
+                *y += b;
+            }
+        }
+    }
+    let direct = g.k_h == 1 && g.k_w == 1 && g.stride_h == 1 && g.stride_w == 1 && g.pad_top == 0 && g.pad_left == 0;
+    COLUMNS.with_borrow_mut(|cols| {
+        let a: &[f32] = if direct && input.len() == pixels * k {
+            input
+        } else {
+            im2col(g, input, cols);
+            cols
+        };
+        if a.len() == pixels * k {
+            // SAFETY: `a` holds the `pixels x k` matrix row-major (row stride `k`), `weights` the
+            // `oc x k` OHWI rows, read as the `k x oc` matrix with row stride 1 and column stride
+            // `k`, and `output` the `pixels x oc` result row-major (row stride `oc`): every index
+            // sgemm forms lies inside its slice (lengths checked above), the output does not alias
+            // the inputs (`&mut` vs `&`) and its strides do not alias each other.
+            unsafe {
+                matrixmultiply::sgemm(
+                    pixels,
+                    k,
+                    oc,
+                    1.0,
+                    a.as_ptr(),
+                    k as isize,
+                    1,
+                    weights.as_ptr(),
+                    1,
+                    k as isize,
+                    1.0,
+                    output.as_mut_ptr(),
+                    oc as isize,
+                    1,
+                );
+            }
+        }
+    });
+    for y in output.iter_mut() {
+        *y = params.activation.apply(*y);
+    }
+    true
+}
+
+/// The `pixels x K` im2col matrix (the packed weights' order: tap-major, then channel; padding 0).
+fn im2col(g: &Conv2dGeometry, input: &[f32], cols: &mut Vec<f32>) {
+    let k = g.reduction_len();
+    cols.clear();
+    cols.resize(g.out_h * g.out_w * k, 0.0);
+    for (p, row) in cols.chunks_exact_mut(k).enumerate() {
+        let (oy, ox) = (p / g.out_w, p % g.out_w);
+        let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
+        let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
+        for ky in ky0..ky1 {
+            let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
+            // With dilation 1 the valid taps of a kernel row are one contiguous input run.
+            let (runs, taps_per_run) =
+                if g.dilation_w == 1 { (usize::from(kx1 > kx0), kx1 - kx0) } else { (kx1 - kx0, 1) };
+            for r in 0..runs {
+                let kx = kx0 + r;
+                let ix = ox * g.stride_w + kx * g.dilation_w - g.pad_left;
+                let (src, dst, len) = ((iy * g.in_w + ix) * g.in_c, (ky * g.k_w + kx) * g.in_c, taps_per_run * g.in_c);
+                if let (Some(d), Some(s)) = (row.get_mut(dst..dst + len), input.get(src..src + len)) {
+                    d.copy_from_slice(s);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::vec;
+    use std::vec::Vec;
+
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::nn::Activation;
+    use crate::nn::reference;
+    use crate::nn::test_support::Xorshift;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// Within `1e-6` of the reference (sums in f64) relative to the sum of the absolute
+        /// terms (bias, position bias, products), the usual bound of a reordered f32 sum:
+        /// borders, strides, dilation, the direct 1x1, activations and the position bias.
+        #[test]
+        fn matches_the_reference(
+            in_h in 1usize..9, in_w in 1usize..12, in_c in 2usize..40, out_c in 1usize..20,
+            k in 1usize..4, stride in 1usize..3, pad in 0usize..3, dil in 1usize..3,
+            relu in any::<bool>(), pb in any::<bool>(), seed in any::<u64>(),
+        ) {
+            let mut g = Conv2dGeometry::simple(in_h, in_w, in_c, out_c, k, stride, pad);
+            if dil > 1 {
+                let ke = dil * (k - 1) + 1;
+                prop_assume!(in_h + 2 * pad >= ke && in_w + 2 * pad >= ke);
+                g.dilation_h = dil;
+                g.dilation_w = dil;
+                g.out_h = (in_h + 2 * pad - ke) / stride + 1;
+                g.out_w = (in_w + 2 * pad - ke) / stride + 1;
+            }
+            prop_assume!(g.validate().is_ok());
+            let mut rng = Xorshift::new(seed);
+            let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 23) as f32 - 1.0;
+            let input: Vec<f32> = (0..g.input_len()).map(|_| next()).collect();
+            let weights: Vec<f32> = (0..g.weight_len()).map(|_| next()).collect();
+            let bias: Vec<f32> = (0..g.out_c).map(|_| next()).collect();
+            let map: Vec<f32> = (0..g.bias_map_len()).map(|_| next()).collect();
+            let activation = if relu { Activation::Relu } else { Activation::None };
+            let params = ConvF32Params { activation, position_bias: pb.then_some(&map[..]) };
+            let mut want = vec![0f32; g.output_len()];
+            reference::conv2d_f32(&g, &params, &input, &weights, &bias, &mut want).unwrap();
+            let mut got = vec![f32::NAN; g.output_len()];
+            prop_assert!(conv(&g, &params, &input, &weights, &bias, &mut got));
+            let abs = |v: &[f32]| -> Vec<f32> { v.iter().map(|x| x.abs()).collect() };
+            let abs_map = abs(&map);
+            let abs_params = ConvF32Params { activation: Activation::None, position_bias: pb.then_some(&abs_map[..]) };
+            let mut magnitude = vec![0f32; g.output_len()];
+            reference::conv2d_f32(&g, &abs_params, &abs(&input), &abs(&weights), &abs(&bias), &mut magnitude).unwrap();
+            for (i, ((a, b), m)) in got.iter().zip(&want).zip(&magnitude).enumerate() {
+                prop_assert!((a - b).abs() <= 1e-6 * m, "output {i}: {a} vs {b} (terms {m}), {g:?}");
+            }
+        }
+    }
+}
