@@ -48,9 +48,11 @@
 //! [`pool`], [`elementwise`] and [`head`]. Shared below them: [`shape`] (geometry), [`requant`],
 //! [`activation`], [`conv_params`], [`coordconv`], [`pack`], and the DSP primitives [`dsp`].
 //! [`mod@reference`] holds the naive convolutions the optimised ones are tested against (proptest:
-//! int8 bit-exact, f32 within tolerance); the executor never calls it. The only `unsafe` is the
-//! DSP inline assembly and the SSE2 intrinsic calls in [`dsp`] (modules `dsp::asm`, `dsp::sse2`)
-//! and two `bytemuck::Pod` impls in `pod`.
+//! int8 bit-exact, f32 within tolerance); the executor never calls it. With `std` on x86-64,
+//! `x86_avx2` holds the host fast paths the dispatchers pick at run time (int8 convolution and Add
+//! on AVX2, bit-exact; the opt-in f32 GEMM). The only `unsafe` is the DSP inline assembly and the
+//! SSE2 intrinsic calls in [`dsp`] (modules `dsp::asm`, `dsp::sse2`), the AVX2 and `sgemm` calls
+//! in `x86_avx2`, and two `bytemuck::Pod` impls in `pod`.
 
 pub mod activation;
 pub mod conv_params;

@@ -9,8 +9,9 @@ use std::path::PathBuf;
 
 const EXAMPLES: &str = "\
 Exports the model to an f32 and an int8 blob in memory (int8 calibrated on --calib, or on
-deterministic pseudo-random inputs), then times tract, our f32 and our int8 on the same input:
-median, min and max of N runs and the ratio to tract.
+deterministic pseudo-random inputs), then times tract, our f32 (the host GEMM path) and our
+int8 on the same input in N interleaved rounds (one run of each per round): median, min and max,
+and the median of the per-round ratios to tract.
 
 Examples:
   coordinet bench resnet18.onnx --threads 1
@@ -26,7 +27,7 @@ pub struct BenchArgs {
     /// Threads (the engine is single-threaded: only 1).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
-    /// Timed runs per engine (1 to 10000).
+    /// Timed rounds, one run of each engine per round (1 to 10000).
     #[arg(long, default_value_t = 10)]
     pub runs: usize,
     /// Calibration inputs for the int8 blob.

@@ -1,8 +1,8 @@
 //! 16-bit SIMD primitives of the Armv7E-M DSP extension, with exact portable equivalents.
 //!
 //! Submodules: `asm` (the Arm inline assembly), `portable` (plain Rust, every other target) and
-//! `sse2` (x86-64: the reductions with `PMADDWD`); `asm` and `sse2` are, with `pod`, the only
-//! modules of the kernels with `unsafe`. The optimised int8 kernels are written once against these functions; on a DSP-capable Arm target they are single
+//! `sse2` (x86-64: the reductions with `PMADDWD`); `asm` and `sse2` are, with `pod` and the host
+//! paths of `nn::x86_avx2`, the only modules of the kernels with `unsafe`. The optimised int8 kernels are written once against these functions; on a DSP-capable Arm target they are single
 //! instructions (`SMLAD`, `SXTB16`, `SMLABB`, `SMLATT`, `SSUB16`, `SADD16`, `SMMLAR`) or short
 //! assembly loops ([`dot_groups`]/[`dot_groups_from`]: the dense/pointwise reduction, [`pointwise_block`]: a whole
 //! 4-pixel block of the 1x1 kernel with requantisation, [`widen_column`]: its im2col copy,

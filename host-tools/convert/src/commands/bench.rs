@@ -70,11 +70,11 @@ impl std::fmt::Display for BenchReport {
             "bench {} [1, {c}, {h}, {w}], {} thread(s), {} interleaved rounds (ratio: median of the per-round ratios)",
             self.model, self.threads, self.runs
         )?;
-        writeln!(f, "  {:<22} {:>10} {:>10} {:>10} {:>9}", "engine", "median ms", "min ms", "max ms", "vs tract")?;
+        writeln!(f, "  {:<26} {:>10} {:>10} {:>10} {:>9}", "engine", "median ms", "min ms", "max ms", "vs tract")?;
         for t in &self.timings {
             writeln!(
                 f,
-                "  {:<22} {:>10.2} {:>10.2} {:>10.2} {:>8.2}x",
+                "  {:<26} {:>10.2} {:>10.2} {:>10.2} {:>8.2}x",
                 t.engine, t.median_ms, t.min_ms, t.max_ms, t.ratio_to_tract
             )?;
         }
