@@ -450,7 +450,7 @@ mod tests {
 
     use super::*;
     use crate::nn::Activation;
-    use crate::nn::test_support::Xorshift;
+    use crate::nn::test_support::{Xorshift, dilated};
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(300))]
@@ -464,18 +464,12 @@ mod tests {
             k in 1usize..4, stride in 1usize..3, pad in 0usize..3, dil in 1usize..3, pb in any::<bool>(),
             seed in any::<u64>(),
         ) {
-            let mut g = Conv2dGeometry::simple(in_h, in_w, ipg * groups, opg * groups, k, stride, pad)
-                .with_groups(groups);
-            if dil > 1 {
-                // Dilated: the output size for the effective kernel `dil (k - 1) + 1`.
-                let ke = dil * (k - 1) + 1;
-                g.dilation_h = dil;
-                g.dilation_w = dil;
-                g.out_h = (in_h + 2 * pad).saturating_sub(ke) / stride + 1;
-                g.out_w = (in_w + 2 * pad).saturating_sub(ke) / stride + 1;
-                prop_assume!(in_h + 2 * pad >= ke && in_w + 2 * pad >= ke);
-            }
-            prop_assume!(g.validate().is_ok());
+            let g = dilated(
+                Conv2dGeometry::simple(in_h, in_w, ipg * groups, opg * groups, k, stride, pad).with_groups(groups),
+                dil,
+            );
+            prop_assume!(g.is_some());
+            let Some(g) = g else { return Ok(()) };
             let mut rng = Xorshift::new(seed);
             let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 23) as f32 - 1.0;
             let input: Vec<f32> = (0..g.input_len()).map(|_| next()).collect();

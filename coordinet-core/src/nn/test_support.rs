@@ -38,6 +38,22 @@ impl Xorshift {
     }
 }
 
+/// `g` with dilation `dil` in both directions and the output size of the dilated kernel
+/// `dil (k - 1) + 1`, or `None` when that kernel does not fit the padded input or the geometry
+/// does not validate (the proptests' `prop_assume!`).
+pub(crate) fn dilated(mut g: Conv2dGeometry, dil: usize) -> Option<Conv2dGeometry> {
+    let (kh, kw) = (dil * g.k_h.checked_sub(1)? + 1, dil * g.k_w.checked_sub(1)? + 1);
+    let (h, w) = (g.in_h + g.pad_top + g.pad_bottom, g.in_w + g.pad_left + g.pad_right);
+    if h < kh || w < kw {
+        return None;
+    }
+    g.dilation_h = dil;
+    g.dilation_w = dil;
+    g.out_h = (h - kh) / g.stride_h + 1;
+    g.out_w = (w - kw) / g.stride_w + 1;
+    g.validate().is_ok().then_some(g)
+}
+
 /// Int8 parameters with zero points 0, the full int8 output range, no lookup table and no
 /// position bias.
 pub(crate) fn plain_i8_params(requant: &[Requant]) -> ConvI8Params<'_> {

@@ -28,7 +28,7 @@ use std::vec::Vec;
 
 use super::{Lanes8, OutputStage, requantize8};
 use crate::nn::conv_params::ConvI8Params;
-use crate::nn::shape::{Conv2dGeometry, valid_taps};
+use crate::nn::shape::Conv2dGeometry;
 
 /// Output pixels per tile.
 pub const MR: usize = 3;
@@ -110,37 +110,16 @@ struct TileOperands<'a> {
     tails: &'a [[i8; LANES]],
 }
 
-/// Fills `cols` with the im2col rows (`blocks` blocks per output pixel).
+/// Fills `cols` with the im2col rows (`blocks` blocks per output pixel) of `x - zp` in i16.
 fn im2col(g: &Conv2dGeometry, zp: i32, input: &[i8], blocks: usize, cols: &mut Vec<Block>) {
-    let pixels = g.out_h * g.out_w;
     cols.clear();
-    cols.resize(pixels * blocks, [0; LANES]);
+    cols.resize(g.out_h * g.out_w * blocks, [0; LANES]);
     let zp = zp as i16;
-    let widen = |dst: &mut [i16], src: &[i8]| {
+    super::im2col(g, input, cols.as_flattened_mut(), blocks * LANES, |dst: &mut [i16], src: &[i8]| {
         for (d, &s) in dst.iter_mut().zip(src) {
             *d = i16::from(s) - zp;
         }
-    };
-    for (p, row) in cols.chunks_exact_mut(blocks.max(1)).enumerate() {
-        let row = row.as_flattened_mut();
-        let (oy, ox) = (p / g.out_w, p % g.out_w);
-        let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
-        let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
-        for ky in ky0..ky1 {
-            let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
-            // With dilation 1 the valid taps of a kernel row are one contiguous input run.
-            let (runs, taps_per_run) =
-                if g.dilation_w == 1 { (usize::from(kx1 > kx0), kx1 - kx0) } else { (kx1 - kx0, 1) };
-            for r in 0..runs {
-                let kx = kx0 + r;
-                let ix = ox * g.stride_w + kx * g.dilation_w - g.pad_left;
-                let (src, dst, len) = ((iy * g.in_w + ix) * g.in_c, (ky * g.k_w + kx) * g.in_c, taps_per_run * g.in_c);
-                if let (Some(d), Some(s)) = (row.get_mut(dst..dst + len), input.get(src..src + len)) {
-                    widen(d, s);
-                }
-            }
-        }
-    }
+    });
 }
 
 /// Every tile of the output: channel blocks outer, then pixels, then the block's channels.
@@ -309,7 +288,7 @@ mod tests {
 
     use super::*;
     use crate::nn::requant::Requant;
-    use crate::nn::test_support::{Xorshift, reference_i8};
+    use crate::nn::test_support::{Xorshift, dilated, reference_i8};
     use crate::nn::{conv2d_i8, conv2d_i8_scratch_words};
 
     /// One random case: the host path (taken whenever this CPU has AVX2) against the reference.
@@ -375,16 +354,9 @@ mod tests {
             k in 1usize..4, stride in 1usize..3, pad in 0usize..3, dil in 1usize..3,
             zp in any::<i8>(), lut_kind in 0u8..3, pb in any::<bool>(), left in any::<bool>(), seed in any::<u64>(),
         ) {
-            let mut g = Conv2dGeometry::simple(in_h, in_w, in_c, out_c, k, stride, pad);
-            if dil > 1 {
-                let ke = dil * (k - 1) + 1;
-                prop_assume!(in_h + 2 * pad >= ke && in_w + 2 * pad >= ke);
-                g.dilation_h = dil;
-                g.dilation_w = dil;
-                g.out_h = (in_h + 2 * pad - ke) / stride + 1;
-                g.out_w = (in_w + 2 * pad - ke) / stride + 1;
-            }
-            prop_assume!(g.validate().is_ok());
+            let g = dilated(Conv2dGeometry::simple(in_h, in_w, in_c, out_c, k, stride, pad), dil);
+            prop_assume!(g.is_some());
+            let Some(g) = g else { return Ok(()) };
             case(&g, seed, zp, lut_kind, pb, left);
         }
     }

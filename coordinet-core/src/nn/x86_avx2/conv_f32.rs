@@ -12,7 +12,7 @@ use std::cell::RefCell;
 use std::vec::Vec;
 
 use crate::nn::conv_params::ConvF32Params;
-use crate::nn::shape::{Conv2dGeometry, valid_taps};
+use crate::nn::shape::Conv2dGeometry;
 
 std::thread_local! {
     /// The im2col matrix of the current call, reused across calls on this thread.
@@ -87,30 +87,12 @@ pub fn conv(
     true
 }
 
-/// The `pixels x K` im2col matrix (the packed weights' order: tap-major, then channel; padding 0).
+/// The `pixels x K` im2col matrix (padding 0).
 fn im2col(g: &Conv2dGeometry, input: &[f32], cols: &mut Vec<f32>) {
     let k = g.reduction_len();
     cols.clear();
     cols.resize(g.out_h * g.out_w * k, 0.0);
-    for (p, row) in cols.chunks_exact_mut(k).enumerate() {
-        let (oy, ox) = (p / g.out_w, p % g.out_w);
-        let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
-        let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
-        for ky in ky0..ky1 {
-            let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
-            // With dilation 1 the valid taps of a kernel row are one contiguous input run.
-            let (runs, taps_per_run) =
-                if g.dilation_w == 1 { (usize::from(kx1 > kx0), kx1 - kx0) } else { (kx1 - kx0, 1) };
-            for r in 0..runs {
-                let kx = kx0 + r;
-                let ix = ox * g.stride_w + kx * g.dilation_w - g.pad_left;
-                let (src, dst, len) = ((iy * g.in_w + ix) * g.in_c, (ky * g.k_w + kx) * g.in_c, taps_per_run * g.in_c);
-                if let (Some(d), Some(s)) = (row.get_mut(dst..dst + len), input.get(src..src + len)) {
-                    d.copy_from_slice(s);
-                }
-            }
-        }
-    }
+    super::im2col(g, input, cols, k, |dst: &mut [f32], src: &[f32]| dst.copy_from_slice(src));
 }
 
 #[cfg(test)]
@@ -123,7 +105,7 @@ mod tests {
     use super::*;
     use crate::nn::Activation;
     use crate::nn::reference;
-    use crate::nn::test_support::Xorshift;
+    use crate::nn::test_support::{Xorshift, dilated};
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(300))]
@@ -137,16 +119,9 @@ mod tests {
             k in 1usize..4, stride in 1usize..3, pad in 0usize..3, dil in 1usize..3,
             relu in any::<bool>(), pb in any::<bool>(), seed in any::<u64>(),
         ) {
-            let mut g = Conv2dGeometry::simple(in_h, in_w, in_c, out_c, k, stride, pad);
-            if dil > 1 {
-                let ke = dil * (k - 1) + 1;
-                prop_assume!(in_h + 2 * pad >= ke && in_w + 2 * pad >= ke);
-                g.dilation_h = dil;
-                g.dilation_w = dil;
-                g.out_h = (in_h + 2 * pad - ke) / stride + 1;
-                g.out_w = (in_w + 2 * pad - ke) / stride + 1;
-            }
-            prop_assume!(g.validate().is_ok());
+            let g = dilated(Conv2dGeometry::simple(in_h, in_w, in_c, out_c, k, stride, pad), dil);
+            prop_assume!(g.is_some());
+            let Some(g) = g else { return Ok(()) };
             let mut rng = Xorshift::new(seed);
             let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 23) as f32 - 1.0;
             let input: Vec<f32> = (0..g.input_len()).map(|_| next()).collect();

@@ -26,6 +26,34 @@ use core::arch::x86_64::{
 };
 
 use crate::nn::requant::Requant;
+use crate::nn::shape::{Conv2dGeometry, valid_taps};
+
+/// The im2col of both convolution paths: row `p` of `rows` (`row_len` values each, at least the
+/// reduction length) gets output pixel `p`'s reduction vector in the packed weights' order
+/// (tap-major, then channel). Each contiguous run of input values inside the input is written by
+/// `copy(dst, src)` (equal lengths); the padding taps and the row's tail keep what the caller put
+/// there (zero).
+fn im2col<S, D>(g: &Conv2dGeometry, input: &[S], rows: &mut [D], row_len: usize, copy: impl Fn(&mut [D], &[S])) {
+    for (p, row) in rows.chunks_exact_mut(row_len.max(1)).enumerate() {
+        let (oy, ox) = (p / g.out_w, p % g.out_w);
+        let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
+        let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
+        for ky in ky0..ky1 {
+            let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
+            // With dilation 1 the valid taps of a kernel row are one contiguous input run.
+            let (runs, taps_per_run) =
+                if g.dilation_w == 1 { (usize::from(kx1 > kx0), kx1 - kx0) } else { (kx1 - kx0, 1) };
+            for r in 0..runs {
+                let kx = kx0 + r;
+                let ix = ox * g.stride_w + kx * g.dilation_w - g.pad_left;
+                let (src, dst, len) = ((iy * g.in_w + ix) * g.in_c, (ky * g.k_w + kx) * g.in_c, taps_per_run * g.in_c);
+                if let (Some(d), Some(s)) = (row.get_mut(dst..dst + len), input.get(src..src + len)) {
+                    copy(d, s);
+                }
+            }
+        }
+    }
+}
 
 /// `true` if this CPU runs the AVX2 paths.
 pub fn available() -> bool {
