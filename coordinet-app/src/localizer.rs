@@ -47,9 +47,10 @@ pub struct LocalizerConfig {
 }
 
 impl LocalizerConfig {
-    /// The road-vehicle filter profile ([`FilterConfig::road_vehicle`]) with the blob's calibration.
+    /// The road-vehicle filter profile for camera poses ([`FilterConfig::road_vehicle_camera`]: the
+    /// network's poses are in the camera's optical frame) with the blob's calibration.
     pub fn road_vehicle(camera: CameraConfig, model_input: [u32; 3]) -> Self {
-        LocalizerConfig { camera, model_input, filter: FilterConfig::road_vehicle(), blob_calibration: true }
+        LocalizerConfig { camera, model_input, filter: FilterConfig::road_vehicle_camera(), blob_calibration: true }
     }
 }
 

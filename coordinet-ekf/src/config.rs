@@ -124,8 +124,9 @@ impl<T: RealField + Copy> FilterConfig<T> {
         }
     }
 
-    /// The profile for a road vehicle: [`Default`] plus the ground-vehicle constraint
-    /// ([`GroundVehicle::default`], σ = 0.1 m/s) and the information gate at ratio 100. Measured on
+    /// The profile for a road vehicle whose poses are in its body frame (x forward): [`Default`]
+    /// plus the ground-vehicle constraint ([`GroundVehicle::default`], σ = 0.1 m/s) and the
+    /// information gate at ratio 100. For camera poses use [`FilterConfig::road_vehicle_camera`]. Measured on
     /// Oxford RobotCar LOOP in `docs/robotcar.md` (smoother trajectory, lower mean and max error,
     /// no accepted measurement with a large error).
     #[must_use]
@@ -135,6 +136,16 @@ impl<T: RealField + Copy> FilterConfig<T> {
             uninformative_ratio: Some(nalgebra::convert(100.0)),
             ..FilterConfig::default()
         }
+    }
+
+    /// [`FilterConfig::road_vehicle`] for poses of a forward-looking camera in its optical frame
+    /// (z forward; [`BodyAxes::CameraOptical`]), such as CoordiNet's: the profile the localizer and
+    /// `coordinet replay --road-vehicle` run.
+    ///
+    /// [`BodyAxes::CameraOptical`]: crate::BodyAxes::CameraOptical
+    #[must_use]
+    pub fn road_vehicle_camera() -> Self {
+        FilterConfig { ground_vehicle: Some(GroundVehicle::camera_optical()), ..FilterConfig::road_vehicle() }
     }
 
     /// Checks every field; [`CoordinetEkf::new`](crate::CoordinetEkf::new) calls this.
@@ -233,7 +244,7 @@ mod tests {
             FilterConfig { gate: Gate::Threshold(f32::NAN), ..FilterConfig::default() },
             FilterConfig { pitch_cos_floor: 1.0, ..FilterConfig::default() },
             FilterConfig {
-                ground_vehicle: Some(GroundVehicle { lateral_velocity_std: 0.0, vertical_velocity_std: 0.1 }),
+                ground_vehicle: Some(GroundVehicle { lateral_velocity_std: 0.0, ..GroundVehicle::default() }),
                 ..FilterConfig::default()
             },
             FilterConfig { uninformative_ratio: Some(0.0), ..FilterConfig::default() },

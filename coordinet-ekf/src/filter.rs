@@ -42,7 +42,6 @@ use nalgebra::{RealField, SMatrix, SVector, UnitQuaternion, Vector3};
 
 use crate::config::FilterConfig;
 use crate::error::{EkfError, Quantity};
-use crate::ground_vehicle::CONSTRAINED_STATES;
 use crate::kalman::Ekf;
 use crate::measurement::{self, CoordinetMeasurement, Limits, ValidMeasurement, VarianceAdjustments};
 use crate::omni::{self, STATE_SIZE, state::*};
@@ -411,7 +410,7 @@ impl<T: RealField + Copy> CoordinetEkf<T> {
         let (nu, r) = g.pseudo_measurement(self.core.state());
         let config = &self.config;
         let post = |x: &mut SVector<T, STATE_SIZE>, p: &mut SMatrix<T, STATE_SIZE, STATE_SIZE>| normalise(config, x, p);
-        self.core.update_selected_with(&nu, &CONSTRAINED_STATES, &r, None, post).is_ok()
+        self.core.update_selected_with(&nu, &g.axes.constrained_states(), &r, None, post).is_ok()
     }
 
     /// One prediction step of `dt` seconds; without `check`, its invariant check is left to the

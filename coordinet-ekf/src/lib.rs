@@ -113,7 +113,7 @@ pub use config::FilterConfig;
 pub use error::{EkfError, Quantity};
 pub use filter::{CoordinetEkf, PredictReport, UpdateOutcome, UpdateReport};
 pub use gate::{Gate, chi_square_999};
-pub use ground_vehicle::GroundVehicle;
+pub use ground_vehicle::{BodyAxes, GroundVehicle};
 pub use kalman::{Correction, Ekf};
 pub use measurement::{CoordinetMeasurement, CovarianceMode, RotationCovariance, VarianceAdjustments};
 pub use numeric::is_symmetric_positive_definite;

@@ -309,7 +309,7 @@ fn ground_vehicle_constraint_smooths_a_car_and_keeps_it_consistent() {
 fn ground_vehicle_constraint_is_off_by_default_and_validated() {
     assert_eq!(FilterConfig::<f32>::default().ground_vehicle, None);
     let bad = FilterConfig::<f32> {
-        ground_vehicle: Some(GroundVehicle { lateral_velocity_std: f32::NAN, vertical_velocity_std: 0.1 }),
+        ground_vehicle: Some(GroundVehicle { lateral_velocity_std: f32::NAN, ..GroundVehicle::default() }),
         ..FilterConfig::default()
     };
     assert!(matches!(CoordinetEkf::new(bad), Err(EkfError::InvalidConfig(_))));

@@ -71,6 +71,26 @@ fn pipeline_on_generated_data() {
     s.run(&["eval", "meas.csv", "x.tum", "--gt", "gt.tum", "--markdown"])
         .success()
         .stdout(predicate::str::contains("| max ratio | mean ratio | s ratio |"));
+
+    // The simulated poses are body poses (x forward): the constraint on the camera axes (z
+    // forward) holds their forward speed at zero, and the estimate trails.
+    s.run(&["filter", "meas.csv", "-o", "road-x.tum", "--road-vehicle"]).success();
+    s.run(&["filter", "meas.csv", "-o", "road-z.tum", "--road-vehicle", "--forward-axis", "z"]).success();
+    let doc = json_stdout(coordinet().current_dir(s.dir.path()).args([
+        "eval",
+        "road-x.tum",
+        "road-z.tum",
+        "--gt",
+        "ins.csv",
+        "--interpolate",
+        "--json",
+    ]));
+    let mean = |i: usize| doc["estimates"][i]["translation_m"]["mean"].as_f64().unwrap();
+    assert!(mean(0) * 2.0 < mean(1), "forward x {} vs z {}", mean(0), mean(1));
+    s.run(&["filter", "meas.csv", "-o", "y.tum", "--forward-axis", "y"])
+        .code(2)
+        .stderr(predicate::str::contains("--forward-axis"));
+    assert!(!s.path("y.tum").exists());
 }
 
 /// Runs `filter` on a bad measurement file: exit 2, the message names file and line, and neither

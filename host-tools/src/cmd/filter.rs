@@ -47,6 +47,15 @@ pub enum RotationCovArg {
     Jacobian,
 }
 
+/// The forward axis of the measured poses (`--forward-axis`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ForwardAxisArg {
+    /// Vehicle body poses: x forward.
+    X,
+    /// Camera poses in the optical frame: z forward.
+    Z,
+}
+
 /// Scalar type of the filter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PrecisionArg {
@@ -120,6 +129,11 @@ pub struct FilterArgs {
     /// The road-vehicle profile: --ground-vehicle 0.1 --uninformative-ratio 100 (explicit values win).
     #[arg(long)]
     pub road_vehicle: bool,
+    /// Which axis of the measured poses points forward, for the ground-vehicle constraint: `x` for
+    /// vehicle body poses (y lateral, z vertical; RobotCar's INS, `simulate`), `z` for camera poses
+    /// in the optical frame (x lateral, y vertical; CoordiNet's, `replay`'s `measurements.csv`).
+    #[arg(long, value_enum, default_value_t = ForwardAxisArg::X)]
+    pub forward_axis: ForwardAxisArg,
     /// Scalar type of the filter.
     #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
     pub precision: PrecisionArg,
@@ -156,11 +170,15 @@ fn config<T: RealField + Copy>(args: &FilterArgs) -> Result<FilterConfig<T>, Cli
         return Err(CliError::input(format!("--process-noise-scale must be > 0, got {}", args.process_noise_scale)));
     }
     let base = if args.road_vehicle { FilterConfig::<T>::road_vehicle() } else { FilterConfig::<T>::default() };
+    let axes = match args.forward_axis {
+        ForwardAxisArg::X => coordinet_ekf::BodyAxes::Vehicle,
+        ForwardAxisArg::Z => coordinet_ekf::BodyAxes::CameraOptical,
+    };
     let ground_vehicle = match args.ground_vehicle {
         Some(sigma) => {
-            Some(coordinet_ekf::GroundVehicle { lateral_velocity_std: t(sigma), vertical_velocity_std: t(sigma) })
+            Some(coordinet_ekf::GroundVehicle { lateral_velocity_std: t(sigma), vertical_velocity_std: t(sigma), axes })
         }
-        None => base.ground_vehicle,
+        None => base.ground_vehicle.map(|g| coordinet_ekf::GroundVehicle { axes, ..g }),
     };
     let uninformative_ratio = args.uninformative_ratio.map(t).or(base.uninformative_ratio);
     let mut config = FilterConfig::<T> { covariance, planar: args.planar, ground_vehicle, uninformative_ratio, ..base };

@@ -78,7 +78,8 @@ pub struct ReplayArgs {
     /// EKF configurations (the raw network is always evaluated).
     #[arg(long, value_enum, default_value_t = EkfArg::All)]
     pub ekf: EkfArg,
-    /// The road-vehicle filter profile (ground-vehicle constraint + information gate).
+    /// The road-vehicle filter profile (ground-vehicle constraint on the camera's optical axes, x
+    /// lateral and y vertical, + information gate), as the firmware's localizer runs it.
     #[arg(long)]
     pub road_vehicle: bool,
     /// Fail (exit 2) unless the blob has this precision.

@@ -115,7 +115,7 @@ impl Configuration {
 pub struct ReplayOptions {
     /// EKF configurations to run (raw is always evaluated).
     pub ekf: Vec<Configuration>,
-    /// The road-vehicle filter profile ([`FilterConfig::road_vehicle`]).
+    /// The road-vehicle filter profile for camera poses ([`FilterConfig::road_vehicle_camera`]).
     pub road_vehicle: bool,
     /// Factors for `calibrated` instead of the blob's (e.g. from `coordinet calibrate`'s output).
     pub calibration: Option<[f32; 4]>,
@@ -274,7 +274,7 @@ fn filtered(
     learned: &[Measurement],
     gt: &[StampedPose],
 ) -> Result<ConfigResult, ReplayError> {
-    let base = if road_vehicle { FilterConfig::<f32>::road_vehicle() } else { FilterConfig::<f32>::default() };
+    let base = if road_vehicle { FilterConfig::<f32>::road_vehicle_camera() } else { FilterConfig::<f32>::default() };
     let run = run_filter(learned, FilterConfig { covariance, ..base }, || {}).map_err(ReplayError::Filter)?;
     // The filter outputs a pose per measurement from its initialisation on: the rows' suffix.
     let skip = run.rows.len().saturating_sub(run.poses.len());

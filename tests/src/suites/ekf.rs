@@ -11,7 +11,7 @@ use coordinet_core::geom::{quat_from_rpy, rotation_distance, so3_exp};
 use coordinet_ekf::{
     CoordinetEkf, CoordinetMeasurement, EkfError, FilterConfig, Gate, Quantity, RotationCovariance, UpdateOutcome, omni,
 };
-use nalgebra::{RealField, SMatrix, SVector, Vector3};
+use nalgebra::{Quaternion, RealField, SMatrix, SVector, UnitQuaternion, Vector3};
 
 /// The cases of this suite.
 pub static CASES: &[Case] = &[
@@ -25,6 +25,7 @@ pub static CASES: &[Case] = &[
     Case { name: "ekf::sparse_predict_matches_dense", run: sparse_predict_matches_dense },
     Case { name: "ekf::selected_update_matches_dense", run: selected_update_matches_dense },
     Case { name: "ekf::road_vehicle_profile_f32", run: road_vehicle_profile },
+    Case { name: "ekf::road_vehicle_camera_axes_f32", run: road_vehicle_camera_axes },
     Case { name: "ekf::soak_20k_steps_spd", run: soak_case },
 ];
 
@@ -40,18 +41,38 @@ struct Drive {
     speed: f64,
     yaw_rate: f64,
     outliers: f64,
+    /// Measure the pose of a forward-looking camera (optical frame, z forward) instead of the body's.
+    camera: bool,
 }
+
+/// `R_body_cam` of a forward-looking camera (columns: camera x = body y, camera y = body z, camera
+/// z = body x; a 120° turn about (1, 1, 1)), as the renderer's mount (`docs/synth.md`), `[x, y, z, w]`.
+const Q_BODY_CAMERA: [f64; 4] = [0.5, 0.5, 0.5, 0.5];
 
 struct Sample {
     truth: [f64; 3],
-    yaw: f64,
+    orientation: UnitQuaternion<f32>,
     measurement: CoordinetMeasurement<f32>,
     outlier: bool,
 }
 
 impl Drive {
     fn new(seed: u64, speed: f64, yaw_rate: f64, outliers: f64) -> Self {
-        Drive { rng: XorShift::new(seed), t: 0.0, p: [20.0, -10.0, 1.0], yaw: 0.4, speed, yaw_rate, outliers }
+        Drive {
+            rng: XorShift::new(seed),
+            t: 0.0,
+            p: [20.0, -10.0, 1.0],
+            yaw: 0.4,
+            speed,
+            yaw_rate,
+            outliers,
+            camera: false,
+        }
+    }
+
+    /// The same drive seen through a forward-looking camera's pose.
+    fn camera(self) -> Self {
+        Drive { camera: true, ..self }
     }
 
     fn next(&mut self) -> Sample {
@@ -69,7 +90,11 @@ impl Drive {
             m[0] += r * libm::cos(a);
             m[1] += r * libm::sin(a);
         }
-        let q_true = quat_from_rpy(0.0, 0.0, self.yaw);
+        let mut q_true = quat_from_rpy(0.0, 0.0, self.yaw);
+        if self.camera {
+            let [x, y, z, w] = Q_BODY_CAMERA;
+            q_true *= UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
+        }
         let d = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sigma_r;
         let q = (q_true * so3_exp(&d)).coords;
         let v = (sigma_t * sigma_t) as f32;
@@ -80,7 +105,7 @@ impl Drive {
             [v, v, v],
             (sigma_r * sigma_r) as f32,
         );
-        let sample = Sample { truth: self.p, yaw: self.yaw, measurement, outlier };
+        let sample = Sample { truth: self.p, orientation: q_true.cast::<f32>(), measurement, outlier };
         // Advance the truth by one frame in 10 sub-steps.
         let h = 1.0 / RATE / 10.0;
         for _ in 0..10 {
@@ -162,7 +187,7 @@ fn drive_with(config: FilterConfig<f32>, mut d: Drive, n: usize) -> Result<[f64;
             } else {
                 last = Some(p);
             }
-            let yaw_err = rotation_distance(&ekf.orientation(), &quat_from_rpy(0.0, 0.0, sample.yaw as f32));
+            let yaw_err = rotation_distance(&ekf.orientation(), &sample.orientation);
             ensure!(yaw_err < 0.2, "frame {}: orientation error {} rad", i, yaw_err);
         }
     }
@@ -183,6 +208,23 @@ fn road_vehicle_profile() -> Result<(), Failure> {
     ensure!(road[7] * 1.5 < default[7], "smoothness: road {} vs default {}", road[7], default[7]);
     ensure!(road[0] < default[0] * 1.05, "mean error: road {} vs default {}", road[0], default[0]);
     ensure!(road[2] * 5.0 < road[3], "max error: road {} vs raw {}", road[2], road[3]);
+    Ok(())
+}
+
+/// Camera poses (z forward) with the camera-axes profile track as well as body poses with the
+/// vehicle-axes profile; the vehicle axes on camera poses hold the forward speed at zero and lose
+/// the track.
+fn road_vehicle_camera_axes() -> Result<(), Failure> {
+    let body = drive_with(FilterConfig::road_vehicle(), Drive::new(14, 8.0, 0.3, 0.05), 1200)?;
+    let camera = drive_with(FilterConfig::road_vehicle_camera(), Drive::new(14, 8.0, 0.3, 0.05).camera(), 1200)?;
+    ensure!(camera[0] < body[0] * 1.1, "mean error: camera {} vs body {}", camera[0], body[0]);
+    ensure!(camera[7] < body[7] * 1.1, "smoothness: camera {} vs body {}", camera[7], body[7]);
+    ensure!(camera[5] >= camera[6] * 0.95, "{} of {} outliers kept out", camera[5], camera[6]);
+    // The vehicle axes on camera poses: the orientation check inside fails (error > 0.2 rad), or
+    // the estimate trails.
+    if let Ok(wrong) = drive_with(FilterConfig::road_vehicle(), Drive::new(14, 8.0, 0.3, 0.05).camera(), 1200) {
+        ensure!(wrong[0] > camera[0] * 2.0, "vehicle axes on camera poses: {} vs {}", wrong[0], camera[0]);
+    }
     Ok(())
 }
 
