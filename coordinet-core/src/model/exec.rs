@@ -1,5 +1,7 @@
 //! The op loop: input preparation, one kernel call per op, output read-back.
 
+#[cfg(feature = "std")]
+use super::HostConvWeights;
 use super::arena::{OpArena, carve};
 use super::output::{Input, Output, RunError, head};
 use crate::blob::bind::{Kernel, bind};
@@ -174,17 +176,36 @@ fn i8s(b: &[u8]) -> &[i8] {
     bytemuck::cast_slice(b)
 }
 
-/// Runs one bound kernel on its arena view; `host_f32`: f32 convolutions through
+/// The op being run and the choice that made the executor take the host f32 convolutions.
+#[derive(Clone, Copy)]
+struct HostF32<'w> {
+    index: usize,
+    f32_convolutions: F32Convolutions<'w>,
+}
+
+impl HostF32<'_> {
+    /// The op's weights packed once, if they were packed from `weights`.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    fn packed(&self, weights: &[f32]) -> Option<&nn::HostPackedWeights> {
+        self.f32_convolutions.packed(self.index, weights)
+    }
+}
+
+/// Runs one bound kernel on its arena view; `host`: f32 convolutions through
 /// [`nn::conv2d_f32_host`] (see [`run_with_hook`]).
-fn exec_kernel(kernel: &Kernel<'_>, v: OpArena<'_>, host_f32: bool) -> Result<(), Failure> {
+fn exec_kernel(kernel: &Kernel<'_>, v: OpArena<'_>, host: Option<HostF32<'_>>) -> Result<(), Failure> {
     let [a, b, c, d] = v.inputs;
     let out = v.output;
     let res: Result<(), ShapeError> = match *kernel {
-        Kernel::ConvF32 { g, params, weights, bias } if host_f32 => {
-            nn::conv2d_f32_host(&g, &params, f32_in(a)?, weights, bias, f32_out(out)?)
-        }
         Kernel::ConvF32 { g, params, weights, bias } => {
-            nn::conv2d_f32(&g, &params, f32_in(a)?, weights, bias, f32_out(out)?)
+            let (input, output) = (f32_in(a)?, f32_out(out)?);
+            match host {
+                None => nn::conv2d_f32(&g, &params, input, weights, bias, output),
+                #[cfg(all(feature = "std", target_arch = "x86_64"))]
+                Some(h) => nn::conv2d_f32_host_packed(&g, &params, input, weights, bias, h.packed(weights), output),
+                #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
+                Some(_) => nn::conv2d_f32_host(&g, &params, input, weights, bias, output),
+            }
         }
         Kernel::ConvI8 { g, params, weights, bias } => {
             let scratch: &mut [u32] = bytemuck::try_cast_slice_mut(v.scratch).map_err(|_| Failure::Internal)?;
@@ -292,16 +313,43 @@ enum Failure {
 }
 
 /// How the executor runs f32 convolutions.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default)]
 #[non_exhaustive]
-pub enum F32Convolutions {
+pub enum F32Convolutions<'w> {
     /// The embedded kernels ([`nn::conv2d_f32`]): the same bits on every target and machine.
     #[default]
     Exact,
     /// For an f32 blob, [`nn::conv2d_f32_host`]: with `std` on x86-64 a GEMM, within the f32
     /// tolerance of [`Self::Exact`], its bits depending on the machine's kernels. An int8 blob's
-    /// f32 heads still run [`Self::Exact`], so int8 outputs stay the same bits everywhere.
+    /// f32 heads still run [`Self::Exact`], so int8 outputs stay the same bits everywhere. The
+    /// weights are packed on every call.
     HostGemm,
+    /// [`Self::HostGemm`] with the weights packed once ([`HostConvWeights::new`] of the same
+    /// model; an op whose weights it did not pack packs them per call). The same results.
+    #[cfg(feature = "std")]
+    HostPacked(&'w HostConvWeights<'w>),
+    #[doc(hidden)]
+    _Unused(core::marker::PhantomData<&'w ()>),
+}
+
+impl F32Convolutions<'_> {
+    fn host(&self) -> bool {
+        match self {
+            F32Convolutions::HostGemm => true,
+            #[cfg(feature = "std")]
+            F32Convolutions::HostPacked(_) => true,
+            F32Convolutions::Exact | F32Convolutions::_Unused(_) => false,
+        }
+    }
+
+    /// Op `index`'s packed weights, if any were packed from `weights`.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    fn packed(&self, index: usize, weights: &[f32]) -> Option<&nn::HostPackedWeights> {
+        match self {
+            F32Convolutions::HostPacked(w) => w.for_op(index, weights),
+            _ => None,
+        }
+    }
 }
 
 /// Runs `model`, calling `hook` around every op. See the module docs for the error contract.
@@ -320,11 +368,11 @@ pub fn run_with_options(
     input: Input<'_>,
     arena: &mut [u8],
     hook: &mut impl OpHook,
-    f32_convolutions: F32Convolutions,
+    f32_convolutions: F32Convolutions<'_>,
 ) -> Result<Output, RunError> {
     let arena = aligned(arena, model.arena_bytes())?;
     load_input(model, input, arena)?;
-    let host_f32 = f32_convolutions == F32Convolutions::HostGemm
+    let host_f32 = f32_convolutions.host()
         && model.tensor(model.metadata().input_tensor as usize).is_some_and(|t| t.dtype == DType::F32);
     for index in 0..model.op_count() {
         let internal = RunError::Internal { op: index };
@@ -332,7 +380,8 @@ pub fn run_with_options(
         let code = model.op(index).map(|o| o.code).ok_or(internal)?;
         let view = carve(arena, model.activation_bytes(), op.output, &op.inputs).ok_or(internal)?;
         hook.op_start(index, code);
-        exec_kernel(&op.kernel, view, host_f32).map_err(|f| match f {
+        let host = host_f32.then_some(HostF32 { index, f32_convolutions });
+        exec_kernel(&op.kernel, view, host).map_err(|f| match f {
             Failure::NonFinite => RunError::NonFinite { op: index },
             Failure::Internal => internal,
         })?;

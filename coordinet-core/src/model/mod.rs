@@ -27,9 +27,13 @@
 
 mod arena;
 mod exec;
+#[cfg(feature = "std")]
+mod host_weights;
 mod output;
 
 pub use exec::{F32Convolutions, NoHook, OpHook, TensorData, run, run_i8, run_with_hook, run_with_options};
+#[cfg(feature = "std")]
+pub use host_weights::HostConvWeights;
 pub use output::{Input, Output, RunError};
 
 #[cfg(doc)]

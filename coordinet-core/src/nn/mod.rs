@@ -51,8 +51,8 @@
 //! int8 bit-exact, f32 within tolerance); the executor never calls it. With `std` on x86-64,
 //! `x86_avx2` holds the host fast paths the dispatchers pick at run time (int8 convolution and Add
 //! on AVX2, bit-exact; the opt-in f32 GEMM). The only `unsafe` is the DSP inline assembly and the
-//! SSE2 intrinsic calls in [`dsp`] (modules `dsp::asm`, `dsp::sse2`), the AVX2 and `sgemm` calls
-//! in `x86_avx2`, and two `bytemuck::Pod` impls in `pod`.
+//! SSE2 intrinsic calls in [`dsp`] (modules `dsp::asm`, `dsp::sse2`), the AVX2 and FMA intrinsic
+//! calls in `x86_avx2`, and two `bytemuck::Pod` impls in `pod`.
 
 pub mod activation;
 pub mod conv_params;
@@ -81,6 +81,8 @@ mod golden_tests;
 mod test_support;
 
 pub use activation::{Activation, QuantParams, apply_lut_i8, build_lut_i8};
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+pub use conv_f32::{HostPackedWeights, conv2d_f32_host_packed};
 pub use conv_f32::{conv2d_f32, conv2d_f32_host};
 pub use conv_params::{ConvF32Params, ConvI8Params};
 pub use coordconv::{CoordOrder, CoordSpec, coordconv_bias_map_f32, coordconv_bias_map_i32, split_coordconv_weights};

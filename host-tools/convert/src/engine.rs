@@ -7,7 +7,7 @@
 
 use coordinet_core::blob::format::DType;
 use coordinet_core::blob::{AlignedBuf, Model};
-use coordinet_core::model::{self, F32Convolutions, Input, NoHook, Output};
+use coordinet_core::model::{self, F32Convolutions, HostConvWeights, Input, NoHook, Output};
 use coordinet_core::nn::QuantParams;
 
 use crate::error::{ConvertError, Result};
@@ -18,7 +18,8 @@ use crate::inputs::chw_to_hwc;
 pub struct Engine<'a> {
     model: Model<'a>,
     arena: AlignedBuf,
-    f32_convolutions: F32Convolutions,
+    /// `Some` for the host GEMM ([`Engine::with_host_gemm`]).
+    host_weights: Option<HostConvWeights<'a>>,
 }
 
 /// One run's answer plus the raw 7-value pose (before quaternion normalisation).
@@ -36,14 +37,16 @@ impl<'a> Engine<'a> {
     pub fn new(blob: &'a AlignedBuf) -> Result<Self> {
         let model = Model::parse(blob.as_bytes())?;
         let arena = AlignedBuf::from_bytes(&vec![0u8; model.arena_bytes().max(16)]);
-        Ok(Engine { model, arena, f32_convolutions: F32Convolutions::Exact })
+        Ok(Engine { model, arena, host_weights: None })
     }
 
-    /// The engine running an f32 blob's convolutions as `f32_convolutions` says (default
-    /// [`F32Convolutions::Exact`]: the embedded kernels' bits; `HostGemm` is faster on x86-64 and
-    /// within the f32 tolerance, its bits machine-dependent).
-    pub fn with_f32_convolutions(self, f32_convolutions: F32Convolutions) -> Self {
-        Engine { f32_convolutions, ..self }
+    /// The engine running an f32 blob's dense convolutions on the host GEMM, with the weights
+    /// packed once, here ([`F32Convolutions::HostPacked`]): faster on x86-64 and within the f32
+    /// tolerance, its bits machine-dependent. The default is [`F32Convolutions::Exact`], the
+    /// embedded kernels' bits. An int8 blob runs as before.
+    pub fn with_host_gemm(self) -> Self {
+        let host_weights = Some(HostConvWeights::new(&self.model));
+        Engine { host_weights, ..self }
     }
 
     /// The parsed model.
@@ -91,7 +94,11 @@ impl<'a> Engine<'a> {
 impl Engine<'_> {
     /// One run of the executor with this engine's options.
     fn run(&mut self, input: Input<'_>) -> Result<Output> {
-        Ok(model::run_with_options(&self.model, input, self.arena.as_bytes_mut(), &mut NoHook, self.f32_convolutions)?)
+        let f32_convolutions = match &self.host_weights {
+            Some(w) => F32Convolutions::HostPacked(w),
+            None => F32Convolutions::Exact,
+        };
+        Ok(model::run_with_options(&self.model, input, self.arena.as_bytes_mut(), &mut NoHook, f32_convolutions)?)
     }
 }
 

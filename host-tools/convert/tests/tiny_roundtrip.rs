@@ -41,13 +41,40 @@ fn check_f32(model: &str) {
     let dir = tempfile::tempdir().unwrap();
     let bytes = export_to(model, dir.path(), ExportPrecision::F32);
     let blob = AlignedBuf::from_bytes(&bytes);
-    let mut engine = Engine::new(&blob).unwrap();
-    for (x, r) in inputs().iter().zip(reference()) {
-        let o = engine.run_normalized(x).unwrap().output;
-        let (et, eq, es) = (rel_l2(&o.t, &r[0..3]), rel_l2(&o.q, &r[3..7]), rel_l2(&o.log_var, &r[7..11]));
-        eprintln!("{model}: relative error t {et:.2e} q {eq:.2e} s {es:.2e}");
-        assert!(et <= 1e-4 && eq <= 1e-4 && es <= 1e-4, "{model}: t {et} q {eq} s {es}");
+    // The embedded kernels, then the host GEMM with the weights packed once.
+    for mut engine in [Engine::new(&blob).unwrap(), Engine::new(&blob).unwrap().with_host_gemm()] {
+        for (x, r) in inputs().iter().zip(reference()) {
+            let o = engine.run_normalized(x).unwrap().output;
+            let (et, eq, es) = (rel_l2(&o.t, &r[0..3]), rel_l2(&o.q, &r[3..7]), rel_l2(&o.log_var, &r[7..11]));
+            eprintln!("{model}: relative error t {et:.2e} q {eq:.2e} s {es:.2e}");
+            assert!(et <= 1e-4 && eq <= 1e-4 && es <= 1e-4, "{model}: t {et} q {eq} s {es}");
+        }
     }
+}
+
+/// The host GEMM with the weights packed once gives the bits of packing per call, and weights
+/// packed from another model (same shapes, other values) are not taken: those ops pack per call.
+#[test]
+fn host_weights_packed_once_are_only_used_for_their_model() {
+    use coordinet_core::blob::Model;
+    use coordinet_core::model::{F32Convolutions, HostConvWeights, Input, NoHook, run_with_options};
+    let dir = tempfile::tempdir().unwrap();
+    let a = AlignedBuf::from_bytes(&export_to("tiny_coordinet.onnx", dir.path(), ExportPrecision::F32));
+    let b = AlignedBuf::from_bytes(&export_to("tiny_coordinet_unfolded.onnx", dir.path(), ExportPrecision::F32));
+    let (ma, mb) = (Model::parse(a.as_bytes()).unwrap(), Model::parse(b.as_bytes()).unwrap());
+    let (wa, wb) = (HostConvWeights::new(&ma), HostConvWeights::new(&mb));
+    assert!(wa.packed_ops() >= 3 && wa.packed_ops() == wb.packed_ops(), "{} {}", wa.packed_ops(), wb.packed_ops());
+    let [h, w, c] = mb.metadata().input_hwc.map(|d| d as usize);
+    let pixels: Vec<f32> = (0..h * w * c).map(|i| (i * 37 % 256) as f32).collect();
+    let run = |conv: F32Convolutions<'_>| {
+        let mut arena = vec![0u8; mb.arena_bytes() + 16];
+        run_with_options(&mb, Input::Pixels(&pixels), &mut arena, &mut NoHook, conv).unwrap()
+    };
+    let per_call = run(F32Convolutions::HostGemm);
+    assert_eq!(run(F32Convolutions::HostPacked(&wb)), per_call);
+    assert_eq!(run(F32Convolutions::HostPacked(&wa)), per_call);
+    let exact = run(F32Convolutions::Exact);
+    assert!(rel_l2(&exact.t, &per_call.t) <= 1e-5, "{exact:?} vs {per_call:?}");
 }
 
 #[test]

@@ -112,7 +112,6 @@ struct TileOperands<'a> {
 
 /// Fills `cols` with the im2col rows (`blocks` blocks per output pixel) of `x - zp` in i16.
 fn im2col(g: &Conv2dGeometry, zp: i32, input: &[i8], blocks: usize, cols: &mut Vec<Block>) {
-    cols.clear();
     cols.resize(g.out_h * g.out_w * blocks, [0; LANES]);
     let zp = zp as i16;
     super::im2col(g, input, cols.as_flattened_mut(), blocks * LANES, |dst: &mut [i16], src: &[i8]| {

@@ -1,7 +1,8 @@
 //! The dense f32 convolution on the host: im2col (skipped for an unpadded stride-1 1x1, whose
-//! input already is the matrix), then one matrix product by `matrixmultiply::sgemm` (packed
-//! panels, its own run-time choice of AVX2/FMA kernels) into the output pre-filled with the bias
-//! and the position bias, then the activation.
+//! input already is the matrix), then one matrix product by [`super::gemm_f32`] with the bias,
+//! the position bias and ReLU/Clip applied as it stores (other activations run over the output
+//! afterwards). The weights come packed from `model::HostConvWeights` (once per model) or are
+//! packed here, per call.
 //!
 //! Unlike the int8 paths this one is not bit-identical with the embedded kernels: the products
 //! are summed in another order, with fused multiply-adds. The f32 contract is a tolerance
@@ -13,6 +14,9 @@ use std::vec::Vec;
 
 use crate::nn::conv_params::ConvF32Params;
 use crate::nn::shape::Conv2dGeometry;
+
+use super::gemm_f32::{Epilogue, PackedWeights, gemm};
+use crate::nn::Activation;
 
 std::thread_local! {
     /// The im2col matrix of the current call, reused across calls on this thread.
@@ -33,56 +37,47 @@ pub fn conv(
     input: &[f32],
     weights: &[f32],
     bias: &[f32],
+    packed: Option<&PackedWeights>,
     output: &mut [f32],
 ) -> bool {
     let (pixels, k, oc) = (g.out_h * g.out_w, g.reduction_len(), g.out_c);
     if input.len() != g.input_len() || weights.len() != oc * k || bias.len() != oc || output.len() != pixels * oc {
         return false;
     }
-    for (p, row) in output.chunks_exact_mut(oc).enumerate() {
-        row.copy_from_slice(bias);
-        if let Some(pb) = params.position_bias.and_then(|m| m.get(p * oc..(p + 1) * oc)) {
-            for (y, b) in row.iter_mut().zip(pb) {
-                *y += b;
-            }
-        }
-    }
     let direct = g.k_h == 1 && g.k_w == 1 && g.stride_h == 1 && g.stride_w == 1 && g.pad_top == 0 && g.pad_left == 0;
-    COLUMNS.with_borrow_mut(|cols| {
+    let packed_here;
+    let packed = match packed {
+        Some(w) if w.n() == oc && w.k() == k => w,
+        _ => {
+            let Some(w) = PackedWeights::new(weights, oc, k) else { return false };
+            packed_here = w;
+            &packed_here
+        }
+    };
+    // The activations the store applies; the others run over the output afterwards.
+    let (clamp, after) = match params.activation {
+        Activation::None => (None, false),
+        Activation::Relu => (Some((0.0, f32::INFINITY)), false),
+        Activation::Clip { min, max } => (Some((min, max)), false),
+        _ => (None, true),
+    };
+    let epilogue = Epilogue { bias, position_bias: params.position_bias, clamp };
+    let done = COLUMNS.with_borrow_mut(|cols| {
         let a: &[f32] = if direct && input.len() == pixels * k {
             input
         } else {
             im2col(g, input, cols);
             cols
         };
-        if a.len() == pixels * k {
-            // SAFETY: `a` holds the `pixels x k` matrix row-major (row stride `k`), `weights` the
-            // `oc x k` OHWI rows, read as the `k x oc` matrix with row stride 1 and column stride
-            // `k`, and `output` the `pixels x oc` result row-major (row stride `oc`): every index
-            // sgemm forms lies inside its slice (lengths checked above), the output does not alias
-            // the inputs (`&mut` vs `&`) and its strides do not alias each other.
-            unsafe {
-                matrixmultiply::sgemm(
-                    pixels,
-                    k,
-                    oc,
-                    1.0,
-                    a.as_ptr(),
-                    k as isize,
-                    1,
-                    weights.as_ptr(),
-                    1,
-                    k as isize,
-                    1.0,
-                    output.as_mut_ptr(),
-                    oc as isize,
-                    1,
-                );
-            }
-        }
+        gemm(a, packed, &epilogue, output)
     });
-    for y in output.iter_mut() {
-        *y = params.activation.apply(*y);
+    if !done {
+        return false;
+    }
+    if after {
+        for y in output.iter_mut() {
+            *y = params.activation.apply(*y);
+        }
     }
     true
 }
@@ -90,7 +85,6 @@ pub fn conv(
 /// The `pixels x K` im2col matrix (padding 0).
 fn im2col(g: &Conv2dGeometry, input: &[f32], cols: &mut Vec<f32>) {
     let k = g.reduction_len();
-    cols.clear();
     cols.resize(g.out_h * g.out_w * k, 0.0);
     super::im2col(g, input, cols, k, |dst: &mut [f32], src: &[f32]| dst.copy_from_slice(src));
 }
@@ -133,7 +127,7 @@ mod tests {
             let mut want = vec![0f32; g.output_len()];
             reference::conv2d_f32(&g, &params, &input, &weights, &bias, &mut want).unwrap();
             let mut got = vec![f32::NAN; g.output_len()];
-            prop_assert!(conv(&g, &params, &input, &weights, &bias, &mut got));
+            prop_assert!(conv(&g, &params, &input, &weights, &bias, None, &mut got));
             let abs = |v: &[f32]| -> Vec<f32> { v.iter().map(|x| x.abs()).collect() };
             let abs_map = abs(&map);
             let abs_params = ConvF32Params { activation: Activation::None, position_bias: pb.then_some(&abs_map[..]) };

@@ -1,8 +1,8 @@
 //! Host fast paths for x86-64 (`std` only), chosen at run time: the dense int8 convolution
 //! ([`conv`]) and the int8 residual add ([`add`]) on AVX2 (`is_x86_feature_detected!`), and the
-//! dense f32 convolution ([`conv_f32`]) through `matrixmultiply`, which picks its own AVX2/FMA
-//! kernels. Their dispatchers are [`crate::nn::conv2d_i8`], [`crate::nn::add_i8`] and
-//! [`crate::nn::conv2d_f32`]; the embedded targets never compile this module.
+//! dense f32 convolution ([`conv_f32`]) through the AVX2/FMA matrix product of [`gemm_f32`].
+//! Their dispatchers are [`crate::nn::conv2d_i8`], [`crate::nn::add_i8`] and
+//! [`crate::nn::conv2d_f32_host`]; the embedded targets never compile this module.
 //!
 //! The int8 paths are bit-identical with the portable kernels and the reference: the same exact
 //! integer arithmetic, and the same requantisation, here 8 lanes at a time by [`requantize8`]
@@ -11,13 +11,14 @@
 //!
 //! This folder is one of the named kernel places with `unsafe`: calls into `#[target_feature]`
 //! functions, sound because the feature was detected first, unchecked indexing in the int8
-//! convolution's inner loop over lengths checked once per tile, and the `sgemm` call over slices
-//! whose lengths match its strides.
+//! convolution's inner loop over lengths checked once per tile, and the f32 product's loads and
+//! stores at offsets inside lengths checked once per tile.
 #![allow(unsafe_code)]
 
 pub mod add;
 pub mod conv;
 pub mod conv_f32;
+pub mod gemm_f32;
 
 use core::arch::x86_64::{
     __m256i, _mm256_add_epi32, _mm256_add_epi64, _mm256_and_si256, _mm256_blend_epi32, _mm256_cmpgt_epi32,
@@ -31,13 +32,24 @@ use crate::nn::shape::{Conv2dGeometry, valid_taps};
 /// The im2col of both convolution paths: row `p` of `rows` (`row_len` values each, at least the
 /// reduction length) gets output pixel `p`'s reduction vector in the packed weights' order
 /// (tap-major, then channel). Each contiguous run of input values inside the input is written by
-/// `copy(dst, src)` (equal lengths); the padding taps and the row's tail keep what the caller put
-/// there (zero).
-fn im2col<S, D>(g: &Conv2dGeometry, input: &[S], rows: &mut [D], row_len: usize, copy: impl Fn(&mut [D], &[S])) {
+/// `copy(dst, src)` (equal lengths); the padding taps and the row's tail are set to zero
+/// (`D::default()`), so `rows` may hold anything before (a reused buffer is not cleared first:
+/// the rows of interior pixels are written once).
+fn im2col<S, D: Copy + Default>(
+    g: &Conv2dGeometry,
+    input: &[S],
+    rows: &mut [D],
+    row_len: usize,
+    copy: impl Fn(&mut [D], &[S]),
+) {
+    let k = g.reduction_len();
     for (p, row) in rows.chunks_exact_mut(row_len.max(1)).enumerate() {
         let (oy, ox) = (p / g.out_w, p % g.out_w);
         let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
         let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
+        let every_tap = ky0 == 0 && ky1 == g.k_h && kx0 == 0 && kx1 == g.k_w;
+        let zeroed = if every_tap { row.get_mut(k..) } else { Some(&mut row[..]) };
+        zeroed.unwrap_or_default().fill(D::default());
         for ky in ky0..ky1 {
             let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
             // With dilation 1 the valid taps of a kernel row are one contiguous input run.

@@ -15,7 +15,6 @@ use crate::error::{ConvertError, Result};
 use crate::inputs::{chw_to_hwc, load_samples};
 use crate::reference::TractReference;
 use coordinet_core::blob::AlignedBuf;
-use coordinet_core::model::F32Convolutions;
 
 /// Options of `bench`.
 #[derive(Debug, Clone)]
@@ -162,7 +161,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
     let reference = TractReference::new(&opts.model)?;
     let x = calib[0].clone();
     let (f32_blob, i8_blob) = (AlignedBuf::from_bytes(&f32_blob), AlignedBuf::from_bytes(&i8_blob));
-    let mut ef = Engine::new(&f32_blob)?.with_f32_convolutions(F32Convolutions::HostGemm);
+    let mut ef = Engine::new(&f32_blob)?.with_host_gemm();
     let mut ei = Engine::new(&i8_blob)?;
     let pb = crate::progress::bar(runs as u64, "benchmark rounds", opts.progress);
     let [tract, ours_f32, ours_i8] = time_interleaved(

@@ -1,0 +1,277 @@
+//! The f32 matrix product of the host convolution, `C = clamp(A·Wᵀ + bias + position bias)`, on
+//! AVX2 + FMA: `A` is the `rows × k` im2col matrix (row-major, read in place: no packing), `W`
+//! the convolution's `n × k` OHWI weights, packed once into [`PackedWeights`] (panels of [`NR`]
+//! output channels, `k`-major, the last panel padded with zeros), and `C` the `rows × n` output
+//! (row-major). The bias, the position bias and a clamp (ReLU, Clip) are applied as each tile is
+//! stored ([`Epilogue`]), so `C` is written once and never read.
+//!
+//! The microkernel is the classic register tile: [`MR`] rows × [`NR`] columns in 12 `ymm`
+//! accumulators; per reduction step two panel loads, six broadcasts from the rows of `A` and 12
+//! fused multiply-adds. Either the panel loop is outside the row loop (one panel, at most
+//! `k · NR · 4` bytes, stays in L2 while `A` streams past it) or blocks of about 128 KiB of `A`
+//! are (every panel streams past the block), whichever moves fewer bytes.
+//! Packing the weights once, at engine construction, is what `sgemm` could not do: it packed both
+//! operands on every call, 19 % of the f32 ResNet-18 time.
+
+use core::arch::x86_64::{
+    __m256, _mm256_add_ps, _mm256_broadcast_ss, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_max_ps, _mm256_min_ps,
+    _mm256_set1_ps, _mm256_setzero_ps, _mm256_storeu_ps,
+};
+use std::vec::Vec;
+
+/// Rows of `A` per register tile.
+pub const MR: usize = 6;
+/// Columns (output channels) per register tile and per weight panel.
+pub const NR: usize = 16;
+
+/// A convolution's weights in the microkernel's panel order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PackedWeights {
+    /// `ceil(n / NR)` panels of `k × NR` values: element `(p, kk, j)` is `W[p·NR + j][kk]`, or 0
+    /// past `n`.
+    panels: Vec<f32>,
+    n: usize,
+    k: usize,
+}
+
+impl PackedWeights {
+    /// Packs the `n × k` row-major `weights`; `None` if the length is not `n · k`.
+    pub fn new(weights: &[f32], n: usize, k: usize) -> Option<Self> {
+        if weights.len() != n.checked_mul(k)? {
+            return None;
+        }
+        let count = n.div_ceil(NR);
+        let mut panels = Vec::with_capacity(count * k * NR);
+        for p in 0..count {
+            for kk in 0..k {
+                panels.extend((0..NR).map(|j| {
+                    let o = p * NR + j;
+                    if o < n { weights[o * k + kk] } else { 0.0 }
+                }));
+            }
+        }
+        Some(PackedWeights { panels, n, k })
+    }
+
+    /// Output channels.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Reduction length.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+}
+
+/// What is added to and done with each product as it is stored.
+#[derive(Debug, Clone, Copy)]
+pub struct Epilogue<'a> {
+    /// Per output channel (`n` values).
+    pub bias: &'a [f32],
+    /// Per row and output channel (`rows × n`), if any.
+    pub position_bias: Option<&'a [f32]>,
+    /// `x.max(lo).min(hi)` (`f32::max`/`min`: a NaN becomes `lo`), if any.
+    pub clamp: Option<(f32, f32)>,
+}
+
+/// `true` if this CPU runs [`gemm`].
+pub fn available() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+}
+
+/// `c = clamp(a · wᵀ + bias + position bias)` for `a` of `rows × w.k()` and `c` of
+/// `rows × w.n()` (both row-major); `false` (nothing written) if the lengths do not say so or
+/// the CPU lacks AVX2/FMA.
+pub fn gemm(a: &[f32], w: &PackedWeights, epilogue: &Epilogue<'_>, c: &mut [f32]) -> bool {
+    let (k, n) = (w.k, w.n);
+    if k == 0 || n == 0 || !a.len().is_multiple_of(k) || c.len() != a.len() / k * n || epilogue.bias.len() != n {
+        return false;
+    }
+    if epilogue.position_bias.is_some_and(|pb| pb.len() != c.len()) || !available() {
+        return false;
+    }
+    // SAFETY: AVX2 and FMA were detected just above, and the lengths checked are the ones the
+    // function's indexing relies on.
+    unsafe { gemm_avx2(a, w, epilogue, c) };
+    true
+}
+
+/// Rows of `A` per block when the blocks are the outer loop: about 128 KiB of `A`, which stays
+/// in L2 while every panel passes over it.
+const BLOCK_BYTES: usize = 128 * 1024;
+
+/// [`gemm`] after its checks. Two loop orders, whichever moves fewer bytes from beyond L2:
+/// panels outside (each panel read once, `A` once per panel) or blocks of rows outside (`A` read
+/// once, the panels once per block). Every output is the same [`tile`] over the whole reduction
+/// either way, so the order never changes a bit.
+#[target_feature(enable = "avx2,fma")]
+fn gemm_avx2(a: &[f32], w: &PackedWeights, e: &Epilogue<'_>, c: &mut [f32]) {
+    let k = w.k;
+    let rows = a.len() / k;
+    let block = (BLOCK_BYTES / 4 / k).max(1).div_ceil(MR) * MR;
+    let (panels, blocks) = (w.n.div_ceil(NR), rows.div_ceil(block));
+    if a.len() + w.panels.len() * blocks < w.panels.len() + a.len() * panels {
+        for row0 in (0..rows).step_by(block) {
+            for p in 0..panels {
+                panel_rows(a, w, e, p, row0..(row0 + block).min(rows), c);
+            }
+        }
+    } else {
+        for p in 0..panels {
+            panel_rows(a, w, e, p, 0..rows, c);
+        }
+    }
+}
+
+/// Panel `p` over the rows `range` of `a`, stored into `c`.
+#[target_feature(enable = "avx2,fma")]
+fn panel_rows(a: &[f32], w: &PackedWeights, e: &Epilogue<'_>, p: usize, range: core::ops::Range<usize>, c: &mut [f32]) {
+    let (k, n) = (w.k, w.n);
+    let Some(panel) = w.panels.get(p * k * NR..(p + 1) * k * NR) else { return };
+    let cols = p * NR..(p * NR + NR).min(n);
+    let mut bias = [0f32; NR];
+    bias[..cols.len()].copy_from_slice(&e.bias[cols.clone()]);
+    for row0 in range.clone().step_by(MR) {
+        let tile_rows = (range.end - row0).min(MR);
+        // A short last tile repeats its last row; those results are not stored.
+        let row = |r: usize| &a[(row0 + r.min(tile_rows - 1)) * k..][..k];
+        let acc = tile([row(0), row(1), row(2), row(3), row(4), row(5)], panel);
+        for (r, acc_row) in acc.iter().enumerate().take(tile_rows) {
+            let at = (row0 + r) * n + cols.start..(row0 + r) * n + cols.end;
+            let pb = e.position_bias.and_then(|pb| pb.get(at.clone()));
+            store_row(acc_row, &bias, pb, e.clamp, &mut c[at]);
+        }
+    }
+}
+
+/// One `MR × NR` tile over the whole reduction: `acc[r] = Σ_kk a[r][kk] · panel[kk]`.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn tile(a: [&[f32]; MR], panel: &[f32]) -> [[__m256; 2]; MR] {
+    let k = a[0].len();
+    let mut acc = [[_mm256_setzero_ps(); 2]; MR];
+    if a.iter().any(|r| r.len() != k) || panel.len() != k * NR {
+        return acc;
+    }
+    let ptrs = a.map(<[f32]>::as_ptr);
+    let b = panel.as_ptr();
+    for kk in 0..k {
+        // SAFETY: `kk < k`, every row of `a` has `k` values and the panel `k · NR` (checked
+        // above), so `b + kk·NR .. + NR` and `ptrs[r] + kk` are in bounds.
+        unsafe {
+            let b0 = _mm256_loadu_ps(b.add(kk * NR));
+            let b1 = _mm256_loadu_ps(b.add(kk * NR + 8));
+            for (r, acc_r) in acc.iter_mut().enumerate() {
+                let x = _mm256_broadcast_ss(&*ptrs[r].add(kk));
+                acc_r[0] = _mm256_fmadd_ps(x, b0, acc_r[0]);
+                acc_r[1] = _mm256_fmadd_ps(x, b1, acc_r[1]);
+            }
+        }
+    }
+    acc
+}
+
+/// `out = clamp(acc + bias + pb)` for the first `out.len()` (≤ `NR`) columns.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn store_row(acc: &[__m256; 2], bias: &[f32; NR], pb: Option<&[f32]>, clamp: Option<(f32, f32)>, out: &mut [f32]) {
+    let mut v = [0f32; NR];
+    let mut extra = [0f32; NR];
+    if let Some(pb) = pb {
+        extra[..pb.len()].copy_from_slice(pb);
+    }
+    // SAFETY: `bias`, `extra` and `v` have `NR` = 16 values: two unaligned 8-lane loads and
+    // stores each.
+    unsafe {
+        for (half, &sum) in acc.iter().enumerate() {
+            let at = half * 8;
+            let mut x = _mm256_add_ps(sum, _mm256_loadu_ps(bias.as_ptr().add(at)));
+            x = _mm256_add_ps(x, _mm256_loadu_ps(extra.as_ptr().add(at)));
+            if let Some((lo, hi)) = clamp {
+                // `max(x, lo)` returns `lo` for a NaN `x`, as `f32::max` does.
+                x = _mm256_min_ps(_mm256_max_ps(x, _mm256_set1_ps(lo)), _mm256_set1_ps(hi));
+            }
+            if out.len() == NR {
+                // SAFETY (also): `out` has `NR` values here.
+                _mm256_storeu_ps(out.as_mut_ptr().add(at), x);
+            } else {
+                _mm256_storeu_ps(v.as_mut_ptr().add(at), x);
+            }
+        }
+    }
+    if out.len() < NR {
+        out.copy_from_slice(&v[..out.len()]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::vec;
+    use std::vec::Vec;
+
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::nn::test_support::Xorshift;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// Against the product in f64: partial tiles in both directions, k from 1, the bias, the
+        /// position bias and the clamp.
+        #[test]
+        fn matches_the_f64_product(
+            rows in 1usize..20, k in 1usize..70, n in 1usize..40, pb in any::<bool>(), clamp in any::<bool>(),
+            seed in any::<u64>(),
+        ) {
+            let mut rng = Xorshift::new(seed);
+            let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 23) as f32 - 1.0;
+            let a: Vec<f32> = (0..rows * k).map(|_| next()).collect();
+            let w: Vec<f32> = (0..n * k).map(|_| next()).collect();
+            let bias: Vec<f32> = (0..n).map(|_| next()).collect();
+            let map: Vec<f32> = (0..rows * n).map(|_| next()).collect();
+            let packed = PackedWeights::new(&w, n, k).unwrap();
+            let clamp = clamp.then_some((-0.5f32, 0.75f32));
+            let e = Epilogue { bias: &bias, position_bias: pb.then_some(&map[..]), clamp };
+            let mut c = vec![f32::NAN; rows * n];
+            prop_assert!(gemm(&a, &packed, &e, &mut c));
+            for r in 0..rows {
+                for o in 0..n {
+                    let add = f64::from(bias[o]) + if pb { f64::from(map[r * n + o]) } else { 0.0 };
+                    let sum: f64 = add + (0..k).map(|i| f64::from(a[r * k + i]) * f64::from(w[o * k + i])).sum::<f64>();
+                    let want = match clamp {
+                        Some((lo, hi)) => sum.max(f64::from(lo)).min(f64::from(hi)),
+                        None => sum,
+                    };
+                    let add_abs = f64::from(bias[o].abs()) + if pb { f64::from(map[r * n + o].abs()) } else { 0.0 };
+                    let magnitude: f64 = add_abs + (0..k).map(|i| f64::from((a[r * k + i] * w[o * k + i]).abs())).sum::<f64>();
+                    let got = f64::from(c[r * n + o]);
+                    prop_assert!((got - want).abs() <= 1e-6 * magnitude, "({r}, {o}): {got} vs {want}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn refuses_mismatched_lengths() {
+        assert!(PackedWeights::new(&[0.0; 5], 2, 3).is_none());
+        let w = PackedWeights::new(&[1.0; 6], 2, 3).unwrap();
+        assert_eq!((w.n(), w.k()), (2, 3));
+        let bias = [0.5, -0.5];
+        let e = Epilogue { bias: &bias, position_bias: None, clamp: None };
+        let mut c = vec![0.0; 4];
+        assert!(!gemm(&[1.0; 5], &w, &e, &mut c), "a is not rows x k");
+        assert!(!gemm(&[1.0; 6], &w, &e, &mut c[..3]), "c is not rows x n");
+        assert!(!gemm(&[1.0; 6], &w, &Epilogue { bias: &bias[..1], ..e }, &mut c), "bias is not n");
+        assert!(!gemm(&[1.0; 6], &w, &Epilogue { position_bias: Some(&[0.0; 3]), ..e }, &mut c), "map is not rows x n");
+        assert_eq!(c, [0.0; 4], "nothing written");
+        assert!(gemm(&[1.0; 6], &w, &e, &mut c));
+        assert_eq!(c, [3.5, 2.5, 3.5, 2.5]);
+        let nan = [f32::NAN; 3];
+        let w = PackedWeights::new(&nan, 1, 3).unwrap();
+        let mut c = vec![1.0; 1];
+        assert!(gemm(&[1.0; 3], &w, &Epilogue { bias: &[0.0], position_bias: None, clamp: Some((0.0, 6.0)) }, &mut c));
+        assert_eq!(c, [0.0], "a NaN becomes the lower bound, as f32::max");
+    }
+}
