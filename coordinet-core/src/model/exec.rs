@@ -328,6 +328,8 @@ pub enum F32Convolutions<'w> {
     /// model; an op whose weights it did not pack packs them per call). The same results.
     #[cfg(feature = "std")]
     HostPacked(&'w HostConvWeights<'w>),
+    /// Holds the lifetime in builds without `std` (where [`Self::HostPacked`] does not exist);
+    /// runs as [`Self::Exact`].
     #[doc(hidden)]
     _Unused(core::marker::PhantomData<&'w ()>),
 }
