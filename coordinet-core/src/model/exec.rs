@@ -176,40 +176,57 @@ fn i8s(b: &[u8]) -> &[i8] {
     bytemuck::cast_slice(b)
 }
 
-/// The op being run and the choice that made the executor take the host f32 convolutions.
+/// What the op being run may use on the host: the f32 host convolutions (`f32`), weights packed
+/// once (`f32_convolutions`' [`HostConvWeights`]).
 #[derive(Clone, Copy)]
-struct HostF32<'w> {
+struct HostOps<'w> {
+    #[cfg_attr(not(all(feature = "std", target_arch = "x86_64")), allow(dead_code))]
     index: usize,
+    f32: bool,
+    #[cfg_attr(not(all(feature = "std", target_arch = "x86_64")), allow(dead_code))]
     f32_convolutions: F32Convolutions<'w>,
 }
 
-impl HostF32<'_> {
-    /// The op's weights packed once, if they were packed from `weights`.
-    #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    fn packed(&self, weights: &[f32]) -> Option<&nn::HostPackedWeights> {
-        self.f32_convolutions.packed(self.index, weights)
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+impl HostOps<'_> {
+    fn weights(&self) -> Option<&HostConvWeights<'_>> {
+        match self.f32_convolutions {
+            F32Convolutions::HostPacked(w) => Some(w),
+            _ => None,
+        }
     }
 }
 
-/// Runs one bound kernel on its arena view; `host`: f32 convolutions through
-/// [`nn::conv2d_f32_host`] (see [`run_with_hook`]).
-fn exec_kernel(kernel: &Kernel<'_>, v: OpArena<'_>, host: Option<HostF32<'_>>) -> Result<(), Failure> {
+/// Runs one bound kernel on its arena view, with what `host` allows (see [`run_with_options`]).
+fn exec_kernel(kernel: &Kernel<'_>, v: OpArena<'_>, host: HostOps<'_>) -> Result<(), Failure> {
     let [a, b, c, d] = v.inputs;
     let out = v.output;
     let res: Result<(), ShapeError> = match *kernel {
         Kernel::ConvF32 { g, params, weights, bias } => {
             let (input, output) = (f32_in(a)?, f32_out(out)?);
-            match host {
-                None => nn::conv2d_f32(&g, &params, input, weights, bias, output),
+            if !host.f32 {
+                nn::conv2d_f32(&g, &params, input, weights, bias, output)
+            } else {
                 #[cfg(all(feature = "std", target_arch = "x86_64"))]
-                Some(h) => nn::conv2d_f32_host_packed(&g, &params, input, weights, bias, h.packed(weights), output),
+                let packed = host.weights().and_then(|w| w.f32_for_op(host.index, weights));
+                #[cfg(all(feature = "std", target_arch = "x86_64"))]
+                let res = nn::conv2d_f32_host_packed(&g, &params, input, weights, bias, packed, output);
                 #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
-                Some(_) => nn::conv2d_f32_host(&g, &params, input, weights, bias, output),
+                let res = nn::conv2d_f32_host(&g, &params, input, weights, bias, output);
+                res
             }
         }
         Kernel::ConvI8 { g, params, weights, bias } => {
             let scratch: &mut [u32] = bytemuck::try_cast_slice_mut(v.scratch).map_err(|_| Failure::Internal)?;
-            nn::conv2d_i8(&g, &params, i8s(a), weights, bias, i8_out(out), scratch)
+            let (input, output) = (i8s(a), i8_out(out));
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            let res = match host.weights().and_then(|w| w.i8_for_op(host.index, weights)) {
+                Some(p) => nn::conv2d_i8_host_packed(&g, &params, input, weights, bias, output, scratch, p),
+                None => nn::conv2d_i8(&g, &params, input, weights, bias, output, scratch),
+            };
+            #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
+            let res = nn::conv2d_i8(&g, &params, input, weights, bias, output, scratch);
+            res
         }
         Kernel::AddF32 { activation } => nn::add_f32(f32_in(a)?, f32_in(b)?, activation, f32_out(out)?),
         Kernel::AddI8 { p } => nn::add_i8(&p, i8s(a), i8s(b), i8_out(out)),
@@ -325,7 +342,9 @@ pub enum F32Convolutions<'w> {
     /// weights are packed on every call.
     HostGemm,
     /// [`Self::HostGemm`] with the weights packed once ([`HostConvWeights::new`] of the same
-    /// model; an op whose weights it did not pack packs them per call). The same results.
+    /// model; an op whose weights it did not pack packs them per call), the same results; and
+    /// for every blob, int8 convolutions on the packed int8 tile with the weights packed there,
+    /// the same bits as [`Self::Exact`].
     #[cfg(feature = "std")]
     HostPacked(&'w HostConvWeights<'w>),
     /// Holds the lifetime in builds without `std` (where [`Self::HostPacked`] does not exist);
@@ -341,15 +360,6 @@ impl F32Convolutions<'_> {
             #[cfg(feature = "std")]
             F32Convolutions::HostPacked(_) => true,
             F32Convolutions::Exact | F32Convolutions::_Unused(_) => false,
-        }
-    }
-
-    /// Op `index`'s packed weights, if any were packed from `weights`.
-    #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    fn packed(&self, index: usize, weights: &[f32]) -> Option<&nn::HostPackedWeights> {
-        match self {
-            F32Convolutions::HostPacked(w) => w.for_op(index, weights),
-            _ => None,
         }
     }
 }
@@ -382,7 +392,7 @@ pub fn run_with_options(
         let code = model.op(index).map(|o| o.code).ok_or(internal)?;
         let view = carve(arena, model.activation_bytes(), op.output, &op.inputs).ok_or(internal)?;
         hook.op_start(index, code);
-        let host = host_f32.then_some(HostF32 { index, f32_convolutions });
+        let host = HostOps { index, f32: host_f32, f32_convolutions };
         exec_kernel(&op.kernel, view, host).map_err(|f| match f {
             Failure::NonFinite => RunError::NonFinite { op: index },
             Failure::Internal => internal,

@@ -1,9 +1,11 @@
-//! The dense f32 convolution weights of a model, packed once for the host GEMM
-//! ([`F32Convolutions::HostPacked`](super::F32Convolutions::HostPacked)).
+//! The dense convolution weights of a model, packed once for the host paths
+//! ([`F32Convolutions::HostPacked`](super::F32Convolutions::HostPacked)): f32 weights for the
+//! f32 GEMM (`nn::x86_avx2::gemm_f32`), int8 weights widened and interleaved for the packed int8
+//! tile (`nn::x86_avx2::conv_i8_packed`, the same bits as the other int8 kernels).
 //!
-//! The host path multiplies the im2col matrix by panels of 16 output channels
-//! (`nn::x86_avx2::gemm_f32`); packing the OHWI weights into that order on every call cost about
-//! as much as the GEMM's packing did. [`HostConvWeights::new`] packs them once per model. Each
+//! Both multiply the im2col matrix by panels of 16 output channels; packing the OHWI weights into
+//! that order on every call costs as much as the product on the deep, small layers.
+//! [`HostConvWeights::new`] packs them once per model. Each
 //! packed op remembers the address and length of the weights it came from and is used only for
 //! the same slice, which the `'m` borrow of the blob keeps alive and unmoved: weights packed from
 //! another model are never taken for this one's (those ops pack per call instead).
@@ -25,8 +27,21 @@ pub struct HostConvWeights<'m> {
 #[cfg(target_arch = "x86_64")]
 #[derive(Debug, Clone)]
 struct PackedOp {
+    /// Address and length (bytes) of the weights packed.
     source: (usize, usize),
-    packed: crate::nn::x86_avx2::gemm_f32::PackedWeights,
+    packed: Packed,
+}
+
+#[cfg(target_arch = "x86_64")]
+#[derive(Debug, Clone)]
+enum Packed {
+    F32(crate::nn::x86_avx2::gemm_f32::PackedWeights),
+    I8(crate::nn::x86_avx2::conv_i8_packed::PackedI8Weights),
+}
+
+#[cfg(target_arch = "x86_64")]
+fn source<T>(weights: &[T]) -> (usize, usize) {
+    (weights.as_ptr() as usize, core::mem::size_of_val(weights))
 }
 
 impl<'m> HostConvWeights<'m> {
@@ -35,12 +50,16 @@ impl<'m> HostConvWeights<'m> {
         #[cfg(target_arch = "x86_64")]
         {
             use crate::blob::bind::{Kernel, bind};
-            use crate::nn::x86_avx2::{conv_f32, gemm_f32::PackedWeights};
+            use crate::nn::x86_avx2::{conv, conv_f32, conv_i8_packed::PackedI8Weights, gemm_f32::PackedWeights};
             let ops = (0..model.op_count())
                 .map(|index| match bind(model, index).ok()?.kernel {
                     Kernel::ConvF32 { g, weights, .. } if conv_f32::handles(&g) => Some(PackedOp {
-                        source: (weights.as_ptr() as usize, weights.len()),
-                        packed: PackedWeights::new(weights, g.out_c, g.reduction_len())?,
+                        source: source(weights),
+                        packed: Packed::F32(PackedWeights::new(weights, g.out_c, g.reduction_len())?),
+                    }),
+                    Kernel::ConvI8 { g, weights, .. } if conv::handles(&g) => Some(PackedOp {
+                        source: source(weights),
+                        packed: Packed::I8(PackedI8Weights::new(weights, g.out_c, g.reduction_len())?),
                     }),
                     _ => None,
                 })
@@ -64,12 +83,26 @@ impl<'m> HostConvWeights<'m> {
 
     /// Op `index`'s packed weights if they were packed from exactly `weights`.
     #[cfg(target_arch = "x86_64")]
-    pub(crate) fn for_op(
-        &self,
-        index: usize,
-        weights: &[f32],
-    ) -> Option<&crate::nn::x86_avx2::gemm_f32::PackedWeights> {
+    fn packed<T>(&self, index: usize, weights: &[T]) -> Option<&Packed> {
         let op = self.ops.get(index)?.as_ref()?;
-        (op.source == (weights.as_ptr() as usize, weights.len())).then_some(&op.packed)
+        (op.source == source(weights)).then_some(&op.packed)
+    }
+
+    /// Op `index`'s packed f32 weights if they were packed from exactly `weights`.
+    #[cfg(target_arch = "x86_64")]
+    pub(crate) fn f32_for_op(&self, index: usize, weights: &[f32]) -> Option<&crate::nn::HostPackedWeights> {
+        match self.packed(index, weights)? {
+            Packed::F32(w) => Some(w),
+            Packed::I8(_) => None,
+        }
+    }
+
+    /// Op `index`'s packed int8 weights if they were packed from exactly `weights`.
+    #[cfg(target_arch = "x86_64")]
+    pub(crate) fn i8_for_op(&self, index: usize, weights: &[i8]) -> Option<&crate::nn::HostPackedI8Weights> {
+        match self.packed(index, weights)? {
+            Packed::I8(w) => Some(w),
+            Packed::F32(_) => None,
+        }
     }
 }

@@ -91,6 +91,8 @@ pub use elementwise::{
     mul_channel_broadcast_i8, requantize_i8, slice_channels,
 };
 pub use head::{CwapGeometry, CwapWeighting, cwap_f32, cwap_i8, normalize_quaternion};
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+pub use int8::{HostPackedI8Weights, conv2d_i8_host_packed};
 pub use int8::{PIXELS_PER_BLOCK, conv2d_i8, conv2d_i8_mcu, conv2d_i8_scratch_words};
 pub use pack::{pack_conv_weights_f32, pack_conv_weights_i8, quantize_weights_per_channel};
 pub use pool::{

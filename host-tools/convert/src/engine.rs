@@ -18,7 +18,8 @@ use crate::inputs::chw_to_hwc;
 pub struct Engine<'a> {
     model: Model<'a>,
     arena: AlignedBuf,
-    /// `Some` for the host GEMM ([`Engine::with_host_gemm`]).
+    /// `Some` for an int8 blob (its int8 convolutions packed once, the same bits) and for the
+    /// host GEMM of an f32 blob ([`Engine::with_host_gemm`]).
     host_weights: Option<HostConvWeights<'a>>,
 }
 
@@ -37,7 +38,10 @@ impl<'a> Engine<'a> {
     pub fn new(blob: &'a AlignedBuf) -> Result<Self> {
         let model = Model::parse(blob.as_bytes())?;
         let arena = AlignedBuf::from_bytes(&vec![0u8; model.arena_bytes().max(16)]);
-        Ok(Engine { model, arena, host_weights: None })
+        // An int8 blob's dense convolutions run on the packed int8 tile (the same bits).
+        let int8 = model.tensor(model.metadata().input_tensor as usize).is_some_and(|t| t.dtype == DType::I8);
+        let host_weights = int8.then(|| HostConvWeights::new(&model));
+        Ok(Engine { model, arena, host_weights })
     }
 
     /// The engine running an f32 blob's dense convolutions on the host GEMM, with the weights

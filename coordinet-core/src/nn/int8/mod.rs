@@ -59,6 +59,33 @@ pub fn conv2d_i8(
     run_mcu_kernels(g, params, ops)
 }
 
+/// A dense int8 convolution's weights packed for the host tile ([`conv2d_i8_host_packed`]).
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+pub type HostPackedI8Weights = crate::nn::x86_avx2::conv_i8_packed::PackedI8Weights;
+
+/// [`conv2d_i8`] with the weights packed once from `weights` (by `model::HostConvWeights`): the
+/// same bits, faster on the host; weights of another shape are ignored.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[allow(clippy::too_many_arguments)] // conv2d_i8's operands plus the packed weights
+pub fn conv2d_i8_host_packed(
+    g: &Conv2dGeometry,
+    params: &ConvI8Params<'_>,
+    input: &[i8],
+    weights: &[i8],
+    bias: &[i32],
+    output: &mut [i8],
+    scratch: &mut [u32],
+    packed: &HostPackedI8Weights,
+) -> Result<(), ShapeError> {
+    let Operands { input: i, weights: w, bias: b, output: o, .. } =
+        checked_operands(g, params, input, weights, bias, output, scratch)?;
+    let ops = crate::nn::x86_avx2::conv::ConvOperands { input: i, weights: w, bias: b, output: o };
+    if crate::nn::x86_avx2::conv_i8_packed::conv(g, params, ops, packed) {
+        return Ok(());
+    }
+    conv2d_i8(g, params, input, weights, bias, output, scratch)
+}
+
 /// [`conv2d_i8`] on the kernels the Cortex-M targets run (depthwise, pointwise, general), on any
 /// target: what the host tests and benchmarks call to check and time the embedded code paths.
 pub fn conv2d_i8_mcu(

@@ -235,7 +235,7 @@ fn store<const R: usize, const C: usize>(at: Tile, tile: &[[i32; C]; R], sums: &
 /// clamping the value to `[-2^16, 2^16]`: outside that range the int8 clamp gives the same
 /// result as the scalar saturating add, and inside it the addition cannot overflow.
 #[target_feature(enable = "avx2")]
-fn requantize(g: &Conv2dGeometry, params: &ConvI8Params<'_>, bias: &[i32], sums: &[i32], output: &mut [i8]) {
+pub(super) fn requantize(g: &Conv2dGeometry, params: &ConvI8Params<'_>, bias: &[i32], sums: &[i32], output: &mut [i8]) {
     let oc = g.out_c;
     // Per group of 8 channels, once per call: the biases and the requantisation lanes (all
     // groups in vectors, or none when a channel has a left shift).
@@ -279,7 +279,7 @@ fn requantize(g: &Conv2dGeometry, params: &ConvI8Params<'_>, bias: &[i32], sums:
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use std::vec;
     use std::vec::Vec;
 
@@ -292,6 +292,23 @@ mod tests {
 
     /// One random case: the host path (taken whenever this CPU has AVX2) against the reference.
     fn case(g: &Conv2dGeometry, seed: u64, zp_in: i8, lut_kind: u8, position_bias: bool, left_shifts: bool) {
+        case_with(g, seed, zp_in, lut_kind, position_bias, left_shifts, |g, params, input, weights, bias, out| {
+            let mut scratch = vec![0xDEAD_BEEFu32; conv2d_i8_scratch_words(g)];
+            conv2d_i8(g, params, input, weights, bias, out, &mut scratch).unwrap();
+        });
+    }
+
+    /// The convolution `run` (`input`, `weights`, `bias` into `out`) against the reference on
+    /// one random case, bit for bit.
+    pub(in crate::nn::x86_avx2) fn case_with(
+        g: &Conv2dGeometry,
+        seed: u64,
+        zp_in: i8,
+        lut_kind: u8,
+        position_bias: bool,
+        left_shifts: bool,
+        run: impl Fn(&Conv2dGeometry, &ConvI8Params<'_>, &[i8], &[i8], &[i32], &mut [i8]),
+    ) {
         let mut rng = Xorshift::new(seed);
         let (input, weights) = (rng.bytes(g.input_len()), rng.bytes(g.weight_len()));
         // Biases from small to near the i32 range (so the output stage saturates too); shifts over
@@ -319,8 +336,7 @@ mod tests {
         };
         let want = reference_i8(g, &params, &input, &weights, &bias);
         let mut got = vec![0x55i8; g.output_len()];
-        let mut scratch = vec![0xDEAD_BEEFu32; conv2d_i8_scratch_words(g)];
-        conv2d_i8(g, &params, &input, &weights, &bias, &mut got, &mut scratch).unwrap();
+        run(g, &params, &input, &weights, &bias, &mut got);
         assert_eq!(got, want, "geometry {g:?}");
     }
 
@@ -342,20 +358,23 @@ mod tests {
         case(&Conv2dGeometry::simple(1, 2, 512, 6, 3, 1, 1), 4, 127, 0, false, false);
     }
 
+    /// Random cases of one group: borders, strides, dilation, reduction lengths around multiples
+    /// of 16, tile remainders, zero points, clamps, tables, the position bias and left shifts, as
+    /// the arguments of [`case_with`] after the geometry.
+    pub(in crate::nn::x86_avx2) fn cases() -> impl Strategy<Value = (Conv2dGeometry, u64, i8, u8, bool, bool)> {
+        let geometry = (1usize..9, 1usize..12, 1usize..40, 1usize..20, 1usize..4, 1usize..3, 0usize..3, 1usize..3)
+            .prop_filter_map("valid dilated geometry", |(h, w, c, oc, k, stride, pad, dil)| {
+                dilated(Conv2dGeometry::simple(h, w, c, oc, k, stride, pad), dil)
+            });
+        (geometry, any::<u64>(), any::<i8>(), 0u8..3, any::<bool>(), any::<bool>())
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(400))]
 
-        /// Every geometry of one group (borders, strides, dilation, reduction lengths around
-        /// multiples of 16, tile remainders), zero points, clamps, tables and the position bias.
+        /// Every case of [`cases`] on the dispatcher (the AVX2 path where the CPU has it).
         #[test]
-        fn matches_the_reference(
-            in_h in 1usize..9, in_w in 1usize..12, in_c in 1usize..40, out_c in 1usize..20,
-            k in 1usize..4, stride in 1usize..3, pad in 0usize..3, dil in 1usize..3,
-            zp in any::<i8>(), lut_kind in 0u8..3, pb in any::<bool>(), left in any::<bool>(), seed in any::<u64>(),
-        ) {
-            let g = dilated(Conv2dGeometry::simple(in_h, in_w, in_c, out_c, k, stride, pad), dil);
-            prop_assume!(g.is_some());
-            let Some(g) = g else { return Ok(()) };
+        fn matches_the_reference((g, seed, zp, lut_kind, pb, left) in cases()) {
             case(&g, seed, zp, lut_kind, pb, left);
         }
     }

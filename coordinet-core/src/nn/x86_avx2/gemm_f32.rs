@@ -97,31 +97,14 @@ pub fn gemm(a: &[f32], w: &PackedWeights, epilogue: &Epilogue<'_>, c: &mut [f32]
     true
 }
 
-/// Rows of `A` per block when the blocks are the outer loop: about 128 KiB of `A`, which stays
-/// in L2 while every panel passes over it.
-const BLOCK_BYTES: usize = 128 * 1024;
-
-/// [`gemm`] after its checks. Two loop orders, whichever moves fewer bytes from beyond L2:
-/// panels outside (each panel read once, `A` once per panel) or blocks of rows outside (`A` read
-/// once, the panels once per block). Every output is the same [`tile`] over the whole reduction
-/// either way, so the order never changes a bit.
+/// [`gemm`] after its checks, in the loop order of [`super::for_each_panel_block`].
 #[target_feature(enable = "avx2,fma")]
 fn gemm_avx2(a: &[f32], w: &PackedWeights, e: &Epilogue<'_>, c: &mut [f32]) {
     let k = w.k;
-    let rows = a.len() / k;
-    let block = (BLOCK_BYTES / 4 / k).max(1).div_ceil(MR) * MR;
-    let (panels, blocks) = (w.n.div_ceil(NR), rows.div_ceil(block));
-    if a.len() + w.panels.len() * blocks < w.panels.len() + a.len() * panels {
-        for row0 in (0..rows).step_by(block) {
-            for p in 0..panels {
-                panel_rows(a, w, e, p, row0..(row0 + block).min(rows), c);
-            }
-        }
-    } else {
-        for p in 0..panels {
-            panel_rows(a, w, e, p, 0..rows, c);
-        }
-    }
+    let panels = w.n.div_ceil(NR);
+    super::for_each_panel_block(a.len() / k, MR, k * 4, k * NR * 4, panels, |p, range| {
+        panel_rows(a, w, e, p, range, c)
+    });
 }
 
 /// Panel `p` over the rows `range` of `a`, stored into `c`.

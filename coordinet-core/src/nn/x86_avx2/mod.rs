@@ -18,6 +18,7 @@
 pub mod add;
 pub mod conv;
 pub mod conv_f32;
+pub mod conv_i8_packed;
 pub mod gemm_f32;
 
 use core::arch::x86_64::{
@@ -63,6 +64,41 @@ fn im2col<S, D: Copy + Default>(
                     copy(d, s);
                 }
             }
+        }
+    }
+}
+
+/// Bytes of the row operand per block when blocks of rows are the outer loop of
+/// [`for_each_panel_block`]: a block stays in L2 while every panel passes over it.
+const BLOCK_BYTES: usize = 128 * 1024;
+
+/// The loop of the packed products ([`gemm_f32`], [`conv_i8_packed`]): calls `f(panel, rows)` so
+/// that every panel meets every row once, in whichever order moves fewer bytes from beyond L2:
+/// panels outside (each panel read once, all rows once per panel) or blocks of about
+/// [`BLOCK_BYTES`] of rows outside (the rows read once, the panels once per block; a block is a
+/// whole number of `tile_rows`). Each output is computed by one call either way, so the order
+/// never changes a result.
+fn for_each_panel_block(
+    rows: usize,
+    tile_rows: usize,
+    row_bytes: usize,
+    panel_bytes: usize,
+    panels: usize,
+    mut f: impl FnMut(usize, core::ops::Range<usize>),
+) {
+    let tile_rows = tile_rows.max(1);
+    let block = (BLOCK_BYTES / row_bytes.max(1)).max(1).div_ceil(tile_rows) * tile_rows;
+    let blocks = rows.div_ceil(block);
+    let (row_total, panel_total) = (rows * row_bytes, panels * panel_bytes);
+    if row_total + panel_total * blocks < panel_total + row_total * panels {
+        for row0 in (0..rows).step_by(block) {
+            for p in 0..panels {
+                f(p, row0..(row0 + block).min(rows));
+            }
+        }
+    } else {
+        for p in 0..panels {
+            f(p, 0..rows);
         }
     }
 }
