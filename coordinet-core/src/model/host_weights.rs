@@ -5,18 +5,18 @@
 //!
 //! Both multiply the im2col matrix by panels of 16 output channels; packing the OHWI weights into
 //! that order on every call costs as much as the product on the deep, small layers.
-//! [`HostConvWeights::new`] packs them once per model. Each
-//! packed op remembers the address and length of the weights it came from and is used only for
-//! the same slice, which the `'m` borrow of the blob keeps alive and unmoved: weights packed from
-//! another model are never taken for this one's (those ops pack per call instead).
+//! [`HostConvWeights::new`] packs them once per model. Each packed op remembers the address and
+//! length of the weights it came from and is used only for the same slice, which the `'m` borrow
+//! of the blob keeps alive and unmoved: weights packed from another model are never taken for
+//! this one's (those ops pack per call, or run the unpacked int8 kernel).
 
 use core::marker::PhantomData;
 use std::vec::Vec;
 
 use crate::blob::Model;
 
-/// The packed weights of every dense f32 convolution of a model (nothing on CPUs other than
-/// x86-64).
+/// The packed weights of every dense f32 and int8 convolution of a model (nothing on CPUs other
+/// than x86-64).
 #[derive(Debug, Clone)]
 pub struct HostConvWeights<'m> {
     #[cfg(target_arch = "x86_64")]
@@ -45,7 +45,8 @@ fn source<T>(weights: &[T]) -> (usize, usize) {
 }
 
 impl<'m> HostConvWeights<'m> {
-    /// Packs the weights of `model`'s dense f32 convolutions (the ones the host path takes).
+    /// Packs the weights of `model`'s dense f32 and int8 convolutions (the ones the host paths
+    /// take).
     pub fn new(model: &Model<'m>) -> Self {
         #[cfg(target_arch = "x86_64")]
         {
