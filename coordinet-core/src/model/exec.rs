@@ -187,12 +187,23 @@ struct HostOps<'w> {
     f32_convolutions: F32Convolutions<'w>,
 }
 
-#[cfg(all(feature = "std", target_arch = "x86_64"))]
 impl HostOps<'_> {
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
     fn weights(&self) -> Option<&HostConvWeights<'_>> {
         match self.f32_convolutions {
             F32Convolutions::HostPacked(w) => Some(w),
             _ => None,
+        }
+    }
+
+    /// The op's f32 weights packed once, if they were packed from `weights`.
+    fn packed_f32(&self, weights: &[f32]) -> Option<&nn::HostPackedWeights> {
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        return self.weights().and_then(|w| w.f32_for_op(self.index, weights));
+        #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
+        {
+            let _ = weights;
+            None
         }
     }
 }
@@ -204,16 +215,10 @@ fn exec_kernel(kernel: &Kernel<'_>, v: OpArena<'_>, host: HostOps<'_>) -> Result
     let res: Result<(), ShapeError> = match *kernel {
         Kernel::ConvF32 { g, params, weights, bias } => {
             let (input, output) = (f32_in(a)?, f32_out(out)?);
-            if !host.f32 {
-                nn::conv2d_f32(&g, &params, input, weights, bias, output)
+            if host.f32 {
+                nn::conv2d_f32_host(&g, &params, input, weights, bias, host.packed_f32(weights), output)
             } else {
-                #[cfg(all(feature = "std", target_arch = "x86_64"))]
-                let packed = host.weights().and_then(|w| w.f32_for_op(host.index, weights));
-                #[cfg(all(feature = "std", target_arch = "x86_64"))]
-                let res = nn::conv2d_f32_host_packed(&g, &params, input, weights, bias, packed, output);
-                #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
-                let res = nn::conv2d_f32_host(&g, &params, input, weights, bias, output);
-                res
+                nn::conv2d_f32(&g, &params, input, weights, bias, output)
             }
         }
         Kernel::ConvI8 { g, params, weights, bias } => {
@@ -364,6 +369,12 @@ impl F32Convolutions<'_> {
     }
 }
 
+/// Whether `model` may run its f32 convolutions on the host paths: only an f32 blob (an int8
+/// blob's f32 heads keep the exact kernels, so int8 outputs are the same bits everywhere).
+pub(crate) fn takes_host_f32(model: &Model<'_>) -> bool {
+    model.tensor(model.metadata().input_tensor as usize).is_some_and(|t| t.dtype == DType::F32)
+}
+
 /// Runs `model`, calling `hook` around every op. See the module docs for the error contract.
 pub fn run_with_hook(
     model: &Model<'_>,
@@ -384,8 +395,7 @@ pub fn run_with_options(
 ) -> Result<Output, RunError> {
     let arena = aligned(arena, model.arena_bytes())?;
     load_input(model, input, arena)?;
-    let host_f32 = f32_convolutions.host()
-        && model.tensor(model.metadata().input_tensor as usize).is_some_and(|t| t.dtype == DType::F32);
+    let host_f32 = f32_convolutions.host() && takes_host_f32(model);
     for index in 0..model.op_count() {
         let internal = RunError::Internal { op: index };
         let op = bind(model, index).map_err(|_| internal)?;

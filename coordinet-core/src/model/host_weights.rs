@@ -45,16 +45,17 @@ fn source<T>(weights: &[T]) -> (usize, usize) {
 }
 
 impl<'m> HostConvWeights<'m> {
-    /// Packs the weights of `model`'s dense f32 and int8 convolutions (the ones the host paths
-    /// take).
+    /// Packs the weights of `model`'s dense f32 and int8 convolutions that the host paths take
+    /// (f32 ones only in an f32 blob: an int8 blob's f32 heads run the exact kernels).
     pub fn new(model: &Model<'m>) -> Self {
         #[cfg(target_arch = "x86_64")]
         {
             use crate::blob::bind::{Kernel, bind};
             use crate::nn::x86_avx2::{conv, conv_f32, conv_i8_packed::PackedI8Weights, gemm_f32::PackedWeights};
+            let f32_host = super::exec::takes_host_f32(model);
             let ops = (0..model.op_count())
                 .map(|index| match bind(model, index).ok()?.kernel {
-                    Kernel::ConvF32 { g, weights, .. } if conv_f32::handles(&g) => Some(PackedOp {
+                    Kernel::ConvF32 { g, weights, .. } if f32_host && conv_f32::handles(&g) => Some(PackedOp {
                         source: source(weights),
                         packed: Packed::F32(PackedWeights::new(weights, g.out_c, g.reduction_len())?),
                     }),

@@ -164,33 +164,13 @@ pub fn conv2d_f32(
 
 /// [`conv2d_f32`], except that with `std` on x86-64 dense convolutions (one group, more than one
 /// input channel) run on the host path (`nn::x86_avx2::conv_f32`: im2col and a packed GEMM, in
-/// another summation order, so within the f32 tolerance of [`conv2d_f32`], not bit-identical).
-/// The executor uses it only when asked to (`model::F32Convolutions::HostGemm`, `HostPacked`) and only for
-/// f32 blobs; everything that must give the same bits on every machine (an int8 blob's f32
-/// heads, calibration runs, the converter) calls [`conv2d_f32`].
+/// another summation order, so within the f32 tolerance of [`conv2d_f32`], not bit-identical),
+/// with `packed` if it was packed from `weights` (by `model::HostConvWeights`), else packing them
+/// here: the same results either way. Elsewhere it is [`conv2d_f32`].
+/// The executor uses it only when asked to (`model::F32Convolutions::HostGemm`, `HostPacked`) and
+/// only for f32 blobs; everything that must give the same bits on every machine (an int8 blob's
+/// f32 heads, calibration runs, the converter) calls [`conv2d_f32`].
 pub fn conv2d_f32_host(
-    g: &Conv2dGeometry,
-    params: &ConvF32Params<'_>,
-    input: &[f32],
-    weights: &[f32],
-    bias: &[f32],
-    output: &mut [f32],
-) -> Result<(), ShapeError> {
-    #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    return conv2d_f32_host_packed(g, params, input, weights, bias, None, output);
-    #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
-    conv2d_f32(g, params, input, weights, bias, output)
-}
-
-/// A dense convolution's weights packed for the host GEMM ([`conv2d_f32_host_packed`]).
-#[cfg(all(feature = "std", target_arch = "x86_64"))]
-pub type HostPackedWeights = crate::nn::x86_avx2::gemm_f32::PackedWeights;
-
-/// [`conv2d_f32_host`] with the weights already packed from `weights` (by
-/// `model::HostConvWeights`), or packed here if `packed` is `None` or of another shape: the same
-/// results either way.
-#[cfg(all(feature = "std", target_arch = "x86_64"))]
-pub fn conv2d_f32_host_packed(
     g: &Conv2dGeometry,
     params: &ConvF32Params<'_>,
     input: &[f32],
@@ -199,6 +179,7 @@ pub fn conv2d_f32_host_packed(
     packed: Option<&HostPackedWeights>,
     output: &mut [f32],
 ) -> Result<(), ShapeError> {
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
     if crate::nn::x86_avx2::conv_f32::handles(g) {
         g.validate_operands(input.len(), weights.len(), bias.len(), output.len())?;
         params.validate(g)?;
@@ -206,8 +187,20 @@ pub fn conv2d_f32_host_packed(
             return Ok(());
         }
     }
+    #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
+    let _ = packed;
     conv2d_f32(g, params, input, weights, bias, output)
 }
+
+/// A dense convolution's weights packed for the host GEMM ([`conv2d_f32_host`]).
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+pub type HostPackedWeights = crate::nn::x86_avx2::gemm_f32::PackedWeights;
+
+/// A dense convolution's weights packed for the host GEMM: there is none off x86-64 with `std`
+/// (no value of this type exists).
+#[cfg(not(all(feature = "std", target_arch = "x86_64")))]
+#[derive(Debug)]
+pub enum HostPackedWeights {}
 
 /// [`conv2d_f32`] without the register blocking: one output pixel at a time, taps outer (the
 /// previous kernel). Same bits as [`conv2d_f32`]; kept for benchmarks and tests.

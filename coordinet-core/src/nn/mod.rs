@@ -81,9 +81,7 @@ mod golden_tests;
 mod test_support;
 
 pub use activation::{Activation, QuantParams, apply_lut_i8, build_lut_i8};
-#[cfg(all(feature = "std", target_arch = "x86_64"))]
-pub use conv_f32::{HostPackedWeights, conv2d_f32_host_packed};
-pub use conv_f32::{conv2d_f32, conv2d_f32_host};
+pub use conv_f32::{HostPackedWeights, conv2d_f32, conv2d_f32_host};
 pub use conv_params::{ConvF32Params, ConvI8Params};
 pub use coordconv::{CoordOrder, CoordSpec, coordconv_bias_map_f32, coordconv_bias_map_i32, split_coordconv_weights};
 pub use elementwise::{
