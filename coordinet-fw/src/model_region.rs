@@ -25,3 +25,24 @@ pub fn model_region() -> &'static [u8] {
     // firmware runs, so a shared `'static` slice over it is sound; `start` is 16-byte aligned.
     unsafe { core::slice::from_raw_parts(start, len) }
 }
+
+/// Start of the MPS2 boards' 16 MiB RAM (QEMU's `mps.ram`, PSRAM on the board) that
+/// [`bench_region`] spans.
+pub const BENCH_REGION_START: usize = 0x6000_0000;
+/// Its size.
+pub const BENCH_REGION_BYTES: usize = 16 << 20;
+
+/// The MPS2 boards' 16 MiB RAM at [`BENCH_REGION_START`], for benchmarks of models larger than
+/// the 1 MiB model region (`net_bench`: a MobileNetV2 int8 blob is 4.9 MB); QEMU's loader puts
+/// the model image there. `None` on the MPS3 AN547, which has no such memory. The firmware
+/// itself never uses it.
+pub fn bench_region() -> Option<&'static [u8]> {
+    if cfg!(board_mps3) {
+        return None;
+    }
+    // SAFETY: on the MPS2 boards (AN386, AN500) `[BENCH_REGION_START, +16 MiB)` is RAM that no
+    // linker section, stack or Rust object occupies (`memory-mps2.x` maps only SSRAM1 and
+    // SSRAM2/3); only the benchmark reads it, and nothing writes it while the firmware runs, so a
+    // shared `'static` slice over it is sound. The start is 16-byte aligned.
+    Some(unsafe { core::slice::from_raw_parts(BENCH_REGION_START as *const u8, BENCH_REGION_BYTES) })
+}

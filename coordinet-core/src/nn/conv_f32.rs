@@ -465,7 +465,7 @@ mod tests {
 
     use super::*;
     use crate::nn::Activation;
-    use crate::nn::test_support::{Xorshift, dilated};
+    use crate::nn::test_support::{F32Operands, dilated};
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(300))]
@@ -485,12 +485,7 @@ mod tests {
             );
             prop_assume!(g.is_some());
             let Some(g) = g else { return Ok(()) };
-            let mut rng = Xorshift::new(seed);
-            let mut next = move || (rng.next_u64() >> 40) as f32 / (1u64 << 23) as f32 - 1.0;
-            let input: Vec<f32> = (0..g.input_len()).map(|_| next()).collect();
-            let weights: Vec<f32> = (0..g.weight_len()).map(|_| next()).collect();
-            let bias: Vec<f32> = (0..g.out_c).map(|_| next()).collect();
-            let map: Vec<f32> = (0..g.bias_map_len()).map(|_| next()).collect();
+            let F32Operands { input, weights, bias, map } = F32Operands::new(&g, seed);
             let params = ConvF32Params { activation: Activation::None, position_bias: pb.then_some(&map[..]) };
             let mut a = std::vec![0f32; g.output_len()];
             let mut b = std::vec![1f32; g.output_len()];

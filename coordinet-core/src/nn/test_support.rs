@@ -1,5 +1,5 @@
-//! What the kernel tests share: a seeded generator, plain int8 parameters and the
-//! optimised-equals-reference assertion.
+//! What the kernel tests share: a seeded generator, random f32 convolution operands, plain int8
+//! parameters and the optimised-equals-reference assertion.
 
 extern crate std;
 
@@ -52,6 +52,31 @@ pub(crate) fn dilated(mut g: Conv2dGeometry, dil: usize) -> Option<Conv2dGeometr
     g.out_h = (h - kh) / g.stride_h + 1;
     g.out_w = (w - kw) / g.stride_w + 1;
     g.validate().is_ok().then_some(g)
+}
+
+/// Random f32 operands of one convolution, each value uniform in `[-1, 1)`: input, weights, bias
+/// and a position-bias map (`g.bias_map_len()` values, used or not).
+pub(crate) struct F32Operands {
+    pub(crate) input: Vec<f32>,
+    pub(crate) weights: Vec<f32>,
+    pub(crate) bias: Vec<f32>,
+    pub(crate) map: Vec<f32>,
+}
+
+impl F32Operands {
+    /// The operands of `g` drawn from `seed`, in the order input, weights, bias, map.
+    pub(crate) fn new(g: &Conv2dGeometry, seed: u64) -> Self {
+        let mut rng = Xorshift::new(seed);
+        let mut next = move |n: usize| -> Vec<f32> {
+            (0..n).map(|_| (rng.next_u64() >> 40) as f32 / (1u64 << 23) as f32 - 1.0).collect()
+        };
+        Self {
+            input: next(g.input_len()),
+            weights: next(g.weight_len()),
+            bias: next(g.out_c),
+            map: next(g.bias_map_len()),
+        }
+    }
 }
 
 /// Int8 parameters with zero points 0, the full int8 output range, no lookup table and no

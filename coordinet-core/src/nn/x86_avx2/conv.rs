@@ -348,14 +348,23 @@ pub(super) mod tests {
         std::eprintln!("x86_avx2::conv: AVX2 {}", if handles(&g) { "present, path tested" } else { "absent" });
     }
 
+    /// ResNet's stem (7x7 stride 2, 3 channels, K = 147, odd), a 3x3 block, a strided 1x1, a deep
+    /// narrow layer (K = 4608 over 2 pixels), each with tile remainders in both directions; the
+    /// arguments of [`case_with`].
+    pub(in crate::nn::x86_avx2) fn known_shapes() -> [(Conv2dGeometry, u64, i8, u8, bool, bool); 4] {
+        [
+            (Conv2dGeometry::simple(16, 20, 3, 13, 7, 2, 3), 1, -3, 0, false, false),
+            (Conv2dGeometry::simple(9, 11, 32, 70, 3, 1, 1), 2, 17, 1, true, false),
+            (Conv2dGeometry::simple(8, 10, 64, 33, 1, 2, 0), 3, -128, 2, false, true),
+            (Conv2dGeometry::simple(1, 2, 512, 6, 3, 1, 1), 4, 127, 0, false, false),
+        ]
+    }
+
     #[test]
-    fn known_shapes() {
-        // ResNet's stem (7x7 stride 2, 3 channels, K = 147), a 3x3 block, a strided 1x1, a deep
-        // narrow layer (K = 4608 over 2 pixels), each with every tile remainder.
-        case(&Conv2dGeometry::simple(16, 20, 3, 13, 7, 2, 3), 1, -3, 0, false, false);
-        case(&Conv2dGeometry::simple(9, 11, 32, 70, 3, 1, 1), 2, 17, 1, true, false);
-        case(&Conv2dGeometry::simple(8, 10, 64, 33, 1, 2, 0), 3, -128, 2, false, true);
-        case(&Conv2dGeometry::simple(1, 2, 512, 6, 3, 1, 1), 4, 127, 0, false, false);
+    fn known_shapes_match_the_reference() {
+        for (g, seed, zp_in, lut_kind, position_bias, left_shifts) in known_shapes() {
+            case(&g, seed, zp_in, lut_kind, position_bias, left_shifts);
+        }
     }
 
     /// Random cases of one group: borders, strides, dilation, reduction lengths around multiples

@@ -172,7 +172,7 @@ mod tests {
 
     use super::*;
     use crate::nn::requant::Requant;
-    use crate::nn::x86_avx2::conv::tests::{case_with, cases};
+    use crate::nn::x86_avx2::conv::tests::{case_with, cases, known_shapes};
 
     /// The packed path against the reference, bit for bit (the unpacked kernel's random cases:
     /// zero points, clamps, tables, position biases, left and right shifts).
@@ -185,13 +185,10 @@ mod tests {
     }
 
     #[test]
-    fn known_shapes() {
-        // The stem (K = 147, odd), a 3x3 block, a strided 1x1, a deep narrow layer (K = 4608 over
-        // 2 pixels), each with tile remainders in both directions.
-        case(&Conv2dGeometry::simple(16, 20, 3, 13, 7, 2, 3), 1, -3, 0, false, false);
-        case(&Conv2dGeometry::simple(9, 11, 32, 70, 3, 1, 1), 2, 17, 1, true, false);
-        case(&Conv2dGeometry::simple(8, 10, 64, 33, 1, 2, 0), 3, -128, 2, false, true);
-        case(&Conv2dGeometry::simple(1, 2, 512, 6, 3, 1, 1), 4, 127, 0, false, false);
+    fn known_shapes_match_the_reference() {
+        for (g, seed, zp_in, lut_kind, position_bias, left_shifts) in known_shapes() {
+            case(&g, seed, zp_in, lut_kind, position_bias, left_shifts);
+        }
     }
 
     #[test]
