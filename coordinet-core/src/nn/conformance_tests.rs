@@ -265,7 +265,7 @@ fn benchmark_shapes_match_reference() {
         Conv2dGeometry::simple(3, 3, 512, 6, 3, 1, 1),
         Conv2dGeometry::simple(2, 2, 2048, 3, 3, 1, 1),
         // Chunked weights with an odd reduction length (per-value im2col), stride 2, and a
-        // grouped chunked case (x86-64 reads these rows raw: `dsp::RAW_ROWS_FAST`).
+        // grouped chunked case (read raw where `dsp::RAW_ROWS_BELOW_CHUNK` says so).
         Conv2dGeometry::simple(5, 6, 63, 70, 3, 2, 1),
         Conv2dGeometry::simple(4, 5, 128, 96, 3, 1, 1).with_groups(2),
     ] {

@@ -9,7 +9,8 @@
 //! - `coord3x3_opt`: the 3x3 case as a CoordConv (plus a position-dependent bias map
 //!   `[16][28][32]` i32, i.e. the coordinate channels folded in, see `coordinet_core::nn::coordconv`);
 //! - `check`: runs the reference and the optimised kernel on all three shapes, plus 5 more 1x1,
-//!   one 3-channel 3x3 and 5 depthwise shapes x 4 activation/requantisation variants, and exits 1 unless they agree bit for bit
+//!   one 3-channel 3x3, 3 long-reduction 3x3 (raw weight rows) and 5 depthwise shapes x 4
+//!   activation/requantisation variants, and exits 1 unless they agree bit for bit
 //!   (this exercises the DSP assembly on the real core model).
 //!
 //! A kernel's instruction count is `count(case) - count(none)` from QEMU's insn plugin; every
@@ -127,6 +128,12 @@ fn main() -> ! {
                 // The general kernel's gathered im2col column: 3 input channels (a first layer),
                 // 3x3 stride 2 with padding 1.
                 Conv2dGeometry::simple(9, 11, 3, 16, 3, 2, 1),
+                // The general kernel on raw weight rows (`dot_groups_raw`: chunks of 7 channels):
+                // groups a multiple of 4 (all assembly), 585 groups (the Rust tail after the
+                // assembly), and 257 channels (per-value im2col, a partial last group).
+                Conv2dGeometry::simple(2, 3, 256, 12, 3, 1, 1),
+                Conv2dGeometry::simple(2, 3, 260, 12, 3, 1, 1),
+                Conv2dGeometry::simple(2, 3, 257, 12, 3, 1, 1),
                 // Depthwise (the per-pixel assembly): channels off the quads, stride 2,
                 // corner-only taps, channel multiplier 2 (general path).
                 Conv2dGeometry::simple(5, 6, 22, 22, 3, 1, 1).with_groups(22),

@@ -233,6 +233,69 @@ pub fn dot_groups_from(init: i32, w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]
     [a0, a1, a2, a3]
 }
 
+/// One reduction group of [`dot_groups_raw`]: the weight word read raw at `r4` and widened in
+/// registers (1 `LDR`, 2 `SXTB16`), then as [`dot_group_asm!`]: 2 `LDM`, 8 `SMLAD`.
+macro_rules! dot_group_raw_asm {
+    () => {
+        concat!(
+            "ldr {w1}, [r4], #4\n",
+            "sxtb16 {w0}, {w1}\n",
+            "sxtb16 {w1}, {w1}, ror #8\n",
+            "ldm r5!, {{r8, r9, r10, r11}}\n",
+            "smlad r0, {w0}, r8, r0\n",
+            "smlad r0, {w1}, r9, r0\n",
+            "smlad r1, {w0}, r10, r1\n",
+            "smlad r1, {w1}, r11, r1\n",
+            "ldm r5!, {{r8, r9, r10, r11}}\n",
+            "smlad r2, {w0}, r8, r2\n",
+            "smlad r2, {w1}, r9, r2\n",
+            "smlad r3, {w0}, r10, r3\n",
+            "smlad r3, {w1}, r11, r3",
+        )
+    };
+}
+
+/// [`dot_groups`] with the weight row given raw (`row.len()` int8 weights, groups of 4, the last
+/// zero-padded): the same sums as expanding the row with `expand_weight_word` first. Whole
+/// groups in multiples of 4 run in assembly, 4 groups per iteration: 54 instructions per 64 MACs
+/// (`LDR` + 2 `SXTB16` per group instead of [`dot_groups`]' `LDRD`); the rest (at most 3
+/// groups and a partial one) in Rust.
+#[inline(always)]
+pub fn dot_groups_raw(row: &[i8], cols: &[[u32; super::DOT_COLS]], acc: &mut [i32; super::DOT_PIXELS]) {
+    let (w4, _) = row.as_chunks::<4>();
+    let n4 = w4.len().min(cols.len()) / 4 * 4;
+    if n4 > 0 {
+        let [mut a0, mut a1, mut a2, mut a3] = *acc;
+        let wp = row.as_ptr();
+        // SAFETY: `4 n4 <= row.len()`, so `wp + 4 n4` is within or one past the end of `row`.
+        let wend = unsafe { wp.add(4 * n4) };
+        let xp = cols.as_ptr();
+        // SAFETY: the loop body runs `n4 / 4 >= 1` times (it tests `wp != wend` after each 4
+        // groups, and `wend - wp` is a positive multiple of 16 bytes). An iteration reads 4
+        // words at `wp` (16 bytes of `row`, within it as `4 n4 <= row.len()`; `LDR` allows
+        // unaligned addresses on v7-M and v8-M Mainline) and 32 words at `xp` (4 elements of
+        // `cols`, within it as `n4 <= cols.len()`, 4-byte aligned as LDM requires), advancing
+        // `wp` by 16 and `xp` by 128 bytes. LDM register lists are ascending (r8-r11). Only the
+        // listed registers and the flags are written; memory is only read, the stack untouched.
+        unsafe {
+            dot_groups_loop_asm!(
+                setup: [],
+                loop: [concat!(
+                    "2:\n", dot_group_raw_asm!(), "\n", dot_group_raw_asm!(), "\n", dot_group_raw_asm!(), "\n",
+                    dot_group_raw_asm!(), "\ncmp r4, r12\nbne 2b"
+                )],
+                acc: [inout("r0") a0, inout("r1") a1, inout("r2") a2, inout("r3") a3],
+                w: wp,
+                cols: xp,
+                end: wend
+            );
+        }
+        *acc = [a0, a1, a2, a3];
+    }
+    let rest = row.get(4 * n4..).unwrap_or(&[]);
+    super::dot_groups_raw_portable(rest, cols.get(n4..).unwrap_or(&[]), acc);
+}
+
 /// The tap loop (label `2`) of the depthwise kernels ([`dw_quad`], [`dw_pixel_ssat8`]): per
 /// tap, reads the offset pair at `taps` (post-incremented) and the 4 input bytes at `x + xo` and
 /// 4 weight bytes at `w + wo`, subtracts the zero-point pair `zp` from the sign-extended inputs

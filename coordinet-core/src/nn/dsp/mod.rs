@@ -258,28 +258,47 @@ pub fn mac_group(w: [u32; 2], cols: &[u32; DOT_COLS], acc: &mut [i32; DOT_PIXELS
     }
 }
 
-/// `true` where [`dot_groups_raw`] is a vector kernel (x86-64 SSE2), so that reading raw weight
-/// rows beats pre-expanding them in chunks (the general int8 kernel uses it when the weights need chunking).
-pub const RAW_ROWS_FAST: bool = cfg!(all(target_arch = "x86_64", target_feature = "sse2"));
+/// The general int8 kernel reads raw weight rows ([`dot_groups_raw`]) instead of pre-expanding
+/// them when the expanded weights of a group need more than one chunk and a chunk holds fewer
+/// output channels than this: the im2col block is then built once per pixel block instead of
+/// once per chunk. On the DSP targets the raw reduction costs 54 instead of 46 instructions per
+/// 64 MACs, so it pays only for small chunks (measured on the Cortex-M7: 14 channels per chunk
+/// 1.4 % faster, 22 channels 3.8 % slower, 1 channel 2.3x faster); with SSE2 it costs the same,
+/// so always; elsewhere (the scalar emulation) never.
+pub const RAW_ROWS_BELOW_CHUNK: usize = if cfg!(coordinet_dsp) {
+    16
+} else if cfg!(all(target_arch = "x86_64", target_feature = "sse2")) {
+    usize::MAX
+} else {
+    0
+};
 
 /// [`dot_groups`] with the weight row given raw (`row.len()` int8 weights, groups of 4, the last
 /// zero-padded): the same result as expanding it with [`expand_weight_word`] first.
 #[inline(always)]
 pub fn dot_groups_raw(row: &[i8], cols: &[[u32; DOT_COLS]], acc: &mut [i32; DOT_PIXELS]) {
-    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    #[cfg(coordinet_dsp)]
+    imp::dot_groups_raw(row, cols, acc);
+    #[cfg(all(not(coordinet_dsp), target_arch = "x86_64", target_feature = "sse2"))]
     sse2::dot_groups_raw(row, cols, acc);
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
-    {
-        let (w4, tail) = row.as_chunks::<4>();
-        for (w, c) in w4.iter().zip(cols) {
-            mac_group(expand_weight_word(load_word(w)), c, acc);
-        }
-        if !tail.is_empty() && w4.len() < cols.len() {
-            let mut b = [0i8; 4];
-            b[..tail.len()].copy_from_slice(tail);
-            if let Some(c) = cols.get(w4.len()) {
-                mac_group(expand_weight_word(load_word(&b)), c, acc);
-            }
+    #[cfg(not(any(coordinet_dsp, all(target_arch = "x86_64", target_feature = "sse2"))))]
+    dot_groups_raw_portable(row, cols, acc);
+}
+
+/// The portable [`dot_groups_raw`] (and the assembly's last groups): [`mac_group`] per group of
+/// 4 weights, the last one zero-padded.
+#[cfg(any(coordinet_dsp, not(all(target_arch = "x86_64", target_feature = "sse2"))))]
+#[inline(always)]
+fn dot_groups_raw_portable(row: &[i8], cols: &[[u32; DOT_COLS]], acc: &mut [i32; DOT_PIXELS]) {
+    let (w4, tail) = row.as_chunks::<4>();
+    for (w, c) in w4.iter().zip(cols) {
+        mac_group(expand_weight_word(load_word(w)), c, acc);
+    }
+    if !tail.is_empty() && w4.len() < cols.len() {
+        let mut b = [0i8; 4];
+        b[..tail.len()].copy_from_slice(tail);
+        if let Some(c) = cols.get(w4.len()) {
+            mac_group(expand_weight_word(load_word(&b)), c, acc);
         }
     }
 }

@@ -26,17 +26,20 @@
 //!    unrolled 4 times: 46 instructions per 64 MACs (0.72 per MAC); then requantisation of the
 //!    4 accumulators, in the short [`FastRequant`] form when every channel allows it and there is
 //!    no position bias (`fast_requant_applies`), else as [`PreparedRequant`]. On x86-64 the
-//!    reduction is SSE2 `PMADDWD` (`dsp::sse2`), and when the expanded weights of a group need
-//!    more than one chunk, the raw weight rows are read instead
-//!    ([`crate::nn::dsp::dot_groups_raw`], sign extension in registers), so that the im2col block
-//!    is built once per pixel block and group rather than once per chunk (same scratch formula).
+//!    reduction is SSE2 `PMADDWD` (`dsp::sse2`). When the expanded weights of a group need
+//!    more than one chunk of fewer than [`RAW_ROWS_BELOW_CHUNK`] channels (a long reduction:
+//!    `K = 11,520` for a 3x3 convolution over 1280 channels gives chunks of one channel), the
+//!    raw weight rows are read instead ([`crate::nn::dsp::dot_groups_raw`], sign extension in
+//!    registers: 54 instructions per 64 MACs on the DSP targets), so that the im2col block is
+//!    built once per pixel block and group rather than once per chunk (same scratch formula).
 
 use super::Operands;
 use super::blocking::{COLS, N, chunk_channels};
 use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{
-    RAW_ROWS_FAST, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, smlad, sxtb16, sxtb16_ror8,
+    RAW_ROWS_BELOW_CHUNK, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, smlad, sxtb16,
+    sxtb16_ror8,
 };
 use crate::nn::requant::{FastRequant, PreparedRequant, fast_requant_for_channel, table_words};
 use crate::nn::rows::row_pairs;
@@ -360,12 +363,12 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
         *p = table_words(r, params.output_zero_point, fast);
     }
     let opg = g.out_per_group();
-    // Where the raw-row reduction is a vector kernel (x86-64) and the expanded weights of a
-    // group would need several chunks, read the raw rows instead: the im2col block is then built
-    // once per pixel block and group instead of once per chunk, and the expanded-weight scratch
-    // holds accumulators for more channels. The scratch formula is unchanged (it is part of the
-    // blob's memory plan, computed on the host and checked on the device).
-    let raw = RAW_ROWS_FAST && chunk < opg;
+    // Where the expanded weights of a group would need several small chunks, read the raw rows
+    // instead (`RAW_ROWS_BELOW_CHUNK`): the im2col block is then built once per pixel block and
+    // group instead of once per chunk, and the expanded-weight scratch holds accumulators for
+    // more channels. The scratch formula is unchanged (it is part of the blob's memory plan,
+    // computed on the host and checked on the device).
+    let raw = chunk < opg && chunk < RAW_ROWS_BELOW_CHUNK;
     let cols_words = groups4 * COLS;
     let (wexp_words, acc_words) =
         if raw { (0, rest.len().saturating_sub(cols_words)) } else { (2 * groups4 * chunk, N * chunk) };
