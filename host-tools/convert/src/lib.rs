@@ -32,6 +32,7 @@ pub mod interp;
 pub mod ir;
 pub mod load;
 pub mod lower;
+pub mod output;
 pub mod progress;
 pub mod quantize;
 pub mod reference;

@@ -3,7 +3,8 @@
 //!
 //! The rename is atomic on POSIX file systems (same directory, hence same file system), so a reader
 //! sees either the old file or the complete new one, and a failed command leaves no partial output.
-//! [`tempfile::NamedTempFile`] does the temporary-file handling (unique names, deletion on drop).
+//! [`tempfile::NamedTempFile`] does the temporary-file handling (unique names, deletion on drop),
+//! created by [`coordinet_convert::output`] as the converter's own output is.
 
 use super::error::{FileError, IoErrorKind};
 use std::io::{BufWriter, Write};
@@ -20,16 +21,9 @@ pub struct PendingFile {
 impl PendingFile {
     /// Starts writing `path` (creates a hidden temporary file beside it).
     pub fn create(path: &Path) -> Result<Self, FileError> {
-        let dir = match path.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-            _ => PathBuf::from("."),
-        };
-        let mut builder = tempfile::Builder::new();
-        builder.prefix(".coordinet-").suffix(".tmp");
-        // Ordinary file permissions for the result (tempfile's default is owner-only).
-        #[cfg(unix)]
-        builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
-        let tmp = builder.tempfile_in(&dir).map_err(|e| FileError::file(path, IoErrorKind::Os(e)))?;
+        let dir = coordinet_convert::output::output_dir(path);
+        let tmp = coordinet_convert::output::temp_file_in(&dir, ".coordinet-")
+            .map_err(|e| FileError::file(path, IoErrorKind::Os(e)))?;
         Ok(PendingFile { path: path.to_path_buf(), writer: BufWriter::new(tmp) })
     }
 

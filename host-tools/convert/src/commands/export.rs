@@ -209,16 +209,8 @@ fn check_normalisation(v: &[f32], what: &str) -> Result<()> {
 /// Writes `bytes` to `path` atomically: a temporary file in the same directory, then rename.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     use std::io::Write;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let mut builder = tempfile::Builder::new();
-    builder.prefix(".coordinet-export-").suffix(".tmp");
-    // Ordinary file permissions for the result (0644 under umask 022; tempfile's default is 0600).
-    #[cfg(unix)]
-    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
-    let mut tmp = builder.tempfile_in(&dir).map_err(|e| ConvertError::io(&dir, e))?;
+    let dir = crate::output::output_dir(path);
+    let mut tmp = crate::output::temp_file_in(&dir, ".coordinet-export-").map_err(|e| ConvertError::io(&dir, e))?;
     tmp.write_all(bytes).map_err(|e| ConvertError::io(tmp.path(), e))?;
     tmp.as_file().sync_all().map_err(|e| ConvertError::io(tmp.path(), e))?;
     tmp.persist(path).map_err(|e| ConvertError::io(path, e.error))?;
