@@ -8,7 +8,7 @@
 //! - `dw3x3_ref`, `dw3x3_opt`: depthwise 3x3 on 64 channels 16x28, stride 1, pad 1;
 //! - `coord3x3_opt`: the 3x3 case as a CoordConv (plus a position-dependent bias map
 //!   `[16][28][32]` i32, i.e. the coordinate channels folded in, see `coordinet_core::nn::coordconv`);
-//! - `check`: runs the reference and the optimised kernel on all three shapes, plus 5 more 1x1,
+//! - `check`: runs the reference and the optimised kernel on all three shapes, plus 8 more 1x1,
 //!   one 3-channel 3x3, 3 long-reduction 3x3 (raw weight rows) and 5 depthwise shapes x 4
 //!   activation/requantisation variants, and exits 1 unless they agree bit for bit
 //!   (this exercises the DSP assembly on the real core model).
@@ -125,6 +125,10 @@ fn main() -> ! {
                 Conv2dGeometry::simple(4, 4, 12, 7, 1, 1, 0),
                 Conv2dGeometry::simple(7, 9, 8, 5, 1, 2, 0),
                 Conv2dGeometry::simple(2, 3, 16, 64, 1, 1, 0),
+                // 5, 6 and 7 groups: the assembly's tail of 1 to 3 groups after the 4-group loop.
+                Conv2dGeometry::simple(5, 7, 20, 9, 1, 1, 0),
+                Conv2dGeometry::simple(3, 5, 24, 19, 1, 1, 0),
+                Conv2dGeometry::simple(4, 6, 28, 6, 1, 2, 0),
                 // The general kernel's gathered im2col column: 3 input channels (a first layer),
                 // 3x3 stride 2 with padding 1.
                 Conv2dGeometry::simple(9, 11, 3, 16, 3, 2, 1),

@@ -423,55 +423,13 @@ pub fn dw_quad(x: &[i8], w: &[i8], t: &super::TapTable, c: usize, zp_pair: u32, 
     *acc = [a0, a1, a2, a3];
 }
 
-/// One full 4-pixel block of the pointwise kernel (see [`super::pointwise_block_portable`]
-/// for the semantics). The whole channel loop is assembly when `groups` is a positive
-/// multiple of 4 and the slices are long enough (else the portable version): per channel
-/// 7 set-up instructions, the [`dot_groups_from`] loop, 4 x 4 for the requantisation
-/// (`ADD`, `SMMLAR`, `ASR`, `SSAT`) and 12 for the 4 stores and the loop state (kept in a
-/// 24-byte frame on the stack, as every register is in use during the reduction).
-#[inline(always)]
-pub fn pointwise_block(
-    w: &[[u32; 2]],
-    groups: usize,
-    cols: &[[u32; super::DOT_COLS]],
-    chan: &[[u32; 4]],
-    out: &mut [i8],
-    out_c: usize,
-) {
-    let len = chan.len();
-    let ok = len > 0
-        && groups > 0
-        && groups.is_multiple_of(4)
-        && cols.len() >= groups
-        && len.checked_mul(groups).is_some_and(|n| n <= w.len())
-        && out_c >= len
-        && out_c.checked_mul(3).and_then(|n| n.checked_add(len)).is_some_and(|n| n <= out.len())
-        && u32::try_from(out_c).is_ok()
-        && u32::try_from(8 * groups).is_ok();
-    if !ok {
-        super::pointwise_block_portable(w, groups, cols, chan, out, out_c);
-        return;
-    }
-    let chan_p = chan.as_ptr();
-    // SAFETY: one past the end of `chan`.
-    let chan_end = unsafe { chan_p.add(len) };
-    let out_p = out.as_mut_ptr();
-    let cols_p = cols.as_ptr();
-    let w_p = w.as_ptr();
-    // SAFETY: checked above: `len >= 1` channels; channel `o` reads `chan[o]` (LDR/LDMDB of
-    // words 0..4, 16-byte elements, 4-byte aligned), the `groups` weight pairs of row `o`
-    // (`w[o * groups .. (o + 1) * groups]`, inside `w` as `len * groups <= w.len()`; the
-    // weight pointer runs contiguously through the rows) and `groups` elements of `cols`
-    // (`groups <= cols.len()`), by the loop of `dot_groups` (`groups` a positive multiple
-    // of 4, so the inner loop ends exactly at the row end). It writes the 4 bytes
-    // `out[j * out_c + o]`, `j < 4`: the largest index is `3 out_c + len - 1 < out.len()`.
-    // The frame of 6 words pushed at entry (8-byte aligned, 24 bytes) is popped at exit; LDM
-    // and PUSH register lists are ascending. Only the listed registers, the flags (and the
-    // sticky Q flag) are written.
-    unsafe {
+/// The channel loop of [`pointwise_block`], with `$tail` after the 4-groups reduction loop:
+/// empty, or `pointwise_tail_asm!` for the last `groups % 4` groups. Operands as documented there.
+macro_rules! pointwise_channel_loop_asm {
+    ([$($tail:tt)*], $chan_p:expr, $chan_end:expr, $out_p:expr, $out_c:expr, $w_p:expr, $cols_p:expr, $g4:expr, $rem:expr) => {
         asm!(
             ".arch armv7e-m",
-            "push {{r0, r1, r2, r3, r8, r9}}",
+            "push {{r0, r1, r2, r3, r8, r9, r10, r11}}",
             "3:",
             "ldr r8, [sp]",
             "ldrd r5, r12, [sp, #16]",
@@ -481,6 +439,7 @@ pub fn pointwise_block(
             "mov r2, r0",
             "mov r3, r0",
             dot_groups_loop!(),
+            $($tail)*,
             "ldr r8, [sp]",
             "add r8, r8, #16",
             "str r8, [sp]",
@@ -500,22 +459,97 @@ pub fn pointwise_block(
             "ldr {w0}, [sp, #4]",
             "cmp r8, {w0}",
             "bne 3b",
-            "add sp, sp, #24",
-            inout("r0") chan_p => _,
-            inout("r1") chan_end => _,
-            inout("r2") out_p => _,
-            inout("r3") out_c as u32 => _,
-            inout("r4") w_p => _,
+            "add sp, sp, #32",
+            inout("r0") $chan_p => _,
+            inout("r1") $chan_end => _,
+            inout("r2") $out_p => _,
+            inout("r3") $out_c => _,
+            inout("r4") $w_p => _,
             out("r5") _,
-            inout("r8") cols_p => _,
-            inout("r9") (8 * groups) as u32 => _,
-            out("r10") _,
+            inout("r8") $cols_p => _,
+            inout("r9") $g4 => _,
+            inout("r10") $rem => _,
             out("r11") _,
             out("r12") _,
             w0 = out(reg) _,
             w1 = out(reg) _,
             options(),
-        );
+        )
+    };
+}
+
+/// The last `groups % 4` groups of a channel in [`pointwise_block`]: one `dot_group_asm!` per
+/// iteration until the weight pointer `r4` has advanced by the frame's `8 (groups % 4)` bytes.
+macro_rules! pointwise_tail_asm {
+    () => {
+        concat!("ldr r12, [sp, #24]\n", "add r12, r4, r12\n", "2:\n", dot_group_asm!(), "\ncmp r4, r12\nbne 2b")
+    };
+}
+
+/// One full 4-pixel block of the pointwise kernel (see [`super::pointwise_block_portable`]
+/// for the semantics). The whole channel loop is assembly when `groups >= 4` and the slices are
+/// long enough (else the portable version): per channel 7 set-up instructions, the
+/// [`dot_groups_from`] loop over the first `4 floor(groups / 4)` groups, then, when `groups` is
+/// not a multiple of 4, the other 1 to 3 groups one per iteration (2 + 13 per group: MobileNetV2's
+/// 24-channel 1x1 layers have 6 groups), 4 x 4 for the requantisation (`ADD`, `SMMLAR`, `ASR`,
+/// `SSAT`) and 12 for the 4 stores and the loop state (kept in a 32-byte frame on the stack, as
+/// every register is in use during the reduction).
+#[inline(always)]
+pub fn pointwise_block(
+    w: &[[u32; 2]],
+    groups: usize,
+    cols: &[[u32; super::DOT_COLS]],
+    chan: &[[u32; 4]],
+    out: &mut [i8],
+    out_c: usize,
+) {
+    let len = chan.len();
+    let ok = len > 0
+        && groups >= 4
+        && cols.len() >= groups
+        && len.checked_mul(groups).is_some_and(|n| n <= w.len())
+        && out_c >= len
+        && out_c.checked_mul(3).and_then(|n| n.checked_add(len)).is_some_and(|n| n <= out.len())
+        && u32::try_from(out_c).is_ok()
+        && u32::try_from(8 * groups).is_ok();
+    if !ok {
+        super::pointwise_block_portable(w, groups, cols, chan, out, out_c);
+        return;
+    }
+    let chan_p = chan.as_ptr();
+    // SAFETY: one past the end of `chan`.
+    let chan_end = unsafe { chan_p.add(len) };
+    let out_p = out.as_mut_ptr();
+    let cols_p = cols.as_ptr();
+    let w_p = w.as_ptr();
+    let (g4, rem) = ((8 * (groups / 4 * 4)) as u32, (8 * (groups % 4)) as u32);
+    // SAFETY: checked above: `len >= 1` channels; channel `o` reads `chan[o]` (LDR/LDMDB of
+    // words 0..4, 16-byte elements, 4-byte aligned), the `groups` weight pairs of row `o`
+    // (`w[o * groups .. (o + 1) * groups]`, inside `w` as `len * groups <= w.len()`; the
+    // weight pointer runs contiguously through the rows) and `groups` elements of `cols`
+    // (`groups <= cols.len()`): the loop of `dot_groups` over the first `4 floor(groups / 4)
+    // >= 4` groups (it ends exactly at `g4` bytes), then with `pointwise_tail_asm!` (present exactly
+    // when `rem > 0`) the other `groups % 4` groups, which end exactly at the row end. It writes
+    // the 4 bytes `out[j * out_c + o]`, `j < 4`: the largest index is `3 out_c + len - 1 <
+    // out.len()`. The frame of 8 words pushed at entry (8-byte aligned, 32 bytes) is popped at
+    // exit; LDM and PUSH register lists are ascending. Only the listed registers, the flags (and
+    // the sticky Q flag) are written.
+    unsafe {
+        if rem == 0 {
+            pointwise_channel_loop_asm!([""], chan_p, chan_end, out_p, out_c as u32, w_p, cols_p, g4, rem);
+        } else {
+            pointwise_channel_loop_asm!(
+                [pointwise_tail_asm!()],
+                chan_p,
+                chan_end,
+                out_p,
+                out_c as u32,
+                w_p,
+                cols_p,
+                g4,
+                rem
+            );
+        }
     }
 }
 
