@@ -38,8 +38,8 @@ use super::blocking::{COLS, N, chunk_channels};
 use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{
-    RAW_ROWS_BELOW_CHUNK, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, smlad, sxtb16,
-    sxtb16_ror8,
+    RAW_ROWS_BELOW_CHUNK, USES_DSP_ASM, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, smlad,
+    sxtb16, sxtb16_ror8,
 };
 use crate::nn::requant::{FastRequant, PreparedRequant, fast_requant_for_channel, table_words};
 use crate::nn::rows::row_pairs;
@@ -75,6 +75,23 @@ fn expand_row(row: &[i8], dst: &mut [[u32; 2]]) -> i32 {
         }
     }
     sum
+}
+
+/// The sum of a raw weight row. On the DSP targets per word 2 `SXTB16` and 2 `SMLAD` against
+/// `(1, 1)` (1.25 instructions per weight; the byte loop LLVM makes of the iterator sum takes 4,
+/// and with the raw rows of a 3x3 convolution over 1280 channels on 3x5 pixels this pass was a
+/// fifth of the layer); elsewhere the iterator sum, which vectorises.
+fn row_sum(row: &[i8]) -> i32 {
+    if !USES_DSP_ASM {
+        return row.iter().map(|&w| i32::from(w)).sum();
+    }
+    let ones = pack_i16x2(1, 1);
+    let (w4, tail) = row.as_chunks::<4>();
+    let sum = w4.iter().fold(0i32, |s, w| {
+        let x = load_word(w);
+        smlad(sxtb16_ror8(x), ones, smlad(sxtb16(x), ones, s))
+    });
+    tail.iter().fold(sum, |s, &w| s.wrapping_add(i32::from(w)))
 }
 
 /// Writes the 16-bit value `v` of reduction index `k`, pixel `j` into the im2col block.
@@ -382,8 +399,7 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
     // weights are expanded, the sums come from the expansion (below).
     if raw {
         for ((e, &b), row) in eff_bias.iter_mut().zip(bias).zip(weights.chunks_exact(k)) {
-            let s: i32 = row.iter().map(|&w| i32::from(w)).sum();
-            *e = b.wrapping_sub(zp.wrapping_mul(s)) as u32;
+            *e = b.wrapping_sub(zp.wrapping_mul(row_sum(row))) as u32;
         }
     }
     let npix = g.out_h * g.out_w;
