@@ -32,10 +32,17 @@
 //!    raw weight rows are read instead ([`crate::nn::dsp::dot_groups_raw`], sign extension in
 //!    registers: 54 instructions per 64 MACs on the DSP targets), so that the im2col block is
 //!    built once per pixel block and group rather than once per chunk (same scratch formula).
+//!
+//! One-group convolutions without a position bias whose channels all take [`FastRequant`]
+//! (and that do not read raw rows) skip steps 1-3 for the pointwise kernel's block loop over this
+//! kernel's im2col (`pointwise::fast_blocks`): doubled weights and the whole channel loop of a
+//! block in one assembly block, requantisation included. On the Cortex-M7 that took the
+//! first layer (3 channels) from 3.19 to 2.63 instructions per MAC and the 3x3 benchmark from
+//! 0.925 to 0.884.
 
-use super::Operands;
 use super::blocking::{COLS, N, chunk_channels};
 use super::epilogue::with_epilogue;
+use super::{Operands, pointwise};
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{
     RAW_ROWS_BELOW_CHUNK, USES_DSP_ASM, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, smlad,
@@ -362,23 +369,16 @@ fn store(
 
 /// The general kernel; geometry, lengths and scratch size checked by the caller (the dispatcher).
 /// `Err` only for a geometry the validation rejects (a zero reduction length or output width).
-pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Operands<'_>) -> Result<(), ShapeError> {
-    let Operands { input, weights, bias, output, scratch } = ops;
+pub(super) fn gemm_conv(
+    g: &Conv2dGeometry,
+    params: &ConvI8Params<'_>,
+    mut ops: Operands<'_>,
+) -> Result<(), ShapeError> {
     let dims = (NonZeroUsize::new(g.reduction_len()), NonZeroUsize::new(g.out_w));
     let (Some(k_nz), Some(out_w)) = dims else { return Err(ShapeError::ZeroDimension) };
     let k = k_nz.get();
-    // `k >= 1`, so `ceil(k / 4) >= 1`.
-    let groups4_nz = NonZeroUsize::new(k.div_ceil(4)).ok_or(ShapeError::ZeroDimension)?;
-    let groups4 = groups4_nz.get();
     let zp = params.input_zero_point;
     let chunk = chunk_channels(g);
-    let (eff_bias, rest) = scratch.split_at_mut(g.out_c.min(scratch.len()));
-    let (prepared, rest) = rest.split_at_mut((3 * g.out_c).min(rest.len()));
-    let prepared = prepared.as_chunks_mut::<3>().0;
-    let fast = fast_requant_applies(g, params, bias);
-    for (p, &r) in prepared.iter_mut().zip(params.requant) {
-        *p = table_words(r, params.output_zero_point, fast);
-    }
     let opg = g.out_per_group();
     // Where the expanded weights of a group would need several small chunks, read the raw rows
     // instead (`RAW_ROWS_BELOW_CHUNK`): the im2col block is then built once per pixel block and
@@ -386,6 +386,26 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
     // more channels. The scratch formula is unchanged (it is part of the blob's memory plan,
     // computed on the host and checked on the device).
     let raw = chunk < opg && chunk < RAW_ROWS_BELOW_CHUNK;
+    let mut gather = [zp as i8; GATHER_MAX];
+    // Otherwise one group without a position bias, every channel on `FastRequant`: the
+    // pointwise kernel's block loop (the channel loop in assembly) over this kernel's im2col.
+    let im2col_block = |input: &[i8], cols: &mut [[u32; COLS]], start: usize, n: usize| {
+        im2col(g, out_w, zp, input, 0, start, n, &mut gather, cols);
+    };
+    if !raw && pointwise::fast_blocks(g, params, &mut ops, im2col_block) {
+        return Ok(());
+    }
+    let Operands { input, weights, bias, output, scratch } = ops;
+    // `k >= 1`, so `ceil(k / 4) >= 1`.
+    let groups4_nz = NonZeroUsize::new(k.div_ceil(4)).ok_or(ShapeError::ZeroDimension)?;
+    let groups4 = groups4_nz.get();
+    let (eff_bias, rest) = scratch.split_at_mut(g.out_c.min(scratch.len()));
+    let (prepared, rest) = rest.split_at_mut((3 * g.out_c).min(rest.len()));
+    let prepared = prepared.as_chunks_mut::<3>().0;
+    let fast = fast_requant_applies(g, params, bias);
+    for (p, &r) in prepared.iter_mut().zip(params.requant) {
+        *p = table_words(r, params.output_zero_point, fast);
+    }
     let cols_words = groups4 * COLS;
     let (wexp_words, acc_words) =
         if raw { (0, rest.len().saturating_sub(cols_words)) } else { (2 * groups4 * chunk, N * chunk) };

@@ -1,4 +1,5 @@
-//! Dedicated int8 pointwise (1x1) convolution with a short requantisation sequence.
+//! Dedicated int8 pointwise (1x1) convolution with a short requantisation sequence; its block
+//! loop (`fast_blocks`) also serves the general kernel's one-group convolutions over their im2col.
 //!
 //! Bit-exact with [`crate::nn::reference::conv2d_i8`]; [`crate::nn::conv2d_i8`] calls this
 //! kernel first and falls back to the general GEMM path (module `gemm`) when it declines.
@@ -58,62 +59,112 @@ pub(super) fn handles(g: &Conv2dGeometry) -> bool {
         && g.in_c.is_multiple_of(4)
 }
 
-/// Scratch words [`conv1x1_i8`] uses (`<=` [`crate::nn::conv2d_i8_scratch_words`]).
+/// Scratch words [`conv1x1_i8`] and [`fast_blocks`] use (`<=`
+/// [`crate::nn::conv2d_i8_scratch_words`]).
 pub(super) fn scratch_words(g: &Conv2dGeometry) -> usize {
-    let groups4 = g.in_c / 4;
+    let groups4 = g.reduction_len().div_ceil(4);
     4 * g.out_c + 2 * groups4 * chunk_channels(g) + groups4 * COLS
 }
 
 /// The pointwise kernel; geometry and slice lengths checked by the caller. Returns `false`
 /// (output untouched) if this geometry or quantisation is not one it takes (module docs).
 pub(super) fn conv1x1_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: &mut Operands<'_>) -> bool {
-    let (input, weights, bias) = (ops.input, ops.weights, ops.bias);
-    let (output, scratch) = (&mut *ops.output, &mut *ops.scratch);
-    if !handles(g) || g.in_c >= 1 << 14 || params.position_bias.is_some() || scratch.len() < scratch_words(g) {
+    if !handles(g) {
         return false;
     }
-    // Non-zero by `handles` (`in_c` a positive multiple of 4) and the validated geometry
-    // (`out_w >= 1`); as `NonZeroUsize` the row splits and pixel divisions have no panic path.
-    let dims = (NonZeroUsize::new(g.in_c), NonZeroUsize::new(g.in_c / 4), NonZeroUsize::new(g.out_w));
-    let (Some(k), Some(groups4), Some(out_w)) = dims else { return false };
+    let Some(out_w) = NonZeroUsize::new(g.out_w) else { return false };
+    let k = g.in_c;
+    fast_blocks(g, params, ops, |input, cols, start, n| {
+        for j in 0..n {
+            let p = start + j;
+            let (oy, ox) = (p / out_w, p % out_w);
+            let src = (oy * g.stride_h * g.in_w + ox * g.stride_w) * k;
+            widen_column(input.get(src..src + k).unwrap_or(&[]), cols, j);
+        }
+    })
+}
+
+/// The block loop of the pointwise kernel for any one-group convolution whose im2col block
+/// `fill(input, cols, start, n)` builds (the `n <= 4` pixels from `start`, raw values, padding =
+/// the input zero point): doubled expanded weights, the whole channel loop of a full block in
+/// assembly ([`crate::nn::dsp::pointwise_block`]) and [`FastRequant`] for every channel. The
+/// general kernel (module `gemm`) sends it the one-group convolutions without a position bias
+/// whose channels all take `FastRequant` (the first layer's 3 channels, dense 3x3), so that the
+/// per-channel loop is not Rust around each reduction. `false` (output untouched) where that
+/// does not hold.
+pub(super) fn fast_blocks(
+    g: &Conv2dGeometry,
+    params: &ConvI8Params<'_>,
+    ops: &mut Operands<'_>,
+    mut fill: impl FnMut(&[i8], &mut [[u32; COLS]], usize, usize),
+) -> bool {
+    let (input, weights, bias) = (ops.input, ops.weights, ops.bias);
+    let (output, scratch) = (&mut *ops.output, &mut *ops.scratch);
+    let k = g.reduction_len();
+    if g.groups != 1 || k >= 1 << 14 || params.position_bias.is_some() || scratch.len() < scratch_words(g) {
+        return false;
+    }
+    // Non-zero for a validated geometry (`k >= 1`, `out_w >= 1`); as `NonZeroUsize` the row
+    // splits have no panic path.
+    let dims = (NonZeroUsize::new(k), NonZeroUsize::new(k.div_ceil(4)));
+    let (Some(k), Some(groups4)) = dims else { return false };
     // Accumulator bound without a pass over the weights (`fast_requant_for_channel`).
     let Some((chan, rest)) = scratch.split_at_mut_checked(4 * g.out_c) else { return false };
     let chan = chan.as_chunks_mut::<4>().0;
     for (c, (&b, &r)) in chan.iter_mut().zip(bias.iter().zip(params.requant)) {
-        let Some(fr) = fast_requant_for_channel(r, params.output_zero_point, b, g.in_c) else { return false };
+        let Some(fr) = fast_requant_for_channel(r, params.output_zero_point, b, k.get()) else { return false };
         let [m, a, e] = fr.to_words();
         // Word 0 (the doubled effective bias) is filled per weight chunk.
         *c = [b as u32, m, a, e];
     }
     let zp_in = params.input_zero_point;
-    let dims = (k, groups4, out_w);
-    with_epilogue!(params, |finish, full| run(g, dims, input, weights, output, chan, zp_in, rest, full, finish));
+    let mut fill = |cols: &mut [[u32; COLS]], start: usize, n: usize| fill(input, cols, start, n);
+    let blocks = Blocks { k, groups4, npix: g.out_h * g.out_w, out_c: g.out_c, chunk: chunk_channels(g) };
+    with_epilogue!(params, |finish, full| run(blocks, weights, output, chan, zp_in, rest, full, finish, &mut fill));
     true
 }
 
-/// Expands one weight row into doubled `SMLAD` pairs (`k` a multiple of 4) and returns the sum
-/// of the doubled weights (exact: `|2 sum| <= 2^8 k < 2^31`).
+/// The shape of [`run`]'s loops: reduction length `k`, its groups of 4 (`ceil(k / 4)`), output
+/// pixels and channels, and the channels per weight chunk.
+#[derive(Clone, Copy)]
+struct Blocks {
+    k: NonZeroUsize,
+    groups4: NonZeroUsize,
+    npix: usize,
+    out_c: usize,
+    chunk: usize,
+}
+
+/// Expands one weight row into doubled `SMLAD` pairs (the last word zero-padded) and returns
+/// the sum of the doubled weights (exact: `|2 sum| <= 2^8 k < 2^31`).
 #[inline(always)]
 fn expand_row_doubled(row: &[i8], dst: &mut [[u32; 2]]) -> i32 {
     const ONES: u32 = 0x0001_0001;
     let mut sum = 0;
-    for (d, w) in dst.iter_mut().zip(row.as_chunks::<4>().0) {
-        let [a, b] = expand_weight_word(load_word(w));
+    let mut put = |d: &mut [u32; 2], word: u32| {
+        let [a, b] = expand_weight_word(word);
         let (a, b) = (sadd16(a, a), sadd16(b, b)); // 2 w fits 16 bits
         sum = smlad(b, ONES, smlad(a, ONES, sum));
         *d = [a, b];
+    };
+    let (w4, tail) = row.as_chunks::<4>();
+    for (d, w) in dst.iter_mut().zip(w4) {
+        put(d, load_word(w));
+    }
+    if let (false, Some(d)) = (tail.is_empty(), dst.get_mut(w4.len())) {
+        let mut b = [0i8; 4];
+        b[..tail.len()].copy_from_slice(tail);
+        put(d, load_word(&b));
     }
     sum
 }
 
-/// The loop nest, specialised per activation kind (`finish` clamps and maps to int8).
-/// `(k, groups4, out_w)`: `in_c`, `in_c / 4` and the output width.
+/// The loop nest, specialised per activation kind (`finish` clamps and maps to int8); `fill`
+/// builds each block's im2col columns.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn run(
-    g: &Conv2dGeometry,
-    (k_nz, groups4_nz, out_w): (NonZeroUsize, NonZeroUsize, NonZeroUsize),
-    input: &[i8],
+    Blocks { k: k_nz, groups4: groups4_nz, npix, out_c, chunk }: Blocks,
     weights: &[i8],
     output: &mut [i8],
     chan: &mut [[u32; 4]],
@@ -121,10 +172,9 @@ fn run(
     rest: &mut [u32],
     full_range: bool,
     finish: impl Fn(i32) -> i8,
+    fill: &mut impl FnMut(&mut [[u32; COLS]], usize, usize),
 ) {
     let (k, groups4) = (k_nz.get(), groups4_nz.get());
-    let out_c = g.out_c;
-    let chunk = chunk_channels(g);
     let (wexp, cols) = rest.split_at_mut((2 * groups4 * chunk).min(rest.len()));
     let wexp = wexp.as_chunks_mut::<2>().0;
     let cols = cols.as_chunks_mut::<COLS>().0;
@@ -132,7 +182,6 @@ fn run(
         Some(c) => c,
         None => return,
     };
-    let npix = g.out_h * g.out_w;
     let mut c0 = 0;
     while c0 < out_c {
         let c1 = (c0 + chunk).min(out_c);
@@ -150,12 +199,7 @@ fn run(
         let mut start = 0;
         while start < npix {
             let n = N.min(npix - start);
-            for j in 0..n {
-                let p = start + j;
-                let (oy, ox) = (p / out_w, p % out_w);
-                let src = (oy * g.stride_h * g.in_w + ox * g.stride_w) * g.in_c;
-                widen_column(input.get(src..src + k).unwrap_or(&[]), cols, j);
-            }
+            fill(cols, start, n);
             let first = start * out_c + c0;
             let block = if n == N { output.get_mut(first..first + 3 * out_c + len) } else { None };
             if let Some(block) = block {
