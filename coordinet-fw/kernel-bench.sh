@@ -23,7 +23,7 @@ check() { # check MACHINE [cargo args...]
         echo "kernel-bench.sh: on-target check FAILED on $machine" >&2
         exit 1
     fi
-    echo "check on $machine: $(grep -c ': bit-exact' "$tmp/check.txt")/3 kernels bit-exact (optimised == reference)," \
+    echo "check on $machine: $(grep -c ': bit-exact' "$tmp/check.txt")/4 kernels bit-exact (optimised == reference)," \
         "$(sed -n 's/.*extra shapes: \([0-9]*\/[0-9]*\) bit-exact.*/\1/p' "$tmp/check.txt") extra 1x1/depthwise cases"
 }
 
@@ -51,7 +51,7 @@ echo
 echo "| kernel | MACs | reference insns | ref insns/MAC | optimised insns | opt insns/MAC | speed-up |"
 echo "|---|---:|---:|---:|---:|---:|---:|"
 for spec in "conv3x3:3x3 conv 32->32, 16x28, s1 p1:4128768" "conv1x1:1x1 conv 64->64, 8x14:458752" \
-    "dw3x3:depthwise 3x3, 64 ch, 16x28, s1 p1:258048"; do
+    "dw3x3:depthwise 3x3, 64 ch, 16x28, s1 p1:258048" "dw3x3s2:depthwise 3x3, 64 ch, 16x28 -> 8x14, s2 p1:64512"; do
     IFS=: read -r case label macs <<<"$spec"
     r=$(($(count "${case}_ref") - base))
     o=$(($(count "${case}_opt") - base))

@@ -6,6 +6,7 @@
 //! - `conv3x3_ref`, `conv3x3_opt`: 3x3 conv 32 -> 32 on 16x28, stride 1, pad 1;
 //! - `conv1x1_ref`, `conv1x1_opt`: 1x1 conv 64 -> 64 on 8x14;
 //! - `dw3x3_ref`, `dw3x3_opt`: depthwise 3x3 on 64 channels 16x28, stride 1, pad 1;
+//! - `dw3x3s2_ref`, `dw3x3s2_opt`: the same input, stride 2 (output 8x14);
 //! - `coord3x3_opt`: the 3x3 case as a CoordConv (plus a position-dependent bias map
 //!   `[16][28][32]` i32, i.e. the coordinate channels folded in, see `coordinet_core::nn::coordconv`);
 //! - `check`: runs the reference and the optimised kernel on all three shapes, plus 5 more 1x1,
@@ -51,6 +52,11 @@ fn shapes() -> [Conv2dGeometry; 3] {
         Conv2dGeometry::simple(8, 14, 64, 64, 1, 1, 0),
         Conv2dGeometry::simple(16, 28, 64, 64, 3, 1, 1).with_groups(64),
     ]
+}
+
+/// The depthwise benchmark shape with stride 2 (output 8x14).
+fn dw_s2() -> Conv2dGeometry {
+    Conv2dGeometry::simple(16, 28, 64, 64, 3, 2, 1).with_groups(64)
 }
 
 #[cortex_m_rt::entry]
@@ -99,6 +105,8 @@ fn main() -> ! {
         "conv1x1_opt" => run(&c1, true, &mut out_opt, &mut scratch),
         "dw3x3_ref" => run(&dw, false, &mut out_ref, &mut scratch),
         "dw3x3_opt" => run(&dw, true, &mut out_opt, &mut scratch),
+        "dw3x3s2_ref" => run(&dw_s2(), false, &mut out_ref, &mut scratch),
+        "dw3x3s2_opt" => run(&dw_s2(), true, &mut out_opt, &mut scratch),
         "coord3x3_opt" => {
             let p = ConvI8Params { requant: &params.requant[..c3.out_c], position_bias: Some(&bias_map[..]), ..params };
             let (i, w, b) = (&input[..c3.input_len()], &weights[..c3.weight_len()], &bias[..c3.out_c]);
@@ -106,7 +114,8 @@ fn main() -> ! {
         }
         "check" => {
             let mut all = true;
-            for (name, g) in ["conv3x3", "conv1x1", "dw3x3"].iter().zip(shapes().iter()) {
+            let [a, b, c] = shapes();
+            for (name, g) in ["conv3x3", "conv1x1", "dw3x3", "dw3x3s2"].iter().zip([a, b, c, dw_s2()].iter()) {
                 let same = run(g, false, &mut out_ref, &mut scratch)
                     && run(g, true, &mut out_opt, &mut scratch)
                     && out_ref[..g.output_len()] == out_opt[..g.output_len()];
@@ -136,6 +145,15 @@ fn main() -> ! {
                 // no padding (4 channels: one quad).
                 Conv2dGeometry::simple(9, 9, 32, 32, 3, 2, 1).with_groups(32),
                 Conv2dGeometry::simple(6, 6, 4, 4, 3, 1, 0).with_groups(4),
+                // Depthwise, the 3x3 runs with their border windows: the smallest input (3x3),
+                // stride 2 on even and odd sizes (a bottom/right border or none), padding 2
+                // (two border bands per side), stride 2 without padding, 64 channels.
+                Conv2dGeometry::simple(3, 3, 8, 8, 3, 1, 1).with_groups(8),
+                Conv2dGeometry::simple(10, 7, 16, 16, 3, 2, 1).with_groups(16),
+                Conv2dGeometry::simple(11, 8, 24, 24, 3, 2, 1).with_groups(24),
+                Conv2dGeometry::simple(5, 6, 12, 12, 3, 1, 2).with_groups(12),
+                Conv2dGeometry::simple(7, 9, 20, 20, 3, 2, 0).with_groups(20),
+                Conv2dGeometry::simple(4, 5, 64, 64, 3, 2, 1).with_groups(64),
             ];
             let shifted = [Requant { multiplier: 1_518_500_250, shift: 1 }; MAX_C];
             let mut n_extra = 0u32;

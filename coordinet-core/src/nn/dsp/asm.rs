@@ -547,122 +547,148 @@ pub fn dw_pixel_ssat8(
     }
 }
 
-/// One tap of [`dw3x3_pixel_ssat8`]: the input word at `r4$off` and the weight word at
-/// `r5$off` (`$off` is empty, `, r8` or `, r8, lsl #1`: column 0, 1 or 2 of the row, `r8` = the
-/// channel count), 4 `SXTB16` (temporaries `r10`-`r12`, `lr`) and 4 `SMLAxy` into `r0`-`r3`:
-/// 10 instructions for 4 MACs (the input zero point is in the accumulator's initial value).
+/// One tap pair of [`dw3x3_run`]: the input words `r11` (tap a) and `r12` (tap b) of the
+/// quad interleaved by `PKHBT`/`PKHTB` into `[a0 a1 b0 b1]`, `[a2 a3 b2 b3]`, sign-extended by
+/// `SXTB16` into one `(a, b)` pair per channel and multiplied by the frame's doubled weight
+/// pairs at byte offset `$off` of `r10` (2 `LDRD` into `r6`, `r7`) with one `SMLAD` per
+/// channel into `r0`-`r3`: 12 instructions for 8 MACs (plus the 2 input loads).
 #[rustfmt::skip]
-macro_rules! dw3x3_tap_asm {
-    ($off:literal) => {
+macro_rules! dw3x3_pair_asm {
+    ($off:literal, $off8:literal) => {
         concat!(
-            "ldr r10, [r4", $off, "]\n",
-            "ldr r11, [r5", $off, "]\n",
-            "sxtb16 r12, r10\n",
-            "sxtb16 lr, r11\n",
-            "smlabb r0, r12, lr, r0\n",
-            "smlatt r2, r12, lr, r2\n",
-            "sxtb16 r12, r10, ror #8\n",
-            "sxtb16 lr, r11, ror #8\n",
-            "smlabb r1, r12, lr, r1\n",
-            "smlatt r3, r12, lr, r3\n",
+            "pkhbt lr, r11, r12, lsl #16\n",
+            "pkhtb r12, r12, r11, asr #16\n",
+            "sxtb16 r11, lr\n",
+            "ldrd r6, r7, [r10, #", $off, "]\n",
+            "smlad r0, r11, r6, r0\n",
+            "sxtb16 lr, lr, ror #8\n",
+            "smlad r1, lr, r7, r1\n",
+            "sxtb16 r11, r12\n",
+            "ldrd r6, r7, [r10, #", $off8, "]\n",
+            "smlad r2, r11, r6, r2\n",
+            "sxtb16 r12, r12, ror #8\n",
+            "smlad r3, r12, r7, r3\n",
         )
     };
 }
 
-/// The three taps of one kernel row of [`dw3x3_pixel_ssat8`].
-macro_rules! dw3x3_row_asm {
-    () => {
-        concat!(dw3x3_tap_asm!(""), dw3x3_tap_asm!(", r8"), dw3x3_tap_asm!(", r8, lsl #1"))
+/// The requantisation of the doubled accumulator `$r` in [`dw3x3_run`]: `LDM` of the
+/// channel's `[m, addend, e]` at `lr` (into `r6`, `r7`, `r11`), `ADD`, `SMMLAR`, `ASR`, `SSAT`.
+#[rustfmt::skip]
+macro_rules! dw3x3_requant_asm {
+    ($r:literal) => {
+        concat!(
+            "ldm lr!, {{r6, r7, r11}}\n",
+            "add r7, r7, ", $r, ", asr #31\n",
+            "smmlar ", $r, ", ", $r, ", r6, r7\n",
+            "asr ", $r, ", ", $r, ", r11\n",
+            "ssat ", $r, ", #8, ", $r, "\n",
+        )
     };
 }
 
-/// From one kernel row of [`dw3x3_pixel_ssat8`] to the next: the input pointer `r4` by the row
-/// stride `r9`, the weight pointer `r5` by 3 taps of `r8` channels.
-macro_rules! dw3x3_next_row_asm {
-    () => {
-        concat!("add r4, r4, r9\n", "add r5, r5, r8, lsl #1\n", "add r5, r5, r8")
-    };
-}
-
-/// One interior pixel of a 3x3 depthwise convolution (dilation 1, channel multiplier 1,
-/// `c = out.len()` channels, a multiple of 4), with the zero-point-folded initial values `acc0`
-/// and the `FastRequant` table `rq`; semantics of [`super::dw3x3_pixel_ssat8_scalar`]. The whole
-/// pixel is assembly when the preconditions hold (else the scalar version): per quad 3
-/// instructions for the initial values, 90 for the 9 taps ([`dw3x3_tap_asm`], offsets by
-/// register, so no tap table), 6 for the kernel-row steps, 5 to return to the next quad,
-/// 6 per channel for the requantisation, 6 for the stores and 3 for the loop (a 16-byte stack
-/// frame for the table, output and end pointers, as the tap loop uses every register).
+/// A rectangle of 3x3 depthwise pixels for one quad of channels (semantics of
+/// [`super::dw3x3_run_scalar`], which runs instead when `run` does not fit the slices). Per
+/// pixel: 1 `LDM` for the initial values, 4 tap pairs ([`dw3x3_pair_asm`], 14 with the loads;
+/// the input pointer walks the 3 columns, rows by the register offsets `row`, `2 row`), the
+/// single tap `(2, 2)` (8), the requantisation (21 for 4 channels), 4 stores and 5 for the
+/// steps and the loop: 97 instructions for 36 MACs. The loop state (steps, end pointer, rows
+/// left) is in the frame's run words; `r6`/`r7` (LLVM's base and frame pointers, which
+/// cannot be operands) are saved on the stack for the block.
 #[inline(always)]
-pub fn dw3x3_pixel_ssat8(x: &[i8], x0: usize, row: usize, w: &[i8], acc0: &[u32], rq: &[[u32; 3]], out: &mut [i8]) {
-    let c = out.len();
-    // Bytes read: input `x0 + 4q + ky row + kx c + 0..4` and weights `(3 ky + kx) c + 4q + 0..4`
-    // for `q < c / 4`, `ky, kx < 3`; the largest ends are `x0 + 2 row + 3 c` and `9 c`.
-    let x_end = row.checked_mul(2).and_then(|r| r.checked_add(x0)).and_then(|r| r.checked_add(3 * c));
-    let ok = c > 0
-        && c.is_multiple_of(4)
-        && acc0.len() >= c
-        && rq.len() >= c
-        && c.checked_mul(9).is_some_and(|n| n <= w.len())
-        && x_end.is_some_and(|e| e <= x.len())
-        && u32::try_from(row).is_ok();
-    if !ok {
-        super::dw3x3_pixel_ssat8_scalar(x, x0, row, w, acc0, rq, out);
+pub fn dw3x3_run(x: &[i8], out: &mut [i8], q: &mut super::Dw3x3Quad, run: &super::Dw3x3Run) {
+    if !run.fits(x.len(), out.len()) {
+        super::dw3x3_run_scalar(x, out, q, run);
         return;
     }
-    let out_p = out.as_mut_ptr();
-    // SAFETY: `c <= out.len()`: one past the last byte written.
-    let out_end = unsafe { out_p.add(c) };
-    // SAFETY: `x0 <= x_end <= x.len()`.
-    let xb = unsafe { x.as_ptr().add(x0) };
-    // SAFETY: checked above: `c` is a positive multiple of 4, the input holds `x0 + 2 row + 3 c`
-    // bytes and the weights `9 c`. Quad `q` (`r4` = `xb + 4q`, `r5` = `w + 4q` at its start)
-    // reads the words at `r4 + ky row + kx c` and `r5 + (3 ky + kx) c` (LDR allows unaligned
-    // addresses), all inside the slices by the bounds above, `acc0[4q..4q+4]` (LDM, 4-byte
-    // aligned), `rq[4q..4q+4]` (4 LDM of 3 words) and writes `out[4q..4q+4]`; after the taps
-    // `r4`/`r5` are stepped back by the two row advances and on by 4. The loop ends when the
-    // output pointer reaches `out_end` (`c / 4 >= 1` iterations). The 4-word frame pushed at
-    // entry is popped at exit (16 bytes, keeping 8-byte alignment). Only the listed registers
-    // and the flags (Q) are written.
+    // SAFETY: `fits`: `x0 <= x.len()`, `o0 <= out.len()`.
+    let (xp, op) = unsafe { (x.as_ptr().add(run.x0), out.as_mut_ptr().add(run.o0)) };
+    let row_out = run.cols.wrapping_mul(run.dx_out) as u32;
+    let w = &mut q.words[super::DW3X3_RUN..];
+    w[0] = run.dx_in.wrapping_sub(2 * run.c) as u32;
+    w[1] = run.dx_out as u32;
+    w[2] = (op as usize as u32).wrapping_add(row_out);
+    w[3] = run.rows as u32;
+    w[4] = run.dy_in.wrapping_sub(run.cols.wrapping_mul(run.dx_in)) as u32;
+    w[5] = (run.dy_out as u32).wrapping_sub(row_out);
+    w[6] = row_out;
+    // SAFETY: `fits` checked that the run is not empty, that every offset fits in 32 bits and
+    // that every pixel `(r, col)` reads only the input words at `x0 + r dy_in + col dx_in +
+    // ky row + kx c` (`ky, kx < 3`; LDR allows unaligned addresses) and writes the 4 bytes at
+    // `o0 + r dy_out + col dx_out`, all inside the slices. The pointers step exactly so: the
+    // input pointer `r4` walks `+c`, `+c` over a pixel's columns and then by `dx_in - 2c`,
+    // the output pointer `r9` by `dx_out`; a row ends when `r9` reaches the row's end
+    // (`cols >= 1` pixels), then both pointers move to the next row (`dy_in - cols dx_in`,
+    // `dy_out - cols dx_out`, wrapping 32-bit arithmetic as the addresses) until `rows >= 1`
+    // rows are done. The frame `q` (8-byte aligned, as LDRD/LDM need) is read at word offsets
+    // < 41 and its run words 36 (end) and 37 (rows left) written. `r6`/`r7` are pushed at
+    // entry and popped at exit (8 bytes, keeping the stack 8-byte aligned); nothing else reads
+    // them meanwhile (all operands are registers). Only the listed registers and the flags
+    // (Q, NZCV) are written otherwise.
     unsafe {
         asm!(
             ".arch armv7e-m",
-            "push {{r0, r1, r2, r3}}",
-            "3:",
-            "ldr lr, [sp]",
-            "ldm lr!, {{r0, r1, r2, r3}}",
-            "str lr, [sp]",
-            dw3x3_row_asm!(),
-            dw3x3_next_row_asm!(),
-            dw3x3_row_asm!(),
-            dw3x3_next_row_asm!(),
-            dw3x3_row_asm!(),
-            "sub r4, r4, r9, lsl #1",
-            "add r4, r4, #4",
-            "sub r5, r5, r8, lsl #2",
-            "sub r5, r5, r8, lsl #1",
-            "add r5, r5, #4",
-            "ldr r10, [sp, #4]",
-            depthwise_requant_quad_asm!("r10"),
-            "str r10, [sp, #4]",
-            "ldr r10, [sp, #8]",
-            "strb r0, [r10], #1",
-            "strb r1, [r10], #1",
-            "strb r2, [r10], #1",
-            "strb r3, [r10], #1",
-            "str r10, [sp, #8]",
-            "ldr lr, [sp, #12]",
-            "cmp r10, lr",
-            "bne 3b",
-            "add sp, sp, #16",
-            inout("r0") acc0.as_ptr() => _,
-            inout("r1") rq.as_ptr() => _,
-            inout("r2") out_p => _,
-            inout("r3") out_end => _,
-            inout("r4") xb => _,
-            inout("r5") w.as_ptr() => _,
-            in("r8") c as u32,
-            in("r9") row as u32,
-            out("r10") _,
+            "push {{r6, r7}}",
+            "1:",
+            "ldm r10, {{r0, r1, r2, r3}}",
+            "ldr r11, [r4]",
+            "ldr r12, [r4, r5]",
+            dw3x3_pair_asm!("16", "24"),
+            "ldr r11, [r4, r5, lsl #1]",
+            "add r4, r4, r8",
+            "ldr r12, [r4, r5, lsl #1]",
+            dw3x3_pair_asm!("32", "40"),
+            "ldr r11, [r4]",
+            "ldr r12, [r4, r5]",
+            dw3x3_pair_asm!("48", "56"),
+            "add r4, r4, r8",
+            "ldr r11, [r4]",
+            "ldr r12, [r4, r5]",
+            dw3x3_pair_asm!("64", "72"),
+            "ldr r11, [r4, r5, lsl #1]",
+            "sxtb16 r12, r11",
+            "ldrd r6, r7, [r10, #80]",
+            "smlabb r0, r12, r6, r0",
+            "smlatt r2, r12, r6, r2",
+            "sxtb16 r11, r11, ror #8",
+            "smlabb r1, r11, r7, r1",
+            "smlatt r3, r11, r7, r3",
+            "add lr, r10, #88",
+            dw3x3_requant_asm!("r0"),
+            dw3x3_requant_asm!("r1"),
+            dw3x3_requant_asm!("r2"),
+            dw3x3_requant_asm!("r3"),
+            "strb r0, [r9]",
+            "strb r1, [r9, #1]",
+            "strb r2, [r9, #2]",
+            "strb r3, [r9, #3]",
+            "ldm lr, {{r6, r7, r11}}",
+            "add r4, r4, r6",
+            "add r9, r9, r7",
+            "cmp r9, r11",
+            "bne 1b",
+            "ldr r6, [r10, #148]",
+            "subs r6, r6, #1",
+            "beq 2f",
+            "str r6, [r10, #148]",
+            "add lr, r10, #152",
+            "ldm lr, {{r6, r7, r11}}",
+            "add r4, r4, r6",
+            "add r9, r9, r7",
+            "add r11, r9, r11",
+            "str r11, [r10, #144]",
+            "b 1b",
+            "2:",
+            "pop {{r6, r7}}",
+            out("r0") _,
+            out("r1") _,
+            out("r2") _,
+            out("r3") _,
+            inout("r4") xp => _,
+            in("r5") run.row as u32,
+            in("r8") run.c as u32,
+            inout("r9") op => _,
+            in("r10") q.words.as_mut_ptr(),
             out("r11") _,
             out("r12") _,
             out("lr") _,

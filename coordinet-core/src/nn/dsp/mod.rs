@@ -7,7 +7,7 @@
 //! assembly loops ([`dot_groups`]/[`dot_groups_from`]: the dense/pointwise reduction, [`pointwise_block`]: a whole
 //! 4-pixel block of the 1x1 kernel with requantisation, [`widen_column`]: its im2col copy,
 //! [`dw_quad`]: the depthwise taps, [`dw_pixel_ssat8`]: a whole depthwise pixel,
-//! [`dw3x3_pixel_ssat8`]: a whole interior 3x3 depthwise pixel without a tap table), elsewhere
+//! [`dw3x3_run`]: a rectangle of 3x3 depthwise pixels for one quad of channels), elsewhere
 //! plain Rust with the same bit-exact semantics (wrapping accumulation), so the host conformance
 //! tests exercise the same algorithm and data layout the device runs; the assembly itself is
 //! checked against the reference on the Cortex-M7, M4F and M55 models by
@@ -61,8 +61,8 @@ use portable as imp;
 mod sse2;
 
 pub use imp::{
-    dot_groups, dot_groups_from, dw_pixel_ssat8, dw_quad, dw3x3_pixel_ssat8, pointwise_block, sadd16, smlabb, smlad,
-    smlatt, smmlar, ssub16, sxtb16, sxtb16_ror8, widen_column,
+    dot_groups, dot_groups_from, dw_pixel_ssat8, dw_quad, dw3x3_run, pointwise_block, sadd16, smlabb, smlad, smlatt,
+    smmlar, ssub16, sxtb16, sxtb16_ror8, widen_column,
 };
 
 /// Most taps of a [`TapTable`].
@@ -186,46 +186,162 @@ fn dw_pixel_ssat8_scalar(
     }
 }
 
-/// Semantics of [`dw3x3_pixel_ssat8`] (one interior pixel of a 3x3 depthwise convolution with
-/// dilation 1 and channel multiplier 1, `c = out.len()` channels): for each channel `ch`,
-/// `acc = acc0[ch] + sum over ky, kx < 3 of x[x0 + ky row + kx c + ch] * w[(3 ky + kx) c + ch]`
-/// (wrapping; the input zero point is folded into `acc0`), then
-/// `out[ch] = SSAT8(SMMLAR(2 acc, m, addend + (2 acc >> 31)) >> e)` with `rq[ch] = [m, addend, e]`.
-/// Channels whose operands are out of bounds are left unwritten. Channel-contiguous, so it
-/// vectorises on the host.
-fn dw3x3_pixel_ssat8_scalar(x: &[i8], x0: usize, row: usize, w: &[i8], acc0: &[u32], rq: &[[u32; 3]], out: &mut [i8]) {
-    let c = out.len();
-    let mut c0 = 0;
-    while c0 < c {
-        let n = DW3X3_BLOCK.min(c - c0);
-        let mut acc_block = [0i32; DW3X3_BLOCK];
-        let acc = &mut acc_block[..n];
-        let Some(init) = acc0.get(c0..c0 + n) else { return };
-        for (a, &v) in acc.iter_mut().zip(init) {
-            *a = v as i32;
+/// `PKHBT(a, b, LSL 16)`: the low halfword of `a` below the low halfword of `b`.
+#[inline(always)]
+fn pkhbt16(a: u32, b: u32) -> u32 {
+    (a & 0xFFFF) | (b << 16)
+}
+
+/// `PKHTB(b, a, ASR 16)`: the high halfword of `a` below the high halfword of `b`.
+#[inline(always)]
+fn pkhtb16(b: u32, a: u32) -> u32 {
+    (b & 0xFFFF_0000) | (a >> 16)
+}
+
+/// Words of a [`Dw3x3Quad`].
+const DW3X3_WORDS: usize = 41;
+/// The taps `(wy, wx)` of the window paired in one `SMLAD` each, in the order of
+/// [`dw3x3_run`]'s weight words (the ninth tap, `(2, 2)`, is the single one).
+const DW3X3_PAIRS: [[(usize, usize); 2]; 4] = [[(0, 0), (1, 0)], [(2, 0), (2, 1)], [(0, 1), (1, 1)], [(0, 2), (1, 2)]];
+/// Word index of the first weight pair, of the single tap, of the requantisation table and of
+/// the run words (written by [`dw3x3_run`]) in a [`Dw3x3Quad`].
+const DW3X3_W: usize = 4;
+const DW3X3_SINGLE: usize = 20;
+const DW3X3_RQ: usize = 22;
+const DW3X3_RUN: usize = 34;
+
+/// The operands of one quad of channels `4q .. 4q + 4` of a 3x3 depthwise convolution
+/// (dilation 1, channel multiplier 1) for [`dw3x3_run`], prepared once per quad and window
+/// class: words 0-3 the initial accumulators `2 (bias - zp sum w)` (the input zero point folded
+/// in, doubled for the requantisation), 4-19 the 4 tap pairs of [`DW3X3_PAIRS`] (per channel
+/// `k` one word `(2 w_a[k], 2 w_b[k])`), 20-21 the single tap `(2, 2)` as `SXTB16` pairs of the
+/// doubled weights (channels 0/2, 1/3), 22-33 the [`crate::nn::requant::FastRequant`] words
+/// `[m, addend, e]` of the 4 channels, 34-40 the loop state of the run.
+#[derive(Debug, Clone)]
+#[repr(C, align(8))]
+pub struct Dw3x3Quad {
+    words: [u32; DW3X3_WORDS],
+}
+
+impl Dw3x3Quad {
+    /// The operands from the raw weight words of the window taps (`taps[wy][wx]`: the 4
+    /// channels' int8 weights, 0 for a tap that falls in the padding), the 4 biases, the input
+    /// zero point and the 4 channels' `FastRequant` words.
+    pub fn new(taps: &[[u32; 3]; 3], bias: &[i32; 4], zp: i32, rq: &[[u32; 3]; 4]) -> Self {
+        let mut words = [0u32; DW3X3_WORDS];
+        // Per-channel weight sums in 16-bit lanes (|sum| <= 9 * 128).
+        let (mut s02, mut s13) = (0u32, 0u32);
+        for &t in taps.iter().flatten() {
+            s02 = sadd16(s02, sxtb16(t));
+            s13 = sadd16(s13, sxtb16_ror8(t));
         }
-        let mut complete = true;
-        for tap in 0..9usize {
-            let xo = (tap / 3).checked_mul(row).and_then(|o| o.checked_add(x0 + (tap % 3) * c + c0));
-            let wo = tap * c + c0;
-            let (Some(xs), Some(ws)) = (xo.and_then(|o| x.get(o..o + n)), w.get(wo..wo + n)) else {
-                complete = false;
-                break;
-            };
-            for ((a, &xv), &wv) in acc.iter_mut().zip(xs).zip(ws) {
-                *a = a.wrapping_add(i32::from(xv) * i32::from(wv));
-            }
+        let sums = [s02 as u16 as i16, s13 as u16 as i16, (s02 >> 16) as u16 as i16, (s13 >> 16) as u16 as i16];
+        for ((a, &b), &s) in words.iter_mut().zip(bias).zip(&sums) {
+            *a = b.wrapping_sub(zp.wrapping_mul(i32::from(s))).wrapping_mul(2) as u32;
         }
-        let (Some(r), true) = (rq.get(c0..c0 + n), complete) else { return };
-        for ((y, &a), r) in out[c0..c0 + n].iter_mut().zip(acc.iter()).zip(r) {
-            *y = pointwise_requant_ssat8(a.wrapping_mul(2), &[0, r[0], r[1], r[2]]);
+        let tap = |(y, x): (usize, usize)| taps.get(y).and_then(|r| r.get(x)).copied().unwrap_or(0);
+        let dbl = |v: u32| sadd16(v, v);
+        for (dst, &[a, b]) in words[DW3X3_W..DW3X3_SINGLE].as_chunks_mut::<4>().0.iter_mut().zip(&DW3X3_PAIRS) {
+            let (ta, tb) = (tap(a), tap(b));
+            let (p, q) = (pkhbt16(ta, tb), pkhtb16(tb, ta));
+            *dst = [dbl(sxtb16(p)), dbl(sxtb16_ror8(p)), dbl(sxtb16(q)), dbl(sxtb16_ror8(q))];
         }
-        c0 += n;
+        let t22 = tap((2, 2));
+        words[DW3X3_SINGLE] = dbl(sxtb16(t22));
+        words[DW3X3_SINGLE + 1] = dbl(sxtb16_ror8(t22));
+        for (dst, r) in words[DW3X3_RQ..DW3X3_RUN].as_chunks_mut::<3>().0.iter_mut().zip(rq) {
+            *dst = *r;
+        }
+        Self { words }
     }
 }
 
-/// Channels per stack accumulator block of [`dw3x3_pixel_ssat8_scalar`].
-const DW3X3_BLOCK: usize = 64;
+/// A rectangle of output pixels for [`dw3x3_run`], all with the same [`Dw3x3Quad`]: `rows` x
+/// `cols` pixels; the first one reads its 3x3 window (4 channels per tap) at the input byte
+/// offsets `x0 + ky row + kx c` and writes its 4 outputs at `o0`; the next pixel in a row is
+/// `dx_in`/`dx_out` bytes on, the next row `dy_in`/`dy_out`.
+#[derive(Debug, Clone, Copy)]
+pub struct Dw3x3Run {
+    /// Input offset of the first pixel's window.
+    pub x0: usize,
+    /// Output offset of the first pixel's 4 channels.
+    pub o0: usize,
+    /// Input row stride (bytes).
+    pub row: usize,
+    /// Input column (pixel) stride (bytes).
+    pub c: usize,
+    /// Pixels per row (at least 1).
+    pub cols: usize,
+    /// Rows (at least 1).
+    pub rows: usize,
+    /// Input step to the next pixel of a row.
+    pub dx_in: usize,
+    /// Input step to the next row.
+    pub dy_in: usize,
+    /// Output step to the next pixel of a row.
+    pub dx_out: usize,
+    /// Output step to the next row.
+    pub dy_out: usize,
+}
+
+impl Dw3x3Run {
+    /// `true` if every pixel's reads (`x0 + .. + 2 row + 2 c + 4 <= x_len`) and writes (4 bytes)
+    /// are in bounds, the run is not empty and every offset fits in 32 bits. All steps are
+    /// non-negative, so the last pixel has the largest offsets.
+    fn fits(&self, x_len: usize, o_len: usize) -> bool {
+        let last = |first: usize, dx: usize, dy: usize| {
+            let r = self.rows.checked_sub(1)?.checked_mul(dy)?;
+            first.checked_add(r)?.checked_add(self.cols.checked_sub(1)?.checked_mul(dx)?)
+        };
+        let window = self.row.checked_mul(2).and_then(|r| r.checked_add(self.c.checked_mul(2)?)?.checked_add(4));
+        let x_end = last(self.x0, self.dx_in, self.dy_in).and_then(|l| l.checked_add(window?));
+        let o_end = last(self.o0, self.dx_out, self.dy_out).and_then(|l| l.checked_add(4));
+        let small = |v: usize| u32::try_from(v).is_ok();
+        x_end.is_some_and(|e| e <= x_len && small(e))
+            && o_end.is_some_and(|e| e <= o_len && small(e))
+            && [self.dx_in, self.dy_in, self.dx_out, self.dy_out, self.cols, self.rows].iter().all(|&v| small(v))
+    }
+}
+
+/// Semantics of [`dw3x3_run`]: for every pixel of `run` and channel `k < 4`,
+/// `acc = q[k] + sum over the 9 window taps of 2 w[k] x` (the products through the frame's
+/// pair and single words, wrapping), then `out[k] = SSAT8(SMMLAR(acc, m, addend + (acc >> 31))
+/// >> e)`. Nothing is written unless `run` fits the slices.
+fn dw3x3_run_scalar(x: &[i8], out: &mut [i8], q: &Dw3x3Quad, run: &Dw3x3Run) {
+    if !run.fits(x.len(), out.len()) {
+        return;
+    }
+    let w = &q.words;
+    let word = |o: usize| x.get(o..o + 4).and_then(|b| <&[i8; 4]>::try_from(b).ok()).map_or(0, load_word);
+    let pairs = w[DW3X3_W..DW3X3_SINGLE].as_chunks::<4>().0;
+    let rqs = w[DW3X3_RQ..DW3X3_RUN].as_chunks::<3>().0;
+    let (s02, s13) = (w[DW3X3_SINGLE], w[DW3X3_SINGLE + 1]);
+    for r in 0..run.rows {
+        for col in 0..run.cols {
+            let x0 = run.x0 + r * run.dy_in + col * run.dx_in;
+            let tap = |(y, c): (usize, usize)| word(x0 + y * run.row + c * run.c);
+            let mut acc = [w[0] as i32, w[1] as i32, w[2] as i32, w[3] as i32];
+            for (ws, &[a, b]) in pairs.iter().zip(&DW3X3_PAIRS) {
+                let (xa, xb) = (tap(a), tap(b));
+                let (p, h) = (pkhbt16(xa, xb), pkhtb16(xb, xa));
+                acc[0] = smlad(sxtb16(p), ws[0], acc[0]);
+                acc[1] = smlad(sxtb16_ror8(p), ws[1], acc[1]);
+                acc[2] = smlad(sxtb16(h), ws[2], acc[2]);
+                acc[3] = smlad(sxtb16_ror8(h), ws[3], acc[3]);
+            }
+            let t = tap((2, 2));
+            acc[0] = smlabb(sxtb16(t), s02, acc[0]);
+            acc[2] = smlatt(sxtb16(t), s02, acc[2]);
+            acc[1] = smlabb(sxtb16_ror8(t), s13, acc[1]);
+            acc[3] = smlatt(sxtb16_ror8(t), s13, acc[3]);
+            let o = run.o0 + r * run.dy_out + col * run.dx_out;
+            let Some(y) = out.get_mut(o..o + 4) else { return };
+            for ((y, &a), rq) in y.iter_mut().zip(&acc).zip(rqs) {
+                *y = pointwise_requant_ssat8(a, &[0, rq[0], rq[1], rq[2]]);
+            }
+        }
+    }
+}
 
 /// Portable `widen_column`: for each group `g`, pixel `j`'s words `SXTB16(x)`, `SXTB16(x, ROR 8)`.
 #[inline(always)]
@@ -365,41 +481,56 @@ mod tests {
             proptest::prop_assert_eq!(accumulated(init, |acc| dot_groups_raw(&row, &cols, acc)), scalar_sums(init, &w, &cols));
         }
 
-        /// The interior 3x3 pixel (zero point folded into the initial values, offsets by
-        /// register) equals the tap-table pixel with the zero point applied per product.
+        /// The 3x3 run (zero point folded into the initial values, pre-widened doubled weight
+        /// pairs, a rectangle of pixels) equals the direct formula `requant(2 (bias +
+        /// sum (x - zp) w))` per pixel and channel, taps in the padding given weight 0.
         #[test]
-        fn dw3x3_pixel_equals_tap_table_pixel(
-            quads in 1usize..24, in_w in 3usize..9, x0_px in 0usize..4, extra in 0usize..9,
-            zp in -128i32..128, seed in proptest::prelude::any::<u64>(),
+        fn dw3x3_run_equals_direct_formula(
+            quads in 1usize..5, in_w in 3usize..9, cols in 1usize..4, rows in 1usize..3,
+            stride in 1usize..3, zp in -128i32..128, zero_taps in proptest::prelude::any::<u16>(),
+            seed in proptest::prelude::any::<u64>(),
         ) {
             let mut rng = crate::nn::test_support::Xorshift::new(seed);
             let mut next = move || rng.next_u64();
             let c = 4 * quads;
-            let (row, x0) = (in_w * c, x0_px * c);
-            let xl = x0 + 2 * row + 3 * c + extra;
+            let row = in_w * c;
+            let q = (next() as usize) % quads;
+            let run = Dw3x3Run {
+                x0: 4 * q + c * ((next() as usize) % 2), o0: 4 * q, row, c, cols, rows,
+                dx_in: stride * c, dy_in: stride * row, dx_out: c, dy_out: (cols + 1) * c,
+            };
+            let xl = run.x0 + (rows - 1) * run.dy_in + (cols - 1) * run.dx_in + 2 * row + 2 * c + 4 + (next() as usize) % 5;
             let x: std::vec::Vec<i8> = (0..xl).map(|_| next() as i8).collect();
-            let w: std::vec::Vec<i8> = (0..9 * c).map(|_| next() as i8).collect();
-            let bias: std::vec::Vec<i32> = (0..c).map(|_| (next() as i32) >> 12).collect();
-            let rq: std::vec::Vec<[u32; 3]> =
-                (0..c).map(|_| [(next() as u32) >> 1, (next() as u32) >> 10, 1 + next() as u32 % 22]).collect();
-            let acc0: std::vec::Vec<u32> = (0..c)
-                .map(|ch| {
-                    let wsum: i32 = (0..9).map(|t| i32::from(w[t * c + ch])).sum();
-                    bias[ch].wrapping_sub(zp * wsum) as u32
-                })
-                .collect();
-            let mut t = TapTable::new(xl, 9 * c, c);
-            for tap in 0..9 {
-                proptest::prop_assert!(t.push(x0 + (tap / 3) * row + (tap % 3) * c, tap * c));
+            let taps: [[u32; 3]; 3] = core::array::from_fn(|y| {
+                core::array::from_fn(|t| if zero_taps >> (3 * y + t) & 1 == 1 { 0 } else { next() as u32 })
+            });
+            let bias: [i32; 4] = core::array::from_fn(|_| (next() as i32) >> 12);
+            let rq: [[u32; 3]; 4] = core::array::from_fn(|_| [(next() as u32) >> 1, (next() as u32) >> 10, 1 + next() as u32 % 22]);
+            let mut frame = Dw3x3Quad::new(&taps, &bias, zp, &rq);
+            let ol = (rows - 1) * run.dy_out + (cols - 1) * run.dx_out + c;
+            let mut got = std::vec![0i8; ol];
+            dw3x3_run(&x, &mut got, &mut frame, &run);
+            let mut want = std::vec![0i8; ol];
+            for r in 0..rows {
+                for col in 0..cols {
+                    let x0 = run.x0 + r * run.dy_in + col * run.dx_in;
+                    for k in 0..4 {
+                        let mut acc = bias[k];
+                        for (ky, tr) in taps.iter().enumerate() {
+                            for (kx, &t) in tr.iter().enumerate() {
+                                let w = i32::from((t >> (8 * k)) as u8 as i8);
+                                acc = acc.wrapping_add((i32::from(x[x0 + ky * row + kx * c + k]) - zp) * w);
+                            }
+                        }
+                        let r3 = rq[k];
+                        want[run.o0 + r * run.dy_out + col * run.dx_out + k] =
+                            pointwise_requant_ssat8(acc.wrapping_mul(2), &[0, r3[0], r3[1], r3[2]]);
+                    }
+                }
             }
-            let zp_pair = pack_i16x2(zp as i16, zp as i16);
-            let mut want = std::vec![0i8; c];
-            dw_pixel_ssat8_scalar(&x, &w, &t, quads, zp_pair, &bias, &rq, &mut want);
-            let mut got = std::vec![0i8; c];
-            dw3x3_pixel_ssat8(&x, x0, row, &w, &acc0, &rq, &mut got);
             proptest::prop_assert_eq!(&got, &want);
-            let mut scalar = std::vec![0i8; c];
-            dw3x3_pixel_ssat8_scalar(&x, x0, row, &w, &acc0, &rq, &mut scalar);
+            let mut scalar = std::vec![0i8; ol];
+            dw3x3_run_scalar(&x, &mut scalar, &Dw3x3Quad::new(&taps, &bias, zp, &rq), &run);
             proptest::prop_assert_eq!(scalar, want);
         }
 

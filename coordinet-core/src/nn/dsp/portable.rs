@@ -126,11 +126,11 @@ pub fn dw_pixel_ssat8(
     }
 }
 
-/// One interior 3x3 depthwise pixel with fast requantisation (portable): the channel-contiguous
-/// `super::dw3x3_pixel_ssat8_scalar` itself.
+/// A rectangle of 3x3 depthwise pixels for one quad of channels (portable): the scalar form
+/// `super::dw3x3_run_scalar` itself.
 #[inline(always)]
-pub fn dw3x3_pixel_ssat8(x: &[i8], x0: usize, row: usize, w: &[i8], acc0: &[u32], rq: &[[u32; 3]], out: &mut [i8]) {
-    super::dw3x3_pixel_ssat8_scalar(x, x0, row, w, acc0, rq, out);
+pub fn dw3x3_run(x: &[i8], out: &mut [i8], q: &mut super::Dw3x3Quad, run: &super::Dw3x3Run) {
+    super::dw3x3_run_scalar(x, out, q, run);
 }
 
 /// Channels per stack accumulator block of the portable [`dw_pixel_ssat8`].

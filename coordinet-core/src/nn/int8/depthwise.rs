@@ -6,7 +6,7 @@
 //! the short [`FastRequant`] form of the pointwise kernel (`SMMLAR` + shift, ~5 instructions per
 //! output), else [`PreparedRequant`].
 //!
-//! - **Interior 3x3** (`interior_3x3_applies`: 3x3, dilation 1, channel multiplier 1, channels a
+//! - **Interior 3x3** (`runs_3x3_apply`: 3x3, dilation 1, channel multiplier 1, channels a
 //!   multiple of 4, fast requantisation, the int8 range as the clamp, no LUT, no position bias):
 //!   the pixels whose window lies inside the input. The input zero point is folded into the
 //!   initial values once per call (`bias - zp * sum w`, an exact identity of the integer sum),
@@ -27,7 +27,9 @@
 use super::Operands;
 use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
-use crate::nn::dsp::{MAX_TAPS, TapTable, dw_pixel_ssat8, dw_quad, dw3x3_pixel_ssat8, pack_i16x2};
+use crate::nn::dsp::{
+    Dw3x3Quad, Dw3x3Run, MAX_TAPS, TapTable, dw_pixel_ssat8, dw_quad, dw3x3_run, load_word, pack_i16x2,
+};
 use crate::nn::requant::{FastRequant, PreparedRequant, fast_requant_for_channel, table_words};
 use crate::nn::shape::{Conv2dGeometry, ShapeError, valid_taps};
 use core::num::NonZeroUsize;
@@ -56,17 +58,17 @@ pub(super) fn depthwise_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: O
     // work is the requantisation, one clamp and one store.
     if let Some(slow) = fast_requant_plan(g, params, bias) {
         prepare(prepared, params, true);
-        let interior = interior_3x3_applies(g, params);
-        let ops = Operands { input, weights, bias, output: &mut *output, scratch: &mut *acc_all };
-        // |acc| < 2^30 (checked), so `2 acc` is exact; `FastRequant` includes `zp_out`. With the
-        // whole int8 range as the clamp, a pixel is one assembly block (`ssat_pixel`).
-        let rq = |a: i32, w: &[u32; 3]| FastRequant::from_words(w).apply(a.wrapping_mul(2));
-        with_epilogue!(params, |finish, full| {
-            let mode = Mode { ssat_pixel: full, skip_interior: interior };
-            dw_impl(g, mult, params, ops, prepared, mode, |a, w| finish(rq(a, w)))
-        });
-        if interior {
-            dw_interior_3x3(g, params.input_zero_point, input, weights, bias, output, acc_all, prepared);
+        if runs_3x3_apply(g, params) {
+            dw_3x3_runs(g, params.input_zero_point, input, weights, bias, output, prepared);
+        } else {
+            let ops = Operands { input, weights, bias, output: &mut *output, scratch: &mut *acc_all };
+            // |acc| < 2^30 (checked), so `2 acc` is exact; `FastRequant` includes `zp_out`. With
+            // the whole int8 range as the clamp, a pixel is one assembly block (`ssat_pixel`).
+            let rq = |a: i32, w: &[u32; 3]| FastRequant::from_words(w).apply(a.wrapping_mul(2));
+            with_epilogue!(params, |finish, full| {
+                let mode = Mode { ssat_pixel: full };
+                dw_impl(g, mult, params, ops, prepared, mode, |a, w| finish(rq(a, w)))
+            });
         }
         if !slow.channels().is_empty() {
             with_epilogue!(params, |finish, _full| recompute_slow_channels(
@@ -79,7 +81,7 @@ pub(super) fn depthwise_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: O
     let zp_out = params.output_zero_point;
     let ops = Operands { input, weights, bias, output, scratch: acc_all };
     let rq = |a: i32, w: &[u32; 3]| PreparedRequant::from_words(w).apply(a).saturating_add(zp_out);
-    let mode = Mode { ssat_pixel: false, skip_interior: false };
+    let mode = Mode { ssat_pixel: false };
     with_epilogue!(params, |finish, _full| dw_impl(g, mult, params, ops, prepared, mode, |a, w| finish(rq(a, w))));
     Ok(())
 }
@@ -94,11 +96,15 @@ fn prepare(prepared: &mut [[u32; 3]], params: &ConvI8Params<'_>, fast: bool) {
     }
 }
 
-/// `true` if the interior pixels can take [`dw_interior_3x3`] (given the fast requantisation):
-/// a 3x3 kernel with dilation 1, channel multiplier 1, a multiple of 4 channels, the int8 range
-/// as the clamp, no activation table and no position bias.
-fn interior_3x3_applies(g: &Conv2dGeometry, params: &ConvI8Params<'_>) -> bool {
+/// `true` if the layer takes [`dw_3x3_runs`] (given the fast requantisation): a 3x3 kernel
+/// with dilation 1, an int8 input zero point (the padding value of the halos), strides up to
+/// 48, channel multiplier 1, a multiple of 4 channels, the int8 range as the clamp, no
+/// activation table and no position bias.
+fn runs_3x3_apply(g: &Conv2dGeometry, params: &ConvI8Params<'_>) -> bool {
     (g.k_h, g.k_w, g.dilation_h, g.dilation_w) == (3, 3, 1, 1)
+        && (-128..=127).contains(&params.input_zero_point)
+        && g.stride_h <= HALO_BYTES / 16
+        && g.stride_w <= HALO_BYTES / 16
         && g.out_c == g.in_c
         && g.out_c.is_multiple_of(4)
         && params.lut.is_none()
@@ -106,53 +112,161 @@ fn interior_3x3_applies(g: &Conv2dGeometry, params: &ConvI8Params<'_>) -> bool {
         && params.position_bias.is_none()
 }
 
-/// The output pixels whose 3x3 window lies inside the input ([`interior_3x3_applies`]), one
-/// [`dw3x3_pixel_ssat8`] call each: the input zero point is folded into the initial values once
-/// per call, `acc0[c] = bias[c] - zp * sum over taps of w[tap][c]` (in `acc0`, the scratch's
-/// accumulator words), so the taps are plain products; the integer sum is the reference's,
-/// `bias + sum (x - zp) w` (wrapping arithmetic, an exact identity). `prepared` holds the
-/// [`FastRequant`] words.
-#[allow(clippy::too_many_arguments)]
-fn dw_interior_3x3(
+/// Bytes of the stack buffer of [`halo_runs`] (a zero-point padded copy of one quad's input
+/// around a border rectangle).
+const HALO_BYTES: usize = 768;
+
+/// The outputs `[first, end)` along one axis (stride `s`, padding `pad`, `n_in` inputs) whose
+/// 3 taps are all inside the input (possibly empty, `first <= end <= n_out`).
+fn inner_range(n_out: usize, s: usize, pad: usize, n_in: usize) -> (usize, usize) {
+    let first = pad.div_ceil(s).min(n_out);
+    let end = (n_in + pad).checked_sub(3).map_or(0, |v| v / s + 1).clamp(first, n_out);
+    (first, end)
+}
+
+/// The raw weight words (4 channels) of quad `q` for the 9 taps.
+fn quad_taps(weights: &[i8], c: usize, q: usize) -> [[u32; 3]; 3] {
+    core::array::from_fn(|ky| {
+        core::array::from_fn(|kx| {
+            let o = (ky * 3 + kx) * c + 4 * q;
+            weights.get(o..o + 4).and_then(|b| <&[i8; 4]>::try_from(b).ok()).map_or(0, load_word)
+        })
+    })
+}
+
+/// A rectangle of output pixels `[y0, y1) x [x0, x1)`.
+#[derive(Clone, Copy)]
+struct Rect {
+    y0: usize,
+    y1: usize,
+    x0: usize,
+    x1: usize,
+}
+
+/// Every output pixel of a layer that [`runs_3x3_apply`] to, one quad of channels at a time,
+/// with one [`Dw3x3Quad`] per quad (the weights widened and doubled once, the input zero point
+/// folded into the initial values `2 (bias - zp sum w)`, an exact identity of the integer sum):
+/// the pixels whose window is inside the input as one [`dw3x3_run`] on the input, the border
+/// rows and columns by [`halo_runs`] (their padding taps read `zp`, which the folded initial
+/// values cancel exactly). `prepared` holds the [`FastRequant`] words.
+fn dw_3x3_runs(
     g: &Conv2dGeometry,
     zp: i32,
     input: &[i8],
     weights: &[i8],
     bias: &[i32],
     output: &mut [i8],
-    acc0: &mut [u32],
     prepared: &[[u32; 3]],
 ) {
     let c = g.out_c;
-    for (ch, (a, &b)) in acc0.iter_mut().zip(bias).enumerate() {
-        let wsum: i32 = (0..9).filter_map(|t| weights.get(t * c + ch)).map(|&w| i32::from(w)).sum();
-        *a = b.wrapping_sub(zp.wrapping_mul(wsum)) as u32;
-    }
-    let full = |o: usize, stride: usize, pad: usize, input: usize| valid_taps(o, stride, 1, pad, 3, input) == (0, 3);
-    let rows = (0..g.out_h).filter(|&oy| full(oy, g.stride_h, g.pad_top, g.in_h));
-    let first_col = (0..g.out_w).find(|&ox| full(ox, g.stride_w, g.pad_left, g.in_w));
-    let Some(ox0) = first_col else { return };
-    let ox1 = (ox0..g.out_w).find(|&ox| !full(ox, g.stride_w, g.pad_left, g.in_w)).unwrap_or(g.out_w);
-    let row = g.in_w * c;
-    for oy in rows {
-        let iy = oy * g.stride_h - g.pad_top;
-        for ox in ox0..ox1 {
-            let x0 = (iy * g.in_w + ox * g.stride_w - g.pad_left) * c;
-            let p = oy * g.out_w + ox;
-            if let Some(out_px) = output.get_mut(p * c..(p + 1) * c) {
-                dw3x3_pixel_ssat8(input, x0, row, weights, acc0, prepared, out_px);
-            }
+    let (t, b) = inner_range(g.out_h, g.stride_h, g.pad_top, g.in_h);
+    let (l, r) = inner_range(g.out_w, g.stride_w, g.pad_left, g.in_w);
+    let borders = [
+        Rect { y0: 0, y1: t, x0: 0, x1: g.out_w },
+        Rect { y0: b, y1: g.out_h, x0: 0, x1: g.out_w },
+        Rect { y0: t, y1: b, x0: 0, x1: l },
+        Rect { y0: t, y1: b, x0: r, x1: g.out_w },
+    ];
+    let mut halo = [0u32; HALO_BYTES / 4];
+    let quads = bias.as_chunks::<4>().0.iter().zip(prepared.as_chunks::<4>().0).take(c / 4);
+    for (q, (bq, rq)) in quads.enumerate() {
+        let mut frame = Dw3x3Quad::new(&quad_taps(weights, c, q), bq, zp, rq);
+        if t < b && l < r {
+            let run = Dw3x3Run {
+                x0: ((t * g.stride_h - g.pad_top) * g.in_w + l * g.stride_w - g.pad_left) * c + 4 * q,
+                o0: (t * g.out_w + l) * c + 4 * q,
+                row: g.in_w * c,
+                c,
+                cols: r - l,
+                rows: b - t,
+                dx_in: g.stride_w * c,
+                dy_in: g.stride_h * g.in_w * c,
+                dx_out: c,
+                dy_out: g.out_w * c,
+            };
+            dw3x3_run(input, output, &mut frame, &run);
+        }
+        for rect in borders {
+            halo_runs(g, q, zp as i8, rect, input, output, &mut frame, &mut halo);
         }
     }
 }
 
+/// The output pixels of `rect` for quad `q` in chunks whose input windows fit [`HALO_BYTES`]:
+/// per chunk the quad's 4 input bytes of every window pixel are copied into `halo` (`zp` for
+/// the pixels in the padding) and the chunk is one [`dw3x3_run`] on it.
+#[allow(clippy::too_many_arguments)]
+fn halo_runs(
+    g: &Conv2dGeometry,
+    q: usize,
+    zp: i8,
+    rect: Rect,
+    input: &[i8],
+    output: &mut [i8],
+    frame: &mut Dw3x3Quad,
+    halo: &mut [u32; HALO_BYTES / 4],
+) {
+    let (sh, sw, c) = (g.stride_h, g.stride_w, g.out_c);
+    let zp_word = u32::from_le_bytes([zp as u8; 4]);
+    let words = HALO_BYTES / 4;
+    let span = |n: usize, s: usize| (n - 1) * s + 3;
+    let rows_max = (words / 3 - 3) / sh + 1;
+    let mut oy = rect.y0;
+    while oy < rect.y1 {
+        let rows = (rect.y1 - oy).min(rows_max);
+        let hr = span(rows, sh);
+        let cols_max = (words / hr - 3) / sw + 1;
+        let mut ox = rect.x0;
+        while ox < rect.x1 {
+            let cols = (rect.x1 - ox).min(cols_max);
+            let hc = span(cols, sw);
+            let (iy0, ix0) = ((oy * sh) as isize - g.pad_top as isize, (ox * sw) as isize - g.pad_left as isize);
+            let valid = |i0: isize, n: usize, len: usize| {
+                let lo = (-i0).clamp(0, n as isize) as usize;
+                (lo, ((len as isize - i0).clamp(lo as isize, n as isize)) as usize)
+            };
+            let (ya, yb) = valid(iy0, hr, g.in_h);
+            let (xa, xb) = valid(ix0, hc, g.in_w);
+            for (y, hrow) in halo.chunks_exact_mut(hc).take(hr).enumerate() {
+                hrow.fill(zp_word);
+                if (ya..yb).contains(&y) && xa < xb {
+                    // In bounds: `0 <= iy0 + y < in_h`, `0 <= ix0 + xa`.
+                    let start = (((iy0 + y as isize) as usize) * g.in_w + (ix0 + xa as isize) as usize) * c + 4 * q;
+                    let end = start + (xb - xa - 1) * c + 4;
+                    if let (Some(src), Some(dst)) = (input.get(start..end), hrow.get_mut(xa..xb)) {
+                        for (k, d) in dst.iter_mut().enumerate() {
+                            if let Some(w) = src.get(k * c..).and_then(|s| s.first_chunk::<4>()) {
+                                *d = u32::from_le_bytes(w.map(|b| b as u8));
+                            }
+                        }
+                    }
+                }
+            }
+            let halo_bytes: &[i8] = bytemuck::cast_slice(&halo[..]);
+            let run = Dw3x3Run {
+                x0: 0,
+                o0: (oy * g.out_w + ox) * c + 4 * q,
+                row: 4 * hc,
+                c: 4,
+                cols,
+                rows,
+                dx_in: 4 * sw,
+                dy_in: 4 * hc * sh,
+                dx_out: c,
+                dy_out: g.out_w * c,
+            };
+            dw3x3_run(halo_bytes, output, frame, &run);
+            ox += cols;
+        }
+        oy += rows;
+    }
+}
+
 /// How [`dw_impl`] runs: `ssat_pixel`, the requantisation table holds [`FastRequant`] words
-/// and the clamp is the int8 range (a whole pixel in assembly); `skip_interior`, the pixels
-/// with all 9 taps in bounds are left to [`dw_interior_3x3`].
+/// and the clamp is the int8 range (a whole pixel in assembly).
 #[derive(Clone, Copy)]
 struct Mode {
     ssat_pixel: bool,
-    skip_interior: bool,
 }
 
 /// Most channels of a call that may fail the [`FastRequant`] conditions while the others use it.
@@ -248,7 +362,7 @@ fn dw_impl(
     finish: impl Fn(i32, &[u32; 3]) -> i8,
 ) {
     let Operands { input, weights, bias, output, scratch: acc_all } = ops;
-    let Mode { ssat_pixel, skip_interior } = mode;
+    let Mode { ssat_pixel } = mode;
     let c_all = g.out_c;
     let c_in = g.in_c;
     let zp = params.input_zero_point;
@@ -262,9 +376,6 @@ fn dw_impl(
             let Some(out_px) = output.get_mut(p * c_all..(p + 1) * c_all) else { continue };
             let pb = params.position_bias.and_then(|pb| pb.get(p * c_all..(p + 1) * c_all));
             let nv = (ky1 - ky0) * (kx1 - kx0);
-            if skip_interior && nv == 9 {
-                continue;
-            }
             let fast = quads > 0 && nv <= MAX_TAPS;
             let mut table = TapTable::new(input.len(), weights.len(), 4 * quads);
             if fast {
@@ -341,6 +452,7 @@ fn dw_impl(
 #[cfg(test)]
 mod tests {
     extern crate std;
+    use std::vec;
     use std::vec::Vec;
 
     use proptest::prelude::*;
@@ -388,7 +500,7 @@ mod tests {
         {
             let g = Conv2dGeometry::simple(h, w, c, c, 3, stride, pad).with_groups(c);
             let rq = [Requant { multiplier: 1 << 30, shift: -3 }; 1];
-            assert!(interior_3x3_applies(&g, &plain_i8_params(&rq)));
+            assert!(runs_3x3_apply(&g, &plain_i8_params(&rq)));
             case(&g, 17 + i as u64, 0);
         }
     }
