@@ -6,13 +6,16 @@
 //! the short [`FastRequant`] form of the pointwise kernel (`SMMLAR` + shift, ~5 instructions per
 //! output), else [`PreparedRequant`].
 //!
-//! - **Interior 3x3** (`runs_3x3_apply`: 3x3, dilation 1, channel multiplier 1, channels a
-//!   multiple of 4, fast requantisation, the int8 range as the clamp, no LUT, no position bias):
-//!   the pixels whose window lies inside the input. The input zero point is folded into the
-//!   initial values once per call (`bias - zp * sum w`, an exact identity of the integer sum),
-//!   and a whole pixel is one assembly block ([`crate::nn::dsp::dw3x3_pixel_ssat8`]) that
-//!   addresses the 9 taps by register offsets (no tap table): 10 instructions per tap and quad.
-//! - **Everything else** (the border pixels, other kernels and epilogues): per output pixel the
+//! - **3x3 runs** (`runs_3x3_apply`: 3x3, dilation 1, channel multiplier 1, channels a multiple
+//!   of 4, an int8 input zero point, fast requantisation, the int8 range as the clamp, no LUT,
+//!   no position bias): every pixel, one quad of channels at a time (`dw_3x3_runs`). Per quad
+//!   the weights are widened, doubled and paired by taps once ([`crate::nn::dsp::Dw3x3Quad`],
+//!   on the stack) and the input zero point folded into the initial values (`2 (bias - zp sum
+//!   w)`, an exact identity of the integer sum); the pixels whose window lies inside the input
+//!   are one rectangle ([`crate::nn::dsp::dw3x3_run`]: per pixel 4 `SMLAD` tap pairs and one
+//!   single tap, 97 instructions for 36 MACs), the border rows and columns are rectangles on a
+//!   zero-point padded copy of the quad's input (`halo_runs`, a 768-byte stack buffer).
+//! - **Everything else** (other kernels and epilogues): per output pixel the
 //!   rows of the in-bounds taps (input pixel HWC, weight tap HWO) are gathered once (taps in the
 //!   padding are skipped, so borders need no special case); then 4 channels at a time are
 //!   accumulated in registers over all taps: one word load each, `SXTB16` into even/odd channel
