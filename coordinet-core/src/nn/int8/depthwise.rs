@@ -51,7 +51,12 @@ pub(super) fn scratch_words(g: &Conv2dGeometry) -> usize {
 /// The depthwise kernel; geometry, lengths and scratch size checked by the caller
 /// (the dispatcher, [`crate::nn::conv2d_i8`]). `Err` only for a geometry the validation
 /// rejects (a zero channel multiplier).
-pub(super) fn depthwise_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Operands<'_>) -> Result<(), ShapeError> {
+pub(super) fn depthwise_i8(
+    g: &Conv2dGeometry,
+    params: &ConvI8Params<'_>,
+    ops: Operands<'_>,
+    runs: bool,
+) -> Result<(), ShapeError> {
     // `out_c` is a positive multiple of `groups` in a validated geometry.
     let mult = NonZeroUsize::new(g.out_per_group()).ok_or(ShapeError::GroupsMismatch)?;
     let Operands { input, weights, bias, output, scratch } = ops;
@@ -61,7 +66,7 @@ pub(super) fn depthwise_i8(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: O
     // work is the requantisation, one clamp and one store.
     if let Some(slow) = fast_requant_plan(g, params, bias) {
         prepare(prepared, params, true);
-        if runs_3x3_apply(g, params) {
+        if runs && runs_3x3_apply(g, params) {
             dw_3x3_runs(g, params.input_zero_point, input, weights, bias, output, prepared);
         } else {
             let ops = Operands { input, weights, bias, output: &mut *output, scratch: &mut *acc_all };

@@ -37,8 +37,9 @@ pub fn conv2d_i8_scratch_words(g: &Conv2dGeometry) -> usize {
 /// [`conv2d_i8_scratch_words`] words (contents on entry irrelevant, clobbered).
 ///
 /// With `std` on x86-64 a CPU with AVX2 runs dense convolutions on the host fast path
-/// (`nn::x86_avx2::conv`: im2col and `VPMADDWD` tiles, same bits); everything else, and every call on the
-/// embedded targets, runs [`conv2d_i8_mcu`].
+/// (`nn::x86_avx2::conv`: im2col and `VPMADDWD` tiles, same bits) and depthwise layers on the
+/// per-pixel path rather than the Cortex-M runs (same bits); everything else, and every call on
+/// the embedded targets, runs [`conv2d_i8_mcu`].
 pub fn conv2d_i8(
     g: &Conv2dGeometry,
     params: &ConvI8Params<'_>,
@@ -49,8 +50,15 @@ pub fn conv2d_i8(
     scratch: &mut [u32],
 ) -> Result<(), ShapeError> {
     let ops = checked_operands(g, params, input, weights, bias, output, scratch)?;
+    // The 3x3 depthwise runs are the Cortex-M form (quads of channels with pre-widened weights);
+    // the portable code of the per-pixel path vectorises over whole channel runs and is ~1.5x
+    // faster on x86-64 (`cargo bench -p coordinet-core --bench kernels`), same bits.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    if !depthwise::handles(g) && crate::nn::x86_avx2::conv::handles(g) {
+    if depthwise::handles(g) {
+        return depthwise::depthwise_i8(g, params, ops, false);
+    }
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    if crate::nn::x86_avx2::conv::handles(g) {
         let Operands { input, weights, bias, output, .. } = ops;
         let ops = crate::nn::x86_avx2::conv::ConvOperands { input, weights, bias, output };
         crate::nn::x86_avx2::conv::conv(g, params, ops);
@@ -105,7 +113,7 @@ pub fn conv2d_i8_mcu(
 #[inline(always)]
 fn run_mcu_kernels(g: &Conv2dGeometry, params: &ConvI8Params<'_>, mut ops: Operands<'_>) -> Result<(), ShapeError> {
     if depthwise::handles(g) {
-        depthwise::depthwise_i8(g, params, ops)?;
+        depthwise::depthwise_i8(g, params, ops, true)?;
     } else if !pointwise::conv1x1_i8(g, params, &mut ops) {
         gemm::gemm_conv(g, params, ops)?;
     }
