@@ -127,8 +127,11 @@ const HALO_BYTES: usize = 768;
 /// The outputs `[first, end)` along one axis (stride `s`, padding `pad`, `n_in` inputs) whose
 /// 3 taps are all inside the input (possibly empty, `first <= end <= n_out`).
 fn inner_range(n_out: usize, s: usize, pad: usize, n_in: usize) -> (usize, usize) {
+    // `s >= 1` in a validated geometry; `max(1)` and `max`/`min` instead of `clamp` keep the
+    // release build free of panic paths (the localizer's no-panic link check).
+    let s = s.max(1);
     let first = pad.div_ceil(s).min(n_out);
-    let end = (n_in + pad).checked_sub(3).map_or(0, |v| v / s + 1).clamp(first, n_out);
+    let end = (n_in + pad).checked_sub(3).map_or(0, |v| v / s + 1).max(first).min(n_out);
     (first, end)
 }
 
@@ -214,10 +217,11 @@ fn halo_runs(
     frame: &mut Dw3x3Quad,
     halo: &mut [u32; HALO_BYTES / 4],
 ) {
-    let (sh, sw, c) = (g.stride_h, g.stride_w, g.out_c);
+    // Strides >= 1 in a validated geometry; `max(1)` keeps the divisions free of panic paths.
+    let (sh, sw, c) = (g.stride_h.max(1), g.stride_w.max(1), g.out_c);
     let zp_word = u32::from_le_bytes([zp as u8; 4]);
     let words = HALO_BYTES / 4;
-    let span = |n: usize, s: usize| (n - 1) * s + 3;
+    let span = |n: usize, s: usize| n.saturating_sub(1) * s + 3;
     let rows_max = (words / 3 - 3) / sh + 1;
     let mut oy = rect.y0;
     while oy < rect.y1 {
@@ -230,12 +234,12 @@ fn halo_runs(
             let hc = span(cols, sw);
             let (iy0, ix0) = ((oy * sh) as isize - g.pad_top as isize, (ox * sw) as isize - g.pad_left as isize);
             let valid = |i0: isize, n: usize, len: usize| {
-                let lo = (-i0).clamp(0, n as isize) as usize;
-                (lo, ((len as isize - i0).clamp(lo as isize, n as isize)) as usize)
+                let lo = (-i0).max(0).min(n as isize) as usize;
+                (lo, ((len as isize - i0).max(lo as isize).min(n as isize)) as usize)
             };
             let (ya, yb) = valid(iy0, hr, g.in_h);
             let (xa, xb) = valid(ix0, hc, g.in_w);
-            for (y, hrow) in halo.chunks_exact_mut(hc).take(hr).enumerate() {
+            for (y, hrow) in halo.chunks_exact_mut(hc.max(1)).take(hr).enumerate() {
                 hrow.fill(zp_word);
                 if (ya..yb).contains(&y) && xa < xb {
                     // In bounds: `0 <= iy0 + y < in_h`, `0 <= ix0 + xa`.

@@ -411,7 +411,7 @@ pub(super) fn gemm_conv(
         if raw { (0, rest.len().saturating_sub(cols_words)) } else { (2 * groups4 * chunk, N * chunk) };
     let (wexp, rest) = rest.split_at_mut(wexp_words.min(rest.len()));
     let (acc_buf, cols) = rest.split_at_mut(acc_words.min(rest.len()));
-    let chunk = if raw { (acc_buf.len() / N).clamp(1, opg) } else { chunk };
+    let chunk = if raw { (acc_buf.len() / N).min(opg).max(1) } else { chunk };
     let acc_buf = acc_buf.as_chunks_mut::<N>().0;
     let wexp = wexp.as_chunks_mut::<2>().0;
     let cols = cols.as_chunks_mut::<COLS>().0;
