@@ -64,11 +64,19 @@ dsp_instruction! {
 }
 
 /// One reduction group of the `dot_groups` loops (weights at `r4`, pixels at `r5`,
-/// accumulators `r0`-`r3`, operands `w0`, `w1` for the weight pair): 1 `LDRD`, 2 `LDM`, 8 `SMLAD`.
+/// accumulators `r0`-`r3`, operands `w0`, `w1` for the weight pair): 1 `LDRD`, then
+/// `dot_group_macs_asm!`.
 macro_rules! dot_group_asm {
     () => {
+        concat!("ldrd {w0}, {w1}, [r4], #8\n", dot_group_macs_asm!())
+    };
+}
+
+/// The products of one reduction group with the weight pair in `w0`, `w1`: the 4 pixels' word
+/// pairs at `r5` (2 `LDM`) into the accumulators `r0`-`r3` (8 `SMLAD`).
+macro_rules! dot_group_macs_asm {
+    () => {
         concat!(
-            "ldrd {w0}, {w1}, [r4], #8\n",
             "ldm r5!, {{r8, r9, r10, r11}}\n",
             "smlad r0, {w0}, r8, r0\n",
             "smlad r0, {w1}, r9, r0\n",
@@ -234,24 +242,10 @@ pub fn dot_groups_from(init: i32, w: &[[u32; 2]], cols: &[[u32; super::DOT_COLS]
 }
 
 /// One reduction group of [`dot_groups_raw`]: the weight word read raw at `r4` and widened in
-/// registers (1 `LDR`, 2 `SXTB16`), then as [`dot_group_asm!`]: 2 `LDM`, 8 `SMLAD`.
+/// registers (1 `LDR`, 2 `SXTB16`), then `dot_group_macs_asm!` (2 `LDM`, 8 `SMLAD`).
 macro_rules! dot_group_raw_asm {
     () => {
-        concat!(
-            "ldr {w1}, [r4], #4\n",
-            "sxtb16 {w0}, {w1}\n",
-            "sxtb16 {w1}, {w1}, ror #8\n",
-            "ldm r5!, {{r8, r9, r10, r11}}\n",
-            "smlad r0, {w0}, r8, r0\n",
-            "smlad r0, {w1}, r9, r0\n",
-            "smlad r1, {w0}, r10, r1\n",
-            "smlad r1, {w1}, r11, r1\n",
-            "ldm r5!, {{r8, r9, r10, r11}}\n",
-            "smlad r2, {w0}, r8, r2\n",
-            "smlad r2, {w1}, r9, r2\n",
-            "smlad r3, {w0}, r10, r3\n",
-            "smlad r3, {w1}, r11, r3",
-        )
+        concat!("ldr {w1}, [r4], #4\n", "sxtb16 {w0}, {w1}\n", "sxtb16 {w1}, {w1}, ror #8\n", dot_group_macs_asm!())
     };
 }
 

@@ -367,35 +367,43 @@ fn store(
     }
 }
 
+/// Where the expanded weights of a group would need several small chunks, the general kernel
+/// reads the raw rows instead (`RAW_ROWS_BELOW_CHUNK`): the im2col block is then built once per
+/// pixel block and group instead of once per chunk, and the expanded-weight scratch holds
+/// accumulators for more channels. The scratch formula is unchanged (it is part of the blob's
+/// memory plan, computed on the host and checked on the device).
+fn reads_raw_rows(g: &Conv2dGeometry) -> bool {
+    let chunk = chunk_channels(g);
+    chunk < g.out_per_group() && chunk < RAW_ROWS_BELOW_CHUNK
+}
+
+/// One group without a position bias, every channel on `FastRequant`, no raw rows: the
+/// pointwise kernel's block loop (the channel loop with requantisation in assembly) over this
+/// kernel's im2col. `false` (output untouched) where that does not apply; the dispatcher then
+/// calls [`gemm_conv`]. Kept out of [`gemm_conv`] so that its code generation is unchanged.
+pub(super) fn gemm_fast_blocks(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: &mut Operands<'_>) -> bool {
+    let Some(out_w) = NonZeroUsize::new(g.out_w) else { return false };
+    if reads_raw_rows(g) {
+        return false;
+    }
+    let zp = params.input_zero_point;
+    let mut gather = [zp as i8; GATHER_MAX];
+    pointwise::fast_blocks(g, params, ops, |input, cols, start, n| {
+        im2col(g, out_w, zp, input, 0, start, n, &mut gather, cols);
+    })
+}
+
 /// The general kernel; geometry, lengths and scratch size checked by the caller (the dispatcher).
 /// `Err` only for a geometry the validation rejects (a zero reduction length or output width).
-pub(super) fn gemm_conv(
-    g: &Conv2dGeometry,
-    params: &ConvI8Params<'_>,
-    mut ops: Operands<'_>,
-) -> Result<(), ShapeError> {
+pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Operands<'_>) -> Result<(), ShapeError> {
+    let Operands { input, weights, bias, output, scratch } = ops;
     let dims = (NonZeroUsize::new(g.reduction_len()), NonZeroUsize::new(g.out_w));
     let (Some(k_nz), Some(out_w)) = dims else { return Err(ShapeError::ZeroDimension) };
     let k = k_nz.get();
     let zp = params.input_zero_point;
     let chunk = chunk_channels(g);
     let opg = g.out_per_group();
-    // Where the expanded weights of a group would need several small chunks, read the raw rows
-    // instead (`RAW_ROWS_BELOW_CHUNK`): the im2col block is then built once per pixel block and
-    // group instead of once per chunk, and the expanded-weight scratch holds accumulators for
-    // more channels. The scratch formula is unchanged (it is part of the blob's memory plan,
-    // computed on the host and checked on the device).
-    let raw = chunk < opg && chunk < RAW_ROWS_BELOW_CHUNK;
-    let mut gather = [zp as i8; GATHER_MAX];
-    // Otherwise one group without a position bias, every channel on `FastRequant`: the
-    // pointwise kernel's block loop (the channel loop in assembly) over this kernel's im2col.
-    let im2col_block = |input: &[i8], cols: &mut [[u32; COLS]], start: usize, n: usize| {
-        im2col(g, out_w, zp, input, 0, start, n, &mut gather, cols);
-    };
-    if !raw && pointwise::fast_blocks(g, params, &mut ops, im2col_block) {
-        return Ok(());
-    }
-    let Operands { input, weights, bias, output, scratch } = ops;
+    let raw = reads_raw_rows(g);
     // `k >= 1`, so `ceil(k / 4) >= 1`.
     let groups4_nz = NonZeroUsize::new(k.div_ceil(4)).ok_or(ShapeError::ZeroDimension)?;
     let groups4 = groups4_nz.get();

@@ -114,7 +114,7 @@ pub fn conv2d_i8_mcu(
 fn run_mcu_kernels(g: &Conv2dGeometry, params: &ConvI8Params<'_>, mut ops: Operands<'_>) -> Result<(), ShapeError> {
     if depthwise::handles(g) {
         depthwise::depthwise_i8(g, params, ops, true)?;
-    } else if !pointwise::conv1x1_i8(g, params, &mut ops) {
+    } else if !pointwise::conv1x1_i8(g, params, &mut ops) && !gemm::gemm_fast_blocks(g, params, &mut ops) {
         gemm::gemm_conv(g, params, ops)?;
     }
     Ok(())
