@@ -13,7 +13,7 @@
 //! | 16 | … | per frame: `timestamp_us u64`, then exactly [`CameraConfig::frame_bytes`] bytes |
 //!
 //! [`FrameFileHeader::parse`] validates the header once; afterwards the record size and every
-//! frame's offset are infallible arithmetic. The writer ([`write_frame_file`], `std` feature)
+//! frame's offset are infallible arithmetic. The writer (`write_frame_file`, `std` feature)
 //! checks every frame's size and that the timestamps strictly increase.
 
 use crate::camera::{CameraConfig, PixelFormat};

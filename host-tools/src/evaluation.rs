@@ -200,7 +200,7 @@ impl Smoothness {
 
 /// Evaluates a stream of estimates against a stream of ground truth (both strictly increasing in
 /// time, as every reader guarantees), in memory independent of their lengths: the per-estimate
-/// errors go to a [`Spill`] and the medians are selected from it ([`select::medians`]).
+/// errors go to a [`Spill`] and the medians are selected from it (`select::medians`).
 ///
 /// Returns the evaluation (`None` when no estimate could be associated) and the number of
 /// ground-truth samples (all of them are read, so an invalid row anywhere is reported).

@@ -339,7 +339,7 @@ pub const fn align_up(n: usize) -> usize {
 }
 
 /// What an op computes. The operands and parameters of each code are listed in
-/// `docs/blob-format.md` and decoded in [`super::ops`].
+/// `docs/blob-format.md` and bound to kernel calls in `blob::bind`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 #[repr(u16)]

@@ -40,7 +40,7 @@ const ORDERS: [fn(&Buffer) -> [usize; 3]; 3] = [
 ];
 
 /// Offsets for `buffers` (same order) and the arena size they need (a multiple of 16): the best
-/// of the [`ORDERS`].
+/// of the placement orders (`ORDERS`: largest first, first use, longest-lived first).
 pub fn plan_greedy(buffers: &[Buffer]) -> (Vec<usize>, usize) {
     let mut best: Option<(Vec<usize>, usize)> = None;
     for key in ORDERS {

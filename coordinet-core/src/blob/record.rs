@@ -1,5 +1,5 @@
 //! Op records: the fixed-size record of one op and its structural decoding (codes known, ids in
-//! range, reserved fields zero). What a record *means* (its kernel call) is [`super::bind`]'s.
+//! range, reserved fields zero). What a record *means* (its kernel call) is `blob::bind`'s.
 
 use super::bytes::{i32_at, u8_at, u16_at};
 use super::error::OpFault;

@@ -352,7 +352,7 @@ pub enum F32Convolutions<'w> {
     /// the same bits as [`Self::Exact`].
     #[cfg(feature = "std")]
     HostPacked(&'w HostConvWeights<'w>),
-    /// Holds the lifetime in builds without `std` (where [`Self::HostPacked`] does not exist);
+    /// Holds the lifetime in builds without `std` (where `HostPacked` does not exist);
     /// runs as [`Self::Exact`].
     #[doc(hidden)]
     _Unused(core::marker::PhantomData<&'w ()>),

@@ -112,7 +112,7 @@ fn check_complete(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// Decodes an image, resizes it to `h x w` and returns RGB `[3, H, W]` pixels in `[0, 1]`.
-/// Truncated or corrupt files are refused (see [`check_complete`]).
+/// Truncated or corrupt files are refused (see `check_complete`).
 pub fn image_pixels(path: &Path, h: usize, w: usize) -> Result<Vec<f32>> {
     let bytes = std::fs::read(path).map_err(|e| ConvertError::read(path, e))?;
     check_complete(path, &bytes)?;

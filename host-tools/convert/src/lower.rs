@@ -1,7 +1,7 @@
 //! Lowering tract's typed graph to the converter IR, with pattern recognition.
 //!
 //! Nodes are visited in tract's evaluation order; every outlet gets a symbolic value
-//! ([`Sym`]): a constant, an IR value, or a *pending pattern* that only becomes IR ops when it
+//! (`Sym`): a constant, an IR value, or a *pending pattern* that only becomes IR ops when it
 //! completes. The patterns:
 //!
 //! | ONNX (after constant folding) | IR |
@@ -9,7 +9,7 @@
 //! | `Conv` (+ `Mul`/`Add` by per-channel constants: unfolded BatchNorm) | `Conv`, BN folded into weights and bias |
 //! | `Relu` = `Max(x, 0)`; `Clip(0, 6)` = `Max` + `Min`; `Clip(a, b)` | fused activation of the producing conv/add |
 //! | `x * Sigmoid(x)` | fused SiLU |
-//! | `HardSwish(x)`; `x * HardSigmoid(x)` (alpha 1/6, beta 0.5); `x * Clip(x + 3, 0, 6) / 6` or `* (1/6)` | fused hard-swish ([`chain`]: other constants are an error) |
+//! | `HardSwish(x)`; `x * HardSigmoid(x)` (alpha 1/6, beta 0.5); `x * Clip(x + 3, 0, 6) / 6` or `* (1/6)` | fused hard-swish (`chain`: other constants are an error) |
 //! | scalar `Mul`/`Div` by `k > 0` after a ReLU/ReLU6/clip conv, e.g. `Clip(x + 3, 0, 6) / 6` | folded: weights and bias `* k`, `Clip(k lo, k hi)` |
 //! | `Concat(x, X, Y)` or `Concat(x, Y, X)` with constant linear ramps (`linspace(lo, hi)` of any range, `arange`, their `meshgrid`s), then `Conv` | `CoordConv` with those ranges (values verified) |
 //! | `GlobalAveragePool` / `ReduceMean(2, 3)` / `ReduceSum(2, 3) / (H W)` | `GlobalAvgPool` |

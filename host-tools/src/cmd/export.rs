@@ -36,7 +36,7 @@ pub struct ExportArgs {
     /// Precision of the blob (int8 needs --calib).
     #[arg(long, value_enum, default_value_t = BlobPrecision::F32)]
     pub precision: BlobPrecision,
-    /// Calibration inputs: directories or files (.npy [N,C,H,W] normalised tensors, PNG/JPEG images).
+    /// Calibration inputs: directories or files (.npy `[N,C,H,W]` normalised tensors, PNG/JPEG images).
     #[arg(long, value_name = "DIR|NPY", num_args = 1..)]
     pub calib: Vec<PathBuf>,
     /// Per-channel pixel mean recorded in the blob (R,G,B), each within ±1000; default 0.

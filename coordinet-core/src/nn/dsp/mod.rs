@@ -213,7 +213,7 @@ const DW3X3_RUN: usize = 34;
 /// The operands of one quad of channels `4q .. 4q + 4` of a 3x3 depthwise convolution
 /// (dilation 1, channel multiplier 1) for [`dw3x3_run`], prepared once per quad and window
 /// class: words 0-3 the initial accumulators `2 (bias - zp sum w)` (the input zero point folded
-/// in, doubled for the requantisation), 4-19 the 4 tap pairs of [`DW3X3_PAIRS`] (per channel
+/// in, doubled for the requantisation), 4-19 the 4 tap pairs (`DW3X3_PAIRS`) (per channel
 /// `k` one word `(2 w_a[k], 2 w_b[k])`), 20-21 the single tap `(2, 2)` as `SXTB16` pairs of the
 /// doubled weights (channels 0/2, 1/3), 22-33 the [`crate::nn::requant::FastRequant`] words
 /// `[m, addend, e]` of the 4 channels, 34-40 the loop state of the run.

@@ -1,7 +1,7 @@
 //! The dense int8 convolution (one group) on AVX2. Bit-identical with
 //! [`crate::nn::reference::conv2d_i8`]: the same integer sum (every addition wraps mod 2^32, and
 //! the sum of a validated geometry fits in `i32`, so the order does not matter) and the same
-//! output stage ([`ConvI8Params::finish`], or [`super::requantize8`] for 8 channels at a time).
+//! output stage (`ConvI8Params::finish`, or [`super::requantize8`] for 8 channels at a time).
 //!
 //! - **im2col in i16**: one row per output pixel, `x - input_zero_point` per reduction value in
 //!   the packed weights' order (tap-major, then channel), padding taps 0, the row zero-padded to a
