@@ -1,7 +1,8 @@
 //! The one path for everything the CLI prints on stdout and stderr.
 //!
 //! `print!`/`eprintln!` panic when the stream fails ("failed printing to stdout"); every command
-//! writes through [`stdout`], [`stdout_line`] and [`stderr_line`] instead, which turn a failure into a [`CliError`]:
+//! writes through [`stdout`], [`stdout_line`] and [`stderr_line`] instead, which turn a failure into
+//! a [`CliError`]:
 //!
 //! - a closed pipe (`EPIPE`, e.g. `coordinet inspect m.cnb | head -1`) ends the command quietly
 //!   with exit 0, as `grep`, `cat` and `ls` do when the reader has gone: everything the command
