@@ -6,10 +6,11 @@
 # command (scripts/test.sh uses the committed results).
 #
 #   scripts/make-sample-model.sh [WORK_DIR]      # default /tmp/coordinet-sample
-#   PYTHON=/work/venv/bin/python BUDGET_MIN=44 QAT_MIN=0 scripts/make-sample-model.sh
+#   PYTHON=/work/venv/bin/python EPOCHS=80 scripts/make-sample-model.sh
 #
-# The training budget (44 min) ends with QAT_MIN minutes of quantisation-aware fine-tuning
-# (host-tools/python/qat.py).
+# Training runs a fixed number of epochs (80) with the cosine learning-rate schedule over them, as
+# scripts/ablation.sh does, so that the result does not depend on what else the machine runs: the
+# committed model is the `cwap` variant of the ablation (30 min on an idle 2-core machine).
 #
 # Splits (docs/synth.md, models/README.md): training = recording 2014-06-26-08-53-56, every camera
 # frame, rendered in six sets under conditions 11 to 16 with viewpoint jitter; calibration = recording
@@ -21,8 +22,7 @@ set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 work=${1:-/tmp/coordinet-sample}
 python=${PYTHON:-/work/venv/bin/python}
-budget=${BUDGET_MIN:-44}
-qat=${QAT_MIN:-0}
+epochs=${EPOCHS:-80}
 data="$root/../shared/data/robotcar-loop"
 a="$data/2014-06-26-08-53-56"
 b="$data/2014-06-26-09-24-58"
@@ -47,7 +47,7 @@ render --traj "$b/ins.csv" --times "$b/stereo.timestamps" --conditions 21 --wind
 render --traj "$b/ins.csv" --times "$b/stereo.timestamps" --conditions 31 --window 90,210 -o "$work/test"
 
 "$python" host-tools/python/train.py --train "$work"/train_c1{1,2,3,4,5,6} --calib "$work/calib" --test "$work/test" \
-    --out "$work/train" --budget-min "$budget" --qat-min "$qat" --qat-lr 1e-4 --batch 64 --lr 3e-3 --seed 1234 \
+    --out "$work/train" --epochs "$epochs" --budget-min 600 --patience 25 --batch 64 --lr 3e-3 --seed 1234 \
     --train-eval-max 600
 
 # ONNX -> blobs with the training normalisation; int8 calibrated on 64 training frames.
