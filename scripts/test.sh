@@ -59,8 +59,11 @@ run_step "clippy -D warnings (firmware workspace, thumbv8m.main)" \
     fw cargo clippy --all-targets --no-deps --locked --target thumbv8m.main-none-eabihf -- -D warnings
 run_step "host tests (x86_64, cargo test --workspace)" cargo test --workspace --locked --no-fail-fast
 for target in thumbv7em-none-eabihf thumbv8m.main-none-eabihf; do
-    run_step "no_std build: coordinet-core + coordinet-ekf --no-default-features ($target)" \
-        cargo build --locked -p coordinet-core -p coordinet-ekf --no-default-features --target "$target"
+    # clippy, not only a build: the Armv7E-M assembly (`nn/dsp/asm.rs`) exists only on these
+    # targets, and the firmware workspace's clippy runs with `--no-deps`. The firmware steps below
+    # build the same code with codegen.
+    run_step "no_std check + clippy -D warnings: coordinet-core + coordinet-ekf --no-default-features ($target)" \
+        cargo clippy --locked -p coordinet-core -p coordinet-ekf --no-default-features --target "$target" -- -D warnings
 done
 # The firmware snapshot check builds the QEMU binaries, runs the conformance suite, diffs its
 # per-case output with coordinet-fw/expected/, and checks the panic/HardFault exit codes.

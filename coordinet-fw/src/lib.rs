@@ -42,6 +42,22 @@ pub mod model_region;
 pub mod semihosting;
 pub mod stack;
 
+/// The case a benchmark binary was built for: the value of the environment variable `$var` at
+/// build time (`KERNEL_BENCH_CASE=check cargo run --bin kernel_bench`); `"none"`, or the given
+/// default, when it is unset.
+#[macro_export]
+macro_rules! build_case {
+    ($var:literal) => {
+        $crate::build_case!($var, "none")
+    };
+    ($var:literal, $default:literal) => {
+        match option_env!($var) {
+            Some(case) => case,
+            None => $default,
+        }
+    };
+}
+
 /// Defines the panic handler and the HardFault/default exception handlers of a test binary: each
 /// prints what happened over defmt and ends the QEMU run with a distinct non-zero exit code (see the
 /// crate docs). Use it once, at the top level of a `#![no_main]` binary that depends on

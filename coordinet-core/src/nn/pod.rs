@@ -1,6 +1,7 @@
 //! `bytemuck::Pod` for the kernel parameter types the blob stores verbatim, so the executor can
 //! view them zero-copy in the blob (`bytemuck::try_cast_slice::<u8, Requant>`).
 #![allow(unsafe_code)]
+#![warn(clippy::undocumented_unsafe_blocks)]
 
 use crate::nn::requant::Requant;
 

@@ -45,10 +45,7 @@ const fn parse_u32(s: &str) -> u32 {
 
 /// What the timed loop runs, from `EKF_BENCH_MODE`: `cycle` (default: predict + update), `predict`
 /// (prediction by 1/16 s only) or `update` (update at an unchanged time: no prediction).
-const MODE: &str = match option_env!("EKF_BENCH_MODE") {
-    Some(m) => m,
-    None => "cycle",
-};
+const MODE: &str = coordinet_fw::build_case!("EKF_BENCH_MODE", "cycle");
 
 /// Size of the measurement table the loop cycles through.
 const TABLE: usize = 32;

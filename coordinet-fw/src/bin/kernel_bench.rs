@@ -27,10 +27,7 @@ use coordinet_fw::semihosting::{ExitCode, exit};
 
 coordinet_fw::install_test_handlers!();
 
-const CASE: &str = match option_env!("KERNEL_BENCH_CASE") {
-    Some(c) => c,
-    None => "none",
-};
+const CASE: &str = coordinet_fw::build_case!("KERNEL_BENCH_CASE");
 
 const MAX_ACT: usize = 16 * 28 * 64;
 const MAX_W: usize = 64 * 64 * 9;

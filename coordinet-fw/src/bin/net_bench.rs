@@ -32,10 +32,7 @@ use coordinet_app::seams::Clock;
 
 coordinet_fw::install_test_handlers!();
 
-const CASE: &str = match option_env!("NET_BENCH_CASE") {
-    Some(c) => c,
-    None => "none",
-};
+const CASE: &str = coordinet_fw::build_case!("NET_BENCH_CASE");
 
 /// RAM for the network's arena (MobileNetV2 CoordiNet at 96×160 int8 needs 578,064 bytes).
 const ARENA_BYTES: usize = 2 << 20;

@@ -2,6 +2,7 @@
 //! places with `unsafe` in this crate, with `dsp::sse2` (x86-64 intrinsics) and the two
 //! `bytemuck::Pod` impls in `nn::pod`; every block carries its `SAFETY` argument.
 #![allow(unsafe_code)]
+#![warn(clippy::undocumented_unsafe_blocks)]
 
 use core::arch::asm;
 
@@ -663,6 +664,19 @@ macro_rules! dw3x3_pair_asm {
     };
 }
 
+/// Two taps of one kernel row at the input pointer `r4` (the words at `r4` and `r4 + c`) through
+/// `dw3x3_pair_asm!` with the weight pairs at frame offsets `$off`, `$off8`.
+#[rustfmt::skip]
+macro_rules! dw3x3_taps_at_r4_asm {
+    ($off:literal, $off8:literal) => {
+        concat!(
+            "ldr r11, [r4]\n",
+            "ldr r12, [r4, r5]\n",
+            dw3x3_pair_asm!($off, $off8),
+        )
+    };
+}
+
 /// The requantisation of the doubled accumulator `$r` in [`dw3x3_run`]: `LDM` of the
 /// channel's `[m, addend, e]` at `lr` (into `r6`, `r7`, `r11`), `ADD`, `SMMLAR`, `ASR`, `SSAT`.
 #[rustfmt::skip]
@@ -722,20 +736,14 @@ pub fn dw3x3_run(x: &[i8], out: &mut [i8], q: &mut super::Dw3x3Quad, run: &super
             "push {{r6, r7}}",
             "1:",
             "ldm r10, {{r0, r1, r2, r3}}",
-            "ldr r11, [r4]",
-            "ldr r12, [r4, r5]",
-            dw3x3_pair_asm!("16", "24"),
+            dw3x3_taps_at_r4_asm!("16", "24"),
             "ldr r11, [r4, r5, lsl #1]",
             "add r4, r4, r8",
             "ldr r12, [r4, r5, lsl #1]",
             dw3x3_pair_asm!("32", "40"),
-            "ldr r11, [r4]",
-            "ldr r12, [r4, r5]",
-            dw3x3_pair_asm!("48", "56"),
+            dw3x3_taps_at_r4_asm!("48", "56"),
             "add r4, r4, r8",
-            "ldr r11, [r4]",
-            "ldr r12, [r4, r5]",
-            dw3x3_pair_asm!("64", "72"),
+            dw3x3_taps_at_r4_asm!("64", "72"),
             "ldr r11, [r4, r5, lsl #1]",
             "sxtb16 r12, r11",
             "ldrd r6, r7, [r10, #80]",

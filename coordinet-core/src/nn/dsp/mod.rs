@@ -49,6 +49,22 @@ pub fn load_word(b: &[i8; 4]) -> u32 {
     u32::from_le_bytes([b[0] as u8, b[1] as u8, b[2] as u8, b[3] as u8])
 }
 
+/// An int8 row as words of 4 values: the whole words, and the last 1 to 3 values zero-padded to
+/// one more word (`None` when the length is a multiple of 4). What every pass over a weight row
+/// reads (the expansion into `SMLAD` pairs, the row sums, the raw-row products). Two parts rather
+/// than one chained iterator: the chain's per-step state check cost the 1x1 kernel 1.8 % on the
+/// Cortex-M7.
+#[inline(always)]
+pub fn row_words(row: &[i8]) -> (&[[i8; 4]], Option<u32>) {
+    let (w4, tail) = row.as_chunks::<4>();
+    let last = (!tail.is_empty()).then(|| {
+        let mut b = [0i8; 4];
+        b[..tail.len()].copy_from_slice(tail);
+        load_word(&b)
+    });
+    (w4, last)
+}
+
 #[cfg(coordinet_dsp)]
 mod asm;
 #[cfg(coordinet_dsp)]
@@ -402,20 +418,16 @@ pub fn dot_groups_raw(row: &[i8], cols: &[[u32; DOT_COLS]], acc: &mut [i32; DOT_
 }
 
 /// The portable [`dot_groups_raw`] (and the assembly's last groups): [`mac_group`] per group of
-/// 4 weights, the last one zero-padded.
+/// 4 weights ([`row_words`]).
 #[cfg(any(coordinet_dsp, not(all(target_arch = "x86_64", target_feature = "sse2"))))]
 #[inline(always)]
 fn dot_groups_raw_portable(row: &[i8], cols: &[[u32; DOT_COLS]], acc: &mut [i32; DOT_PIXELS]) {
-    let (w4, tail) = row.as_chunks::<4>();
+    let (w4, last) = row_words(row);
     for (w, c) in w4.iter().zip(cols) {
         mac_group(expand_weight_word(load_word(w)), c, acc);
     }
-    if !tail.is_empty() && w4.len() < cols.len() {
-        let mut b = [0i8; 4];
-        b[..tail.len()].copy_from_slice(tail);
-        if let Some(c) = cols.get(w4.len()) {
-            mac_group(expand_weight_word(load_word(&b)), c, acc);
-        }
+    if let (Some(w), Some(c)) = (last, cols.get(w4.len())) {
+        mac_group(expand_weight_word(w), c, acc);
     }
 }
 
@@ -432,6 +444,24 @@ mod tests {
     extern crate std;
 
     use super::*;
+
+    #[test]
+    fn row_words_pad_the_last_word_with_zeros() {
+        // The whole words, then the 1 to 3 left-over values and zeros; the hosts' kernels take
+        // raw rows, so only this test (and the on-target check) sees the padding.
+        let row: std::vec::Vec<i8> = (1..=11).map(|v| -v).collect();
+        for n in 0..=row.len() {
+            let (w4, last) = row_words(&row[..n]);
+            assert_eq!(w4.len(), n / 4);
+            let mut padded = [0i8; 12];
+            padded[..n].copy_from_slice(&row[..n]);
+            let want = |i: usize| load_word(&[padded[4 * i], padded[4 * i + 1], padded[4 * i + 2], padded[4 * i + 3]]);
+            for (i, w) in w4.iter().enumerate() {
+                assert_eq!(load_word(w), want(i));
+            }
+            assert_eq!(last, (n % 4 != 0).then(|| want(n / 4)), "n = {n}");
+        }
+    }
 
     #[test]
     fn primitives_golden() {

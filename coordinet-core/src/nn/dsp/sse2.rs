@@ -18,6 +18,7 @@
 //! from a function without the attribute, even when the feature is enabled for the whole build);
 //! vectors are built from arrays with `bytemuck` (`__m128i` is `Pod`), no pointers.
 #![allow(unsafe_code)]
+#![warn(clippy::undocumented_unsafe_blocks)]
 
 use core::arch::x86_64::{
     __m128i, _mm_add_epi32, _mm_madd_epi16, _mm_shuffle_epi32, _mm_shufflehi_epi16, _mm_shufflelo_epi16,
@@ -50,7 +51,7 @@ fn widen_weights2(b: [i8; 8]) -> [__m128i; 2] {
 }
 
 /// `acc[j] +=` the products of [`super::dot_groups_scalar`] with the weight row given raw (int8,
-/// `row.len()` values, the last group zero-padded as `expand_row` pads it): bit-identical with
+/// `row.len()` values, the last group zero-padded as [`super::row_words`] pads it): bit-identical with
 /// expanding the row first, without the scratch for the expanded row.
 #[inline(always)]
 pub fn dot_groups_raw(row: &[i8], cols: &[[u32; DOT_COLS]], acc: &mut [i32; DOT_PIXELS]) {

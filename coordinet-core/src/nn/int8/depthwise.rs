@@ -48,6 +48,18 @@ pub(super) fn scratch_words(g: &Conv2dGeometry) -> usize {
     4 * g.out_c
 }
 
+/// Which loop nest [`depthwise_i8`] may take for 3x3 layers (both give the same bits).
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(super) enum Depthwise3x3 {
+    /// The Cortex-M form where it applies ([`runs_3x3_apply`]): quads of channels along output
+    /// rows with pre-widened weights ([`dw_3x3_runs`]).
+    QuadRuns,
+    /// Always the per-pixel loop ([`dw_impl`]), whose portable code vectorises over whole
+    /// channel runs on the host (the x86-64 dispatcher's choice).
+    #[cfg_attr(not(all(feature = "std", target_arch = "x86_64")), allow(dead_code))]
+    PerPixel,
+}
+
 /// The depthwise kernel; geometry, lengths and scratch size checked by the caller
 /// (the dispatcher, [`crate::nn::conv2d_i8`]). `Err` only for a geometry the validation
 /// rejects (a zero channel multiplier).
@@ -55,7 +67,7 @@ pub(super) fn depthwise_i8(
     g: &Conv2dGeometry,
     params: &ConvI8Params<'_>,
     ops: Operands<'_>,
-    runs: bool,
+    path: Depthwise3x3,
 ) -> Result<(), ShapeError> {
     // `out_c` is a positive multiple of `groups` in a validated geometry.
     let mult = NonZeroUsize::new(g.out_per_group()).ok_or(ShapeError::GroupsMismatch)?;
@@ -66,7 +78,7 @@ pub(super) fn depthwise_i8(
     // work is the requantisation, one clamp and one store.
     if let Some(slow) = fast_requant_plan(g, params, bias) {
         prepare(prepared, params, true);
-        if runs && runs_3x3_apply(g, params) {
+        if path == Depthwise3x3::QuadRuns && runs_3x3_apply(g, params) {
             dw_3x3_runs(g, params.input_zero_point, input, weights, bias, output, prepared);
         } else {
             let ops = Operands { input, weights, bias, output: &mut *output, scratch: &mut *acc_all };

@@ -45,8 +45,8 @@ use super::epilogue::with_epilogue;
 use super::{Operands, pointwise};
 use crate::nn::conv_params::ConvI8Params;
 use crate::nn::dsp::{
-    RAW_ROWS_BELOW_CHUNK, USES_DSP_ASM, dot_groups, dot_groups_raw, expand_weight_word, load_word, pack_i16x2, smlad,
-    sxtb16, sxtb16_ror8,
+    RAW_ROWS_BELOW_CHUNK, USES_DSP_ASM, dot_groups, dot_groups_raw, load_word, pack_i16x2, row_words, smlad, sxtb16,
+    sxtb16_ror8,
 };
 use crate::nn::requant::{FastRequant, PreparedRequant, fast_requant_for_channel, table_words};
 use crate::nn::rows::row_pairs;
@@ -60,30 +60,6 @@ pub(super) fn scratch_words(g: &Conv2dGeometry) -> usize {
     4 * g.out_c + (2 * groups4 + N) * chunk_channels(g) + groups4 * COLS
 }
 
-/// Expands one OHWI weight row into `SMLAD` pairs (the last word zero-padded); returns the sum of
-/// the row's weights (for the effective bias), accumulated from the expanded pairs with two
-/// `SMLAD` against `(1, 1)` per word instead of a second pass over the bytes.
-fn expand_row(row: &[i8], dst: &mut [[u32; 2]]) -> i32 {
-    let ones = pack_i16x2(1, 1);
-    let mut sum = 0i32;
-    let (w4, tail) = row.as_chunks::<4>();
-    for (d, w) in dst.iter_mut().zip(w4) {
-        let [lo, hi] = expand_weight_word(load_word(w));
-        *d = [lo, hi];
-        sum = smlad(hi, ones, smlad(lo, ones, sum));
-    }
-    if !tail.is_empty() {
-        let mut b = [0i8; 4];
-        b[..tail.len()].copy_from_slice(tail);
-        if let Some(d) = dst.get_mut(w4.len()) {
-            let [lo, hi] = expand_weight_word(load_word(&b));
-            *d = [lo, hi];
-            sum = smlad(hi, ones, smlad(lo, ones, sum));
-        }
-    }
-    sum
-}
-
 /// The sum of a raw weight row. On the DSP targets per word 2 `SXTB16` and 2 `SMLAD` against
 /// `(1, 1)` (1.25 instructions per weight; the byte loop LLVM makes of the iterator sum takes 4,
 /// and with the raw rows of a 3x3 convolution over 1280 channels on 3x5 pixels this pass was a
@@ -93,12 +69,9 @@ fn row_sum(row: &[i8]) -> i32 {
         return row.iter().map(|&w| i32::from(w)).sum();
     }
     let ones = pack_i16x2(1, 1);
-    let (w4, tail) = row.as_chunks::<4>();
-    let sum = w4.iter().fold(0i32, |s, w| {
-        let x = load_word(w);
-        smlad(sxtb16_ror8(x), ones, smlad(sxtb16(x), ones, s))
-    });
-    tail.iter().fold(sum, |s, &w| s.wrapping_add(i32::from(w)))
+    let add = |s: i32, x: u32| smlad(sxtb16_ror8(x), ones, smlad(sxtb16(x), ones, s));
+    let (w4, last) = row_words(row);
+    last.into_iter().fold(w4.iter().map(load_word).fold(0i32, add), add)
 }
 
 /// Writes the 16-bit value `v` of reduction index `k`, pixel `j` into the im2col block.
@@ -441,7 +414,7 @@ pub(super) fn gemm_conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: Oper
             if !raw {
                 let ebs = eff_bias.get_mut(c0..c1).unwrap_or(&mut []).iter_mut().zip(bias.get(c0..c1).unwrap_or(&[]));
                 for ((dst, row), (e, &b)) in row_pairs(&mut *wexp, groups4_nz, rows, k_nz).zip(ebs) {
-                    let s = expand_row(row, dst);
+                    let s = pointwise::expand_row::<false>(row, dst);
                     *e = b.wrapping_sub(zp.wrapping_mul(s)) as u32;
                 }
             }

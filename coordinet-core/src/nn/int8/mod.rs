@@ -55,7 +55,7 @@ pub fn conv2d_i8(
     // faster on x86-64 (`cargo bench -p coordinet-core --bench kernels`), same bits.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     if depthwise::handles(g) {
-        return depthwise::depthwise_i8(g, params, ops, false);
+        return depthwise::depthwise_i8(g, params, ops, depthwise::Depthwise3x3::PerPixel);
     }
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     if crate::nn::x86_avx2::conv::handles(g) {
@@ -113,7 +113,7 @@ pub fn conv2d_i8_mcu(
 #[inline(always)]
 fn run_mcu_kernels(g: &Conv2dGeometry, params: &ConvI8Params<'_>, mut ops: Operands<'_>) -> Result<(), ShapeError> {
     if depthwise::handles(g) {
-        depthwise::depthwise_i8(g, params, ops, true)?;
+        depthwise::depthwise_i8(g, params, ops, depthwise::Depthwise3x3::QuadRuns)?;
     } else if !pointwise::conv1x1_i8(g, params, &mut ops) && !gemm::gemm_fast_blocks(g, params, &mut ops) {
         gemm::gemm_conv(g, params, ops)?;
     }

@@ -39,7 +39,9 @@ use super::Operands;
 use super::blocking::{COLS, N, chunk_channels};
 use super::epilogue::with_epilogue;
 use crate::nn::conv_params::ConvI8Params;
-use crate::nn::dsp::{dot_groups_from, expand_weight_word, load_word, pointwise_block, sadd16, smlad, widen_column};
+use crate::nn::dsp::{
+    dot_groups_from, expand_weight_word, load_word, pointwise_block, row_words, sadd16, smlad, widen_column,
+};
 use crate::nn::requant::{FastRequant, fast_requant_for_channel};
 use crate::nn::rows::row_pairs;
 use crate::nn::shape::Conv2dGeometry;
@@ -135,26 +137,28 @@ struct Blocks {
     chunk: usize,
 }
 
-/// Expands one weight row into doubled `SMLAD` pairs (the last word zero-padded) and returns
-/// the sum of the doubled weights (exact: `|2 sum| <= 2^8 k < 2^31`).
+/// Expands one OHWI weight row into `SMLAD` pairs ([`row_words`], [`expand_weight_word`]),
+/// doubled when `DOUBLED` (2 w fits 16 bits), and returns the sum of the (doubled) weights for
+/// the effective bias: two `SMLAD` against `(1, 1)` per word instead of a second pass over the
+/// bytes (exact: `|2 sum| <= 2^8 k < 2^31`).
 #[inline(always)]
-fn expand_row_doubled(row: &[i8], dst: &mut [[u32; 2]]) -> i32 {
+pub(super) fn expand_row<const DOUBLED: bool>(row: &[i8], dst: &mut [[u32; 2]]) -> i32 {
     const ONES: u32 = 0x0001_0001;
     let mut sum = 0;
     let mut put = |d: &mut [u32; 2], word: u32| {
-        let [a, b] = expand_weight_word(word);
-        let (a, b) = (sadd16(a, a), sadd16(b, b)); // 2 w fits 16 bits
+        let [mut a, mut b] = expand_weight_word(word);
+        if DOUBLED {
+            (a, b) = (sadd16(a, a), sadd16(b, b));
+        }
         sum = smlad(b, ONES, smlad(a, ONES, sum));
         *d = [a, b];
     };
-    let (w4, tail) = row.as_chunks::<4>();
+    let (w4, last) = row_words(row);
     for (d, w) in dst.iter_mut().zip(w4) {
         put(d, load_word(w));
     }
-    if let (false, Some(d)) = (tail.is_empty(), dst.get_mut(w4.len())) {
-        let mut b = [0i8; 4];
-        b[..tail.len()].copy_from_slice(tail);
-        put(d, load_word(&b));
+    if let (Some(w), Some(d)) = (last, dst.get_mut(w4.len())) {
+        put(d, w);
     }
     sum
 }
@@ -191,7 +195,7 @@ fn run(
         for ((dst, row), c) in rows.zip(chan.get_mut(c0..c1).unwrap_or(&mut [])) {
             // The doubled effective bias 2 (bias - zp_in sum(w)), exact (|.| < 2^31 by the
             // accumulator bound).
-            let sum2 = expand_row_doubled(row, dst);
+            let sum2 = expand_row::<true>(row, dst);
             c[0] = (c[0] as i32).wrapping_mul(2).wrapping_sub(zp_in.wrapping_mul(sum2)) as u32;
         }
         let wexp = wexp.get(..len * groups4).unwrap_or(&[]);
@@ -291,6 +295,29 @@ mod tests {
         assert_eq!(got, want, "geometry {g:?}");
         // And through the public entry point.
         assert_int8_matches_reference(g, &params, &input, &weights, &bias);
+    }
+
+    #[test]
+    fn expand_row_pairs_and_sums() {
+        let row: Vec<i8> = (0..11).map(|v| (v * 37 - 128) as i8).collect();
+        for n in 1..=row.len() {
+            let r = &row[..n];
+            let mut dst = vec![[0xFFFF_FFFFu32; 2]; n.div_ceil(4)];
+            let sum: i32 = r.iter().map(|&w| i32::from(w)).sum();
+            assert_eq!(expand_row::<false>(r, &mut dst), sum, "n = {n}");
+            let half = |word: u32, hi: bool| i32::from((word >> (16 * u32::from(hi))) as u16 as i16);
+            for (k, &w) in row.iter().enumerate().take(4 * dst.len()) {
+                // Pair (w0, w2), (w1, w3) per word; the padding is 0.
+                let [p02, p13] = dst[k / 4];
+                let got = if k % 2 == 0 { half(p02, k % 4 == 2) } else { half(p13, k % 4 == 3) };
+                assert_eq!(got, if k < n { i32::from(w) } else { 0 }, "n = {n}, k = {k}");
+            }
+            let mut doubled = vec![[0u32; 2]; n.div_ceil(4)];
+            assert_eq!(expand_row::<true>(r, &mut doubled), 2 * sum, "n = {n}");
+            for (d, e) in doubled.iter().zip(&dst) {
+                assert_eq!(*d, [sadd16(e[0], e[0]), sadd16(e[1], e[1])]);
+            }
+        }
     }
 
     #[test]

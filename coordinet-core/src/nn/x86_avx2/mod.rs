@@ -14,6 +14,7 @@
 //! convolution's inner loop over lengths checked once per tile, and the f32 product's loads and
 //! stores at offsets inside lengths checked once per tile.
 #![allow(unsafe_code)]
+#![warn(clippy::undocumented_unsafe_blocks)]
 
 pub mod add;
 pub mod conv;
