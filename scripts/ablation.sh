@@ -7,6 +7,7 @@
 #
 #   scripts/ablation.sh [WORK_DIR] [EPOCHS] [VARIANT...]   # defaults /tmp/coordinet-sample, 80, all four
 #   VARIANT: cwap | gap | plain | homoscedastic
+#   SEED=7 scripts/ablation.sh /tmp/coordinet-sample 80 cwap   # another seed: WORK/ablation-cwap80-seed7
 #
 # Needs the rendered sets of scripts/make-sample-model.sh in WORK_DIR (train_c11..16, calib, test) and
 # the Python venv (PYTHON, default /work/venv/bin/python). A fixed number of epochs with the cosine
@@ -21,6 +22,8 @@ work=${1:-/tmp/coordinet-sample}
 epochs=${2:-80}
 shift $(($# < 2 ? $# : 2))
 python=${PYTHON:-/work/venv/bin/python}
+seed=${SEED:-1234}
+suffix=$([[ $seed == 1234 ]] || echo "-seed$seed")
 variants=("$@")
 [[ ${#variants[@]} -gt 0 ]] || variants=(cwap gap plain homoscedastic)
 for v in "${variants[@]}"; do
@@ -32,11 +35,11 @@ for v in "${variants[@]}"; do
         *) echo "ablation.sh: unknown variant '$v' (cwap, gap, plain, homoscedastic)" >&2; exit 2 ;;
     esac
     "$python" host-tools/python/train.py --train "$work"/train_c1{1,2,3,4,5,6} --calib "$work/calib" \
-        --test "$work/test" --out "$work/ablation-$v$epochs" --epochs "$epochs" --budget-min 600 --patience 25 \
-        --batch 64 --lr 3e-3 --seed 1234 --train-eval-max 600 "${flags[@]}" >"$work/ablation-$v$epochs.log" 2>&1
-    echo "$v: $(tail -n1 "$work/ablation-$v$epochs.log")"
+        --test "$work/test" --out "$work/ablation-$v$epochs$suffix" --epochs "$epochs" --budget-min 600 --patience 25 \
+        --batch 64 --lr 3e-3 --seed "$seed" --train-eval-max 600 "${flags[@]}" >"$work/ablation-$v$epochs$suffix.log" 2>&1
+    echo "$v: $(tail -n1 "$work/ablation-$v$epochs$suffix.log")"
 done
-"$python" - "$work" "$epochs" "${variants[@]}" <<'PY'
+"$python" - "$work" "$epochs$suffix" "${variants[@]}" <<'PY'
 import json, sys
 from pathlib import Path
 work, epochs, variants = Path(sys.argv[1]), sys.argv[2], sys.argv[3:]
