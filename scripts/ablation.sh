@@ -11,9 +11,10 @@
 #
 # Needs the rendered sets of scripts/make-sample-model.sh in WORK_DIR (train_c11..16, calib, test) and
 # the Python venv (PYTHON, default /work/venv/bin/python). A fixed number of epochs with the cosine
-# schedule over them (`--epochs`), not the sample model's wall-clock budget, so that every variant
-# sees the same training whatever else the machine does; 80 is where the sample model's 44-minute
-# budget ended. Each variant takes about 30 minutes on an idle 2-core machine. The pose errors are
+# schedule over them (`--epochs`), not a wall-clock budget, so that every variant sees the same
+# training whatever else the machine does (80 is where the first sample model's 44-minute budget
+# ended; the `cwap` variant is the committed sample model, which make-sample-model.sh trains the same
+# way). Each variant takes about 30 minutes on an idle 2-core machine. The pose errors are
 # the network's own (the calibration step of section 3.3 changes only the uncertainty decoder).
 # Never part of the test command. The results of 2026-12-18 are in models/ablation/.
 set -euo pipefail
