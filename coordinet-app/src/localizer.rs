@@ -354,13 +354,31 @@ mod tests {
         AlignedBuf::from_bytes(bytes)
     }
 
+    /// A golden blob and an arena for a localizer of it: the bytes it needs plus `spare`.
+    struct GoldenSetup {
+        blob: AlignedBuf,
+        arena: Vec<u8>,
+    }
+
+    impl GoldenSetup {
+        fn new(golden_blob: &[u8], spare: usize) -> Self {
+            let blob = blob(golden_blob);
+            let needed = arena_bytes_needed(&check_model_region(blob.as_bytes()).unwrap());
+            GoldenSetup { blob, arena: vec![0u8; needed + spare] }
+        }
+
+        /// The localizer with the default configuration, and the model it runs.
+        fn localizer(&mut self) -> (Localizer<'_>, Model<'_>) {
+            let model = check_model_region(self.blob.as_bytes()).unwrap();
+            (Localizer::new(model, &mut self.arena, &config()).unwrap(), model)
+        }
+    }
+
     #[test]
     fn the_network_output_is_the_executors_on_the_same_pixels_bit_for_bit() {
         for golden_blob in [golden::GOLDEN_I8, golden::GOLDEN_F32] {
-            let b = blob(golden_blob);
-            let model = check_model_region(b.as_bytes()).unwrap();
-            let mut arena = vec![0u8; arena_bytes_needed(&model)];
-            let mut loc = Localizer::new(model, &mut arena, &config()).unwrap();
+            let mut setup = GoldenSetup::new(golden_blob, 0);
+            let (mut loc, model) = setup.localizer();
             let mut exec_arena = vec![0u8; model.arena_bytes() + 16];
             for i in 0..4 {
                 let f = frame(i);
@@ -390,10 +408,8 @@ mod tests {
 
     #[test]
     fn the_first_frame_initialises_the_filter_at_the_measurement() {
-        let b = blob(golden::GOLDEN_I8);
-        let model = check_model_region(b.as_bytes()).unwrap();
-        let mut arena = vec![0u8; arena_bytes_needed(&model)];
-        let mut loc = Localizer::new(model, &mut arena, &config()).unwrap();
+        let mut setup = GoldenSetup::new(golden::GOLDEN_I8, 0);
+        let (mut loc, _) = setup.localizer();
         let f = frame(0);
         let mut clock = Ticks(u32::MAX - 15);
         let r = loc.process(Frame { timestamp_us: 5_000_000, bytes: &f }, &mut clock, 77).unwrap();
@@ -413,10 +429,8 @@ mod tests {
 
     #[test]
     fn a_frame_of_the_wrong_size_is_an_error_and_changes_nothing() {
-        let b = blob(golden::GOLDEN_I8);
-        let model = check_model_region(b.as_bytes()).unwrap();
-        let mut arena = vec![0u8; arena_bytes_needed(&model)];
-        let mut loc = Localizer::new(model, &mut arena, &config()).unwrap();
+        let mut setup = GoldenSetup::new(golden::GOLDEN_I8, 0);
+        let (mut loc, _) = setup.localizer();
         let short = vec![0u8; 16 * 24 * 3 - 1];
         assert!(loc.process(Frame { timestamp_us: 0, bytes: &short }, &mut NoClock, 0).is_err());
         assert_eq!(loc.frames(), 0);
@@ -449,10 +463,8 @@ mod tests {
 
     #[test]
     fn the_boot_record_describes_the_model() {
-        let b = blob(golden::GOLDEN_I8);
-        let model = check_model_region(b.as_bytes()).unwrap();
-        let mut arena = vec![0u8; arena_bytes_needed(&model) + 100];
-        let loc = Localizer::new(model, &mut arena, &config()).unwrap();
+        let mut setup = GoldenSetup::new(golden::GOLDEN_I8, 100);
+        let (loc, model) = setup.localizer();
         let r = loc.boot_record([0, 1, 0], 1 << 20, CAM);
         assert_eq!(r.model_bytes as usize, golden::GOLDEN_I8.len());
         assert_eq!(r.input_hwc, [16, 24, 3]);

@@ -3,7 +3,7 @@
 
 use coordinet_app::LocalizerConfig;
 use coordinet_app::app::{self, Firmware, NoObserver, StatusPin};
-use coordinet_app::boot::FaultCode;
+use coordinet_app::boot::{Fault, FaultCode};
 use coordinet_app::camera::{CameraConfig, PixelFormat};
 use coordinet_app::seams::{NoClock, SliceFrames};
 use coordinet_app::wire::{Decoder, Outcome, Record};
@@ -32,6 +32,28 @@ fn decode(out: &[u8]) -> Vec<Record> {
 
 fn records(out: &[u8]) -> usize {
     decode(out).len()
+}
+
+/// The status pin of a run that ends in a fault: low at boot, raised by the fault, nothing else.
+fn pin_raised_by_a_fault() -> StatusPin<PinMock> {
+    StatusPin::new(PinMock::new(&[Pin::set(State::Low), Pin::set(State::High)]))
+}
+
+/// Boots the golden int8 model (its boot record into `boot_out`), then runs `source` into `out`
+/// until the loop stops with a fault: that fault and the frames processed by then. The status pin
+/// is checked to go low at boot and high at the fault.
+fn run_until_fault(
+    source: &mut SliceFrames<'_>,
+    boot_out: &mut Vec<u8>,
+    out: &mut impl embedded_io::Write,
+) -> (Fault, u32) {
+    let region = AlignedBuf::from_bytes(golden::GOLDEN_I8);
+    let mut arena = vec![0u8; 64 * 1024];
+    let mut pin = pin_raised_by_a_fault();
+    let mut loc = app::boot(FIRMWARE, region.as_bytes(), &mut arena, &config(), boot_out, &mut pin).unwrap();
+    let fault = app::run(&mut loc, &config(), source, out, &mut pin, &mut NoClock, &mut NoObserver).err().unwrap();
+    pin.release().done();
+    (fault, loc.frames())
 }
 
 #[test]
@@ -66,7 +88,7 @@ fn boot_then_one_record_per_frame_and_a_heartbeat_each() {
 fn an_empty_region_sends_a_fault_record_and_raises_the_pin() {
     let region = AlignedBuf::from_bytes(&[0xFF; 8192]);
     let mut arena = vec![0u8; 64 * 1024];
-    let mut pin = StatusPin::new(PinMock::new(&[Pin::set(State::Low), Pin::set(State::High)]));
+    let mut pin = pin_raised_by_a_fault();
     let mut out = Vec::new();
     let fault = app::boot(FIRMWARE, region.as_bytes(), &mut arena, &config(), &mut out, &mut pin).err().unwrap();
     assert_eq!(fault.code, FaultCode::ModelRegionEmpty);
@@ -79,20 +101,14 @@ fn an_empty_region_sends_a_fault_record_and_raises_the_pin() {
 
 #[test]
 fn a_source_with_another_camera_is_a_fault_before_any_inference() {
-    let region = AlignedBuf::from_bytes(golden::GOLDEN_I8);
-    let mut arena = vec![0u8; 64 * 1024];
-    let mut pin = StatusPin::new(PinMock::new(&[Pin::set(State::Low), Pin::set(State::High)]));
-    let mut out = Vec::new();
-    let mut loc = app::boot(FIRMWARE, region.as_bytes(), &mut arena, &config(), &mut out, &mut pin).unwrap();
     let other = CameraConfig { format: PixelFormat::Gray8, ..CAM };
     let bytes = vec![0u8; 16 * 24];
     let mut source = SliceFrames::new(other, &bytes, &[1]).unwrap();
-    let fault =
-        app::run(&mut loc, &config(), &mut source, &mut out, &mut pin, &mut NoClock, &mut NoObserver).err().unwrap();
+    let (mut boot_out, mut out) = (Vec::new(), Vec::new());
+    let (fault, processed) = run_until_fault(&mut source, &mut boot_out, &mut out);
     assert_eq!(fault.code, FaultCode::CameraConfig);
-    assert_eq!(loc.frames(), 0);
-    assert_eq!(records(&out), 2, "boot and fault");
-    pin.release().done();
+    assert_eq!(processed, 0);
+    assert_eq!((records(&boot_out), records(&out)), (1, 1), "boot and fault");
 }
 
 /// A writer that takes `limit` bytes, then fails.
@@ -120,17 +136,10 @@ impl embedded_io::Write for FailingWriter {
 
 #[test]
 fn a_broken_link_stops_the_loop_with_an_output_fault() {
-    let region = AlignedBuf::from_bytes(golden::GOLDEN_I8);
-    let mut arena = vec![0u8; 64 * 1024];
-    let mut pin = StatusPin::new(PinMock::new(&[Pin::set(State::Low), Pin::set(State::High)]));
-    let mut boot_out = Vec::new();
-    let mut loc = app::boot(FIRMWARE, region.as_bytes(), &mut arena, &config(), &mut boot_out, &mut pin).unwrap();
     let (bytes, times) = frames(2);
     let mut source = SliceFrames::new(CAM, &bytes, &times).unwrap();
     let mut out = FailingWriter { limit: 10 };
-    let fault =
-        app::run(&mut loc, &config(), &mut source, &mut out, &mut pin, &mut NoClock, &mut NoObserver).err().unwrap();
+    let (fault, processed) = run_until_fault(&mut source, &mut Vec::new(), &mut out);
     assert_eq!(fault.code, FaultCode::Output);
-    assert_eq!(loc.frames(), 1, "the frame was processed, its record not sent");
-    pin.release().done();
+    assert_eq!(processed, 1, "the frame was processed, its record not sent");
 }

@@ -224,7 +224,7 @@ fn get_fault(g: &mut Get<'_>) -> Result<FaultRecord, DecodeError> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
     #[test]
@@ -257,7 +257,15 @@ mod tests {
         assert_eq!((p[0], p[4], p[12], p[13], p[14], p[18]), (1, 5, 4, 1, 0x11, 0x22));
         assert_eq!((p[22], p[46], p[62 + 20 * 4], p[146], p[158], p[174]), (0x33, 0x44, 0xAA, 0x55, 0x66, 0x77));
         assert_eq!((p[190], p[202], p[205]), (0x88, 0x99, 0x99));
-        let b = BootRecord {
+        assert_eq!(encode(&Record::Boot(boot_with_marker_values()), &mut p), BOOT_LEN);
+        let at = [0, 3, 7, 11, 15, 19, 25, 26, 28, 32, 36, 52, 56];
+        assert_eq!(at.map(|o| p[o]), [1, 4, 8, 0x0C, 0x10, 0x14, 1, 0x1A, 0x1C, 0x20, 0x24, 0x34, 0x3A]);
+    }
+
+    /// A boot record whose fields hold marker values (mostly their own byte offsets), so that
+    /// each byte of its payload tells which field it came from; the codec tests use it too.
+    pub(in crate::wire) fn boot_with_marker_values() -> BootRecord {
+        BootRecord {
             firmware: [1, 2, 3],
             blob_version: [0x0504, 0x0706],
             model_bytes: 0x0B0A_0908,
@@ -270,10 +278,7 @@ mod tests {
             arena_reserved: 0x2322_2120,
             calibration: [f32::from_bits(0x2726_2524), 0.0, 0.0, 0.0],
             camera: [0x3534, 0, 0x3B3A],
-        };
-        assert_eq!(encode(&Record::Boot(b), &mut p), BOOT_LEN);
-        let at = [0, 3, 7, 11, 15, 19, 25, 26, 28, 32, 36, 52, 56];
-        assert_eq!(at.map(|o| p[o]), [1, 4, 8, 0x0C, 0x10, 0x14, 1, 0x1A, 0x1C, 0x20, 0x24, 0x34, 0x3A]);
+        }
     }
 
     #[test]

@@ -3,6 +3,7 @@
 
 use super::*;
 use crate::boot::FaultCode;
+use crate::wire::payload::tests::boot_with_marker_values;
 use crate::wire::{BootRecord, FaultRecord, Outcome, PoseRecord, StageCycles, write_record};
 use proptest::prelude::*;
 
@@ -163,20 +164,7 @@ proptest! {
 fn every_single_bit_flip_is_refused() {
     let records = [
         Record::Pose(a_pose()),
-        Record::Boot(BootRecord {
-            firmware: [0, 1, 0],
-            blob_version: [1, 3],
-            model_bytes: 123_456,
-            model_crc: 0xDEAD_BEEF,
-            region_bytes: 262_144,
-            input_hwc: [96, 160, 3],
-            int8: true,
-            ops: 42,
-            arena_needed: 90_000,
-            arena_reserved: 100_000,
-            calibration: [1.5, 2.0, 0.5, 3.0],
-            camera: [4, 160, 96],
-        }),
+        Record::Boot(boot_with_marker_values()),
         Record::Fault(FaultRecord { code: FaultCode::ArenaTooSmall, detail: 90_000, frames: 0 }),
     ];
     let clean = Record::Fault(FaultRecord { code: FaultCode::Output, detail: 1, frames: 2 });
