@@ -18,7 +18,9 @@
 //!   values a few bins.
 //!
 //! Which one is best depends on the model; the exporter measures each end to end (int8 blob vs
-//! f32 pose vector on the calibration set) and keeps the best ([`crate::quantize`]).
+//! f32 pose vector on the calibration set) and keeps the best ([`crate::quantize`], which also
+//! tries cross-layer equalisation ([`equalize`]), mixed precision, per-tensor refinement and bias
+//! correction ([`crate::bias`])).
 
 use serde::Serialize;
 

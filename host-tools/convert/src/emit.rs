@@ -205,6 +205,16 @@ impl Emitter<'_> {
 
 /// Writes `graph` as a blob with `meta`; returns the bytes and the arena plan.
 pub fn emit(graph: &Graph, precision: &Precision<'_>, meta: MetadataSpec) -> Result<(Vec<u8>, PlanReport)> {
+    emit_with_values(graph, precision, meta).map(|(bytes, plan, _)| (bytes, plan))
+}
+
+/// [`emit`], plus the blob tensor id of every graph value (index = `ValueId`) as its op
+/// produced it (before any conversion to the other type).
+pub fn emit_with_values(
+    graph: &Graph,
+    precision: &Precision<'_>,
+    meta: MetadataSpec,
+) -> Result<(Vec<u8>, PlanReport, Vec<Option<u16>>)> {
     let plan = match precision {
         Precision::F32 => None,
         Precision::Int8(p) => Some(*p),
@@ -228,7 +238,9 @@ pub fn emit(graph: &Graph, precision: &Precision<'_>, meta: MetadataSpec) -> Res
     let pose = e.get(graph.pose, false)?;
     let logvar = e.get(graph.logvar, false)?;
     e.b.outputs(pose, logvar);
-    Ok(e.b.finish()?)
+    let values = e.native.iter().map(|id| id.map(|id| id.0)).collect();
+    let (bytes, plan) = e.b.finish()?;
+    Ok((bytes, plan, values))
 }
 
 #[cfg(test)]

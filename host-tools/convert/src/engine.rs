@@ -7,7 +7,7 @@
 
 use coordinet_core::blob::format::DType;
 use coordinet_core::blob::{AlignedBuf, Model};
-use coordinet_core::model::{self, F32Convolutions, HostConvWeights, Input, NoHook, Output};
+use coordinet_core::model::{self, F32Convolutions, HostConvWeights, Input, NoHook, OpHook, Output};
 use coordinet_core::nn::QuantParams;
 
 use crate::error::{ConvertError, Result};
@@ -68,12 +68,17 @@ impl<'a> Engine<'a> {
     /// Runs raw pixels `[H, W, C]` (normalised by the blob).
     pub fn run_pixels(&mut self, hwc: &[f32]) -> Result<EngineOutput> {
         let model = self.model;
-        let output = self.run(Input::Pixels(hwc))?;
+        let output = self.run(Input::Pixels(hwc), &mut NoHook)?;
         Ok(EngineOutput { output, raw_pose: raw_pose(&model, self.arena.as_bytes())? })
     }
 
     /// Runs an already normalised `[C, H, W]` input exactly.
     pub fn run_normalized(&mut self, chw: &[f32]) -> Result<EngineOutput> {
+        self.run_normalized_with_hook(chw, &mut NoHook)
+    }
+
+    /// [`Engine::run_normalized`] with per-op callbacks (e.g. to capture intermediate tensors).
+    pub fn run_normalized_with_hook(&mut self, chw: &[f32], hook: &mut impl OpHook) -> Result<EngineOutput> {
         let model = self.model;
         let meta = *model.metadata();
         let [h, w, c] = meta.input_hwc.map(|d| d as usize);
@@ -86,10 +91,10 @@ impl<'a> Engine<'a> {
             let (scale, zero_point) = t.scale_zero_point().ok_or(ConvertError::Reference("input quant".into()))?;
             let q = QuantParams { scale, zero_point };
             let qi: Vec<i8> = hwc.iter().map(|&v| q.quantize(v)).collect();
-            self.run(Input::Quantized(&qi))?
+            self.run(Input::Quantized(&qi), hook)?
         } else {
             let px: Vec<f32> = hwc.iter().enumerate().map(|(i, &v)| v * meta.std[i % c] + meta.mean[i % c]).collect();
-            self.run(Input::Pixels(&px))?
+            self.run(Input::Pixels(&px), hook)?
         };
         Ok(EngineOutput { output, raw_pose: raw_pose(&model, self.arena.as_bytes())? })
     }
@@ -97,12 +102,12 @@ impl<'a> Engine<'a> {
 
 impl Engine<'_> {
     /// One run of the executor with this engine's options.
-    fn run(&mut self, input: Input<'_>) -> Result<Output> {
+    fn run(&mut self, input: Input<'_>, hook: &mut impl OpHook) -> Result<Output> {
         let f32_convolutions = match &self.host_weights {
             Some(w) => F32Convolutions::HostPacked(w),
             None => F32Convolutions::Exact,
         };
-        Ok(model::run_with_options(&self.model, input, self.arena.as_bytes_mut(), &mut NoHook, f32_convolutions)?)
+        Ok(model::run_with_options(&self.model, input, self.arena.as_bytes_mut(), hook, f32_convolutions)?)
     }
 }
 

@@ -9,8 +9,9 @@
 //!    squeeze-excitation, ReLU/ReLU6/clip fusion, quaternion normalisation. Anything else is an
 //!    error naming the ONNX node and op.
 //! 3. [`calibrate`] (int8): activation ranges from calibration inputs run through the f32
-//!    [`interp`]reter, by min/max, percentile and MSE; [`quantize`] measures each end to end and
-//!    keeps the best.
+//!    [`interp`]reter, by min/max, percentile and MSE; [`quantize`] measures each end to end
+//!    (with cross-layer equalisation, mixed precision, per-tensor refinement and [`bias`]
+//!    correction as further candidates) and keeps the best.
 //! 4. [`emit`]: the IR through `coordinet-core`'s `ModelBuilder`, which owns the format, the
 //!    weight packing and quantisation, the requantisation multipliers and the arena plan.
 //! 5. [`commands`]: `export`, `inspect`, `run`, `verify`, `bench` as library functions taking
@@ -22,6 +23,7 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod bias;
 pub mod calibrate;
 pub mod commands;
 pub mod emit;

@@ -6,7 +6,9 @@
 //! `|p_int8 - p_f32| / |p_f32|`. The method with the lowest mean error wins. With that method,
 //! the convolutions feeding CWAP (the per-location pose estimates and confidence, where
 //! per-tensor int8 resolution matters most; 0.3 % of the sample model's MACs) are also tried in
-//! f32 (mixed precision), and the better of the two is refined per tensor and kept.
+//! f32 (mixed precision), and the better of the two is refined per tensor and then has its
+//! convolution biases corrected for the mean shift int8 gives them ([`crate::bias`]); every step
+//! is a candidate measured the same way, and the best is kept.
 
 use coordinet_core::blob::writer::{MetadataSpec, PlanReport};
 use serde::Serialize;
@@ -104,6 +106,36 @@ pub const REFINE_BUDGET: std::time::Duration = std::time::Duration::from_secs(30
 /// Greedy passes at most (fewer when a pass changes nothing).
 pub const REFINE_PASSES: usize = 3;
 
+/// Bias correction of the best candidate so far ([`crate::bias`]), measured end to end like
+/// any other candidate.
+fn correct_biases(
+    state: &mut Search,
+    base: (usize, &Variant<'_>),
+    meta: &MetadataSpec,
+    samples_chw: &[Vec<f32>],
+    method: RangeMethod,
+) -> Result<()> {
+    let (vi, v) = base;
+    let Some((ci, plan)) = state.best.as_ref().map(|b| (b.3, b.5.clone())) else {
+        return Ok(());
+    };
+    let f32_ops = state.candidates[ci].f32_ops.clone();
+    let mut notes = state.candidates[ci].notes.clone();
+    if !v.name.is_empty() && notes.first().is_some_and(|n| n == v.name) {
+        notes.remove(0);
+    }
+    let (corrected, channels) =
+        crate::bias::BiasCorrection::new(&v.graph, samples_chw)?.correct(&v.graph, &plan, meta)?;
+    notes.push(format!("bias correction ({channels} channels)"));
+    let variant = Variant {
+        name: v.name,
+        graph: std::borrow::Cow::Borrowed(&corrected),
+        calib: std::borrow::Cow::Borrowed(&*v.calib),
+    };
+    state.try_plan((vi, &variant), meta, samples_chw, plan, method, f32_ops, notes)?;
+    Ok(())
+}
+
 /// A graph variant with its calibration.
 struct Variant<'a> {
     name: &'static str,
@@ -145,7 +177,8 @@ impl Search {
 /// pairs, on its cross-layer-equalised form ([`crate::calibrate::equalize`], recalibrated); then,
 /// on the best, the pose head in f32, and on the better of the two a greedy per-tensor choice
 /// among the methods' ranges if its error exceeds [`REFINE_THRESHOLD`] and it is cheap enough
-/// ([`REFINE_BUDGET`]).
+/// ([`REFINE_BUDGET`]); last, the best so far with its biases corrected ([`crate::bias`]) if
+/// one run over the samples per convolution fits the same budget.
 pub fn quantize(
     graph: &Graph,
     calib: &Calibration,
@@ -228,6 +261,11 @@ pub fn quantize(
         let notes = vec![format!("per-tensor ranges ({changed} tensors changed)")];
         let f32_ops = state.candidates[base_ci].f32_ops.clone();
         state.try_plan((vi, v), meta, samples_chw, plan, method, f32_ops, notes)?;
+    }
+    // One run over the samples per convolution.
+    let convs = v.graph.ops.iter().filter(|op| matches!(op, Op::Conv(_))).count();
+    if per_candidate * convs as u32 <= REFINE_BUDGET {
+        correct_biases(&mut state, (vi, v), meta, samples_chw, method)?;
     }
     let Search { best, candidates, .. } = state;
     let (_, bytes, plan, chosen, ..) = best.ok_or_else(|| crate::ConvertError::Quantize("no candidate".into()))?;

@@ -116,3 +116,44 @@ fn tiny_int8_pose_within_two_percent_of_f32() {
     assert!(mean <= 0.02, "mean {mean}");
     assert!(worst <= 0.035, "worst {worst}");
 }
+
+/// Bias correction (`coordinet_convert::bias`) on the tiny fixture with min/max ranges: the
+/// per-channel shifts measured in the corrected blob are a fraction of those before (a sign error
+/// would double them, correcting all at once would over-correct), and every convolution with
+/// enough positions had channels to correct.
+#[test]
+fn bias_correction_shrinks_the_int8_channel_shifts() {
+    use coordinet_convert::bias::{BiasCorrection, MIN_POSITIONS};
+    use coordinet_convert::calibrate::{Calibration, RangeMethod};
+    use coordinet_convert::commands::export::lower_model;
+    use coordinet_convert::ir::Op;
+    use coordinet_core::blob::writer::MetadataSpec;
+
+    let (_, graph) = lower_model(&fixtures().join("tiny_coordinet.onnx")).unwrap();
+    let [c, h, w] = graph.input_chw;
+    let xs = inputs();
+    let hwc: Vec<Vec<f32>> = xs.iter().map(|x| coordinet_convert::inputs::chw_to_hwc(x, c, h, w)).collect();
+    let calib = Calibration::collect(&graph, &hwc, || {}).unwrap();
+    let plan = calib.plan(RangeMethod::MinMax, vec![false; graph.ops.len()]);
+    let meta = MetadataSpec::default();
+    let correction = BiasCorrection::new(&graph, &xs).unwrap();
+    let size = |shifts: &[Vec<Option<f64>>]| -> (f64, usize) {
+        let all: Vec<f64> = shifts.iter().flatten().flatten().map(|s| s.abs()).collect();
+        (all.iter().sum::<f64>() / all.len() as f64, all.len())
+    };
+    let before = correction.shifts(&graph, &plan, &meta).unwrap();
+    // Every convolution with enough positions (all but the squeeze-excitation ones, 1x1 outputs
+    // on 4 samples) has channels to correct.
+    let sizes =
+        graph.ops.iter().enumerate().filter(|(_, op)| matches!(op, Op::Conv(_))).map(|(i, _)| graph.shapes[i + 1]);
+    for (k, ([_, h, w], shifts)) in sizes.zip(&before).enumerate() {
+        let measured = shifts.iter().flatten().count();
+        assert_eq!(measured > 0, h * w * xs.len() >= MIN_POSITIONS, "conv {k}: {measured} channels measured");
+    }
+    let (corrected, channels) = correction.correct(&graph, &plan, &meta).unwrap();
+    let after = correction.shifts(&corrected, &plan, &meta).unwrap();
+    let ((b, nb), (a, na)) = (size(&before), size(&after));
+    eprintln!("mean |shift| over {nb} channels: {b:.3e} before, {a:.3e} after ({channels} corrected)");
+    assert_eq!(channels, nb);
+    assert!(na > 0 && a < 0.5 * b, "before {b:.3e}, after {a:.3e}");
+}

@@ -14,8 +14,8 @@ The ONNX model must be a CoordiNet as torch.onnx.export writes it (opset 17 Torc
 18 dynamo exporter, input [1,3,H,W] float, outputs t, q, s). Unsupported nodes are reported by
 ONNX name and op type, and nothing is written. int8 picks the activation ranges (min/max,
 99.99 % percentile, 90 % quantile of the per-sample extremes, MSE, with cross-layer
-equalisation) by measuring the pose-vector error of each candidate on the calibration set; the
-summary prints every candidate.
+equalisation, the pose head in f32, per-tensor ranges and bias correction) by measuring the
+pose-vector error of each candidate on the calibration set; the summary prints every candidate.
 
 Examples:
   coordinet export tiny.onnx -o tiny.cnb
