@@ -114,7 +114,7 @@ struct TileOperands<'a> {
 fn im2col(g: &Conv2dGeometry, zp: i32, input: &[i8], blocks: usize, cols: &mut Vec<Block>) {
     cols.resize(g.out_h * g.out_w * blocks, [0; LANES]);
     let zp = zp as i16;
-    super::im2col(g, input, cols.as_flattened_mut(), blocks * LANES, |dst: &mut [i16], src: &[i8]| {
+    super::im2col(g, input, cols.as_flattened_mut(), blocks * LANES, 0, |dst: &mut [i16], src: &[i8]| {
         for (d, &s) in dst.iter_mut().zip(src) {
             *d = i16::from(s) - zp;
         }

@@ -86,7 +86,7 @@ pub fn conv(
 fn im2col(g: &Conv2dGeometry, input: &[f32], cols: &mut Vec<f32>) {
     let k = g.reduction_len();
     cols.resize(g.out_h * g.out_w * k, 0.0);
-    super::im2col(g, input, cols, k, |dst: &mut [f32], src: &[f32]| dst.copy_from_slice(src));
+    super::im2col(g, input, cols, k, 0.0, |dst: &mut [f32], src: &[f32]| dst.copy_from_slice(src));
 }
 
 #[cfg(test)]

@@ -1,5 +1,6 @@
 //! Host fast paths for x86-64 (`std` only), chosen at run time: the dense int8 convolution
-//! ([`conv`]) and the int8 residual add ([`add`]) on AVX2 (`is_x86_feature_detected!`), and the
+//! ([`conv`], and [`conv_i8_packed`] with the weights packed once, on AVX-VNNI where the CPU has
+//! it) and the int8 residual add ([`add`]) on AVX2 (`is_x86_feature_detected!`), and the
 //! dense f32 convolution ([`conv_f32`]) through the AVX2/FMA matrix product of [`gemm_f32`].
 //! Their dispatchers are [`crate::nn::conv2d_i8`], [`crate::nn::add_i8`] and
 //! [`crate::nn::conv2d_f32_host`]; the embedded targets never compile this module.
@@ -34,14 +35,15 @@ use crate::nn::shape::{Conv2dGeometry, valid_taps};
 /// The im2col of both convolution paths: row `p` of `rows` (`row_len` values each, at least the
 /// reduction length) gets output pixel `p`'s reduction vector in the packed weights' order
 /// (tap-major, then channel). Each contiguous run of input values inside the input is written by
-/// `copy(dst, src)` (equal lengths); the padding taps and the row's tail are set to zero
-/// (`D::default()`), so `rows` may hold anything before (a reused buffer is not cleared first:
-/// the rows of interior pixels are written once).
-fn im2col<S, D: Copy + Default>(
+/// `copy(dst, src)` (equal lengths); the padding taps and the row's tail are set to `pad` (the
+/// value that stands for a zero input), so `rows` may hold anything before (a reused buffer is
+/// not cleared first: the rows of interior pixels are written once).
+fn im2col<S, D: Copy>(
     g: &Conv2dGeometry,
     input: &[S],
     rows: &mut [D],
     row_len: usize,
+    pad: D,
     copy: impl Fn(&mut [D], &[S]),
 ) {
     let k = g.reduction_len();
@@ -51,7 +53,7 @@ fn im2col<S, D: Copy + Default>(
         let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
         let every_tap = ky0 == 0 && ky1 == g.k_h && kx0 == 0 && kx1 == g.k_w;
         let zeroed = if every_tap { row.get_mut(k..) } else { Some(&mut row[..]) };
-        zeroed.unwrap_or_default().fill(D::default());
+        zeroed.unwrap_or_default().fill(pad);
         for ky in ky0..ky1 {
             let iy = oy * g.stride_h + ky * g.dilation_h - g.pad_top;
             // With dilation 1 the valid taps of a kernel row are one contiguous input run.
