@@ -134,7 +134,8 @@ impl BiasCorrection {
     /// measured with every earlier correction in place (a shift measured downstream includes
     /// what flows in from upstream, so correcting all at once from one measurement would
     /// subtract the upstream part twice). Convolutions whose outputs have fewer than
-    /// [`MIN_POSITIONS`] positions over the samples (squeeze-excitation) are not run for.
+    /// [`MIN_POSITIONS`] positions over the samples (squeeze-excitation outputs, on a few
+    /// samples) are not run for.
     /// Returns the corrected graph and the number of channels corrected.
     pub fn correct(&self, graph: &Graph, plan: &QuantPlan, meta: &MetadataSpec) -> Result<(Graph, usize)> {
         let mut corrected = graph.clone();

@@ -7,15 +7,18 @@
 //!
 //! The microkernel is the classic register tile: [`MR`] rows × [`NR`] columns in 12 `ymm`
 //! accumulators; per reduction step two panel loads, six broadcasts from the rows of `A` and 12
-//! fused multiply-adds. Either the panel loop is outside the row loop (one panel, at most
+//! fused multiply-adds; on a CPU with AVX-512F, [`MR_512`] rows of one 16-lane `zmm` each (one
+//! panel load, 12 broadcasts, 12 FMAs: twice the flops per instruction), the same panels and the
+//! same order of the sums, so the same bits. Either the panel loop is outside the row loop (one panel, at most
 //! `k · NR · 4` bytes, stays in L2 while `A` streams past it) or blocks of about 128 KiB of `A`
 //! are (every panel streams past the block), whichever moves fewer bytes.
 //! Packing the weights once, at engine construction, is what `sgemm` could not do: it packed both
 //! operands on every call, 19 % of the f32 ResNet-18 time.
 
 use core::arch::x86_64::{
-    __m256, _mm256_add_ps, _mm256_broadcast_ss, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_max_ps, _mm256_min_ps,
-    _mm256_set1_ps, _mm256_setzero_ps, _mm256_storeu_ps,
+    __m256, _mm256_add_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_max_ps,
+    _mm256_min_ps, _mm256_set1_ps, _mm256_setzero_ps, _mm256_storeu_ps, _mm512_castps_pd, _mm512_castps512_ps256,
+    _mm512_extractf64x4_pd, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_set1_ps, _mm512_setzero_ps,
 };
 use std::vec::Vec;
 
@@ -80,10 +83,26 @@ pub fn available() -> bool {
     std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
 }
 
+/// `true` if [`gemm`] runs the AVX-512 tile here ([`MR_512`] rows of one 16-lane register).
+pub fn wide_available() -> bool {
+    available() && std::is_x86_feature_detected!("avx512f")
+}
+
+/// Rows of `A` per register tile of the AVX-512 path: 12 accumulators of 16 lanes, per step one
+/// panel load, 12 broadcasts and 12 fused multiply-adds (384 flops against the AVX2 tile's 192
+/// in 20 instructions). Each lane sums its products in the same order as the AVX2 tile's, so
+/// both give the same bits.
+pub const MR_512: usize = 12;
+
 /// `c = clamp(a · wᵀ + bias + position bias)` for `a` of `rows × w.k()` and `c` of
 /// `rows × w.n()` (both row-major); `false` (nothing written) if the lengths do not say so or
-/// the CPU lacks AVX2/FMA.
+/// the CPU lacks AVX2/FMA. On a CPU with AVX-512F the wide tile runs ([`wide_available`]).
 pub fn gemm(a: &[f32], w: &PackedWeights, epilogue: &Epilogue<'_>, c: &mut [f32]) -> bool {
+    gemm_with(a, w, epilogue, c, wide_available())
+}
+
+/// [`gemm`] with the choice of tile (`wide` only where [`wide_available`]; the tests run both).
+fn gemm_with(a: &[f32], w: &PackedWeights, epilogue: &Epilogue<'_>, c: &mut [f32], wide: bool) -> bool {
     let (k, n) = (w.k, w.n);
     if k == 0 || n == 0 || !a.len().is_multiple_of(k) || c.len() != a.len() / k * n || epilogue.bias.len() != n {
         return false;
@@ -91,35 +110,55 @@ pub fn gemm(a: &[f32], w: &PackedWeights, epilogue: &Epilogue<'_>, c: &mut [f32]
     if epilogue.position_bias.is_some_and(|pb| pb.len() != c.len()) || !available() {
         return false;
     }
-    // SAFETY: AVX2 and FMA were detected just above, and the lengths checked are the ones the
-    // function's indexing relies on.
-    unsafe { gemm_avx2(a, w, epilogue, c) };
+    if wide && wide_available() {
+        // SAFETY: AVX2, FMA and AVX-512F were detected just above, and the lengths checked are
+        // the ones the function's indexing relies on.
+        unsafe { gemm_tiles::<MR_512>(a, w, epilogue, c, |x, b| tile_512(x, b)) };
+    } else {
+        // SAFETY: AVX2 and FMA were detected just above, and the lengths checked are the ones
+        // the function's indexing relies on.
+        unsafe { gemm_tiles::<MR>(a, w, epilogue, c, |x, b| tile(x, b)) };
+    }
     true
 }
 
-/// [`gemm`] after its checks, in the loop order of [`super::for_each_panel_block`].
+/// [`gemm`] after its checks, in the loop order of [`super::for_each_panel_block`], with tiles
+/// of `R` rows computed by `tile`.
 #[target_feature(enable = "avx2,fma")]
-fn gemm_avx2(a: &[f32], w: &PackedWeights, e: &Epilogue<'_>, c: &mut [f32]) {
+fn gemm_tiles<const R: usize>(
+    a: &[f32],
+    w: &PackedWeights,
+    e: &Epilogue<'_>,
+    c: &mut [f32],
+    tile: impl Fn([&[f32]; R], &[f32]) -> [[__m256; 2]; R],
+) {
     let k = w.k;
     let panels = w.n.div_ceil(NR);
-    super::for_each_panel_block(a.len() / k, MR, k * 4, k * NR * 4, panels, |p, range| {
-        panel_rows(a, w, e, p, range, c)
+    super::for_each_panel_block(a.len() / k, R, k * 4, k * NR * 4, panels, |p, range| {
+        panel_rows(a, w, e, p, range, c, &tile)
     });
 }
 
 /// Panel `p` over the rows `range` of `a`, stored into `c`.
 #[target_feature(enable = "avx2,fma")]
-fn panel_rows(a: &[f32], w: &PackedWeights, e: &Epilogue<'_>, p: usize, range: core::ops::Range<usize>, c: &mut [f32]) {
+fn panel_rows<const R: usize>(
+    a: &[f32],
+    w: &PackedWeights,
+    e: &Epilogue<'_>,
+    p: usize,
+    range: core::ops::Range<usize>,
+    c: &mut [f32],
+    tile: &impl Fn([&[f32]; R], &[f32]) -> [[__m256; 2]; R],
+) {
     let (k, n) = (w.k, w.n);
     let Some(panel) = w.panels.get(p * k * NR..(p + 1) * k * NR) else { return };
     let cols = p * NR..(p * NR + NR).min(n);
     let mut bias = [0f32; NR];
     bias[..cols.len()].copy_from_slice(&e.bias[cols.clone()]);
-    for row0 in range.clone().step_by(MR) {
-        let tile_rows = (range.end - row0).min(MR);
+    for row0 in range.clone().step_by(R) {
+        let tile_rows = (range.end - row0).min(R);
         // A short last tile repeats its last row; those results are not stored.
-        let row = |r: usize| &a[(row0 + r.min(tile_rows - 1)) * k..][..k];
-        let acc = tile([row(0), row(1), row(2), row(3), row(4), row(5)], panel);
+        let acc = tile(core::array::from_fn(|r| &a[(row0 + r.min(tile_rows - 1)) * k..][..k]), panel);
         for (r, acc_row) in acc.iter().enumerate().take(tile_rows) {
             let at = (row0 + r) * n + cols.start..(row0 + r) * n + cols.end;
             let pb = e.position_bias.and_then(|pb| pb.get(at.clone()));
@@ -153,6 +192,34 @@ fn tile(a: [&[f32]; MR], panel: &[f32]) -> [[__m256; 2]; MR] {
         }
     }
     acc
+}
+
+/// [`tile`] on AVX-512F: [`MR_512`] rows, one 16-lane accumulator each, returned as the two
+/// 8-lane halves [`store_row`] takes.
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn tile_512(a: [&[f32]; MR_512], panel: &[f32]) -> [[__m256; 2]; MR_512] {
+    let k = a[0].len();
+    let mut acc = [_mm512_setzero_ps(); MR_512];
+    let mut halves = [[_mm256_setzero_ps(); 2]; MR_512];
+    if a.iter().any(|r| r.len() != k) || panel.len() != k * NR {
+        return halves;
+    }
+    let ptrs = a.map(<[f32]>::as_ptr);
+    let b = panel.as_ptr();
+    for kk in 0..k {
+        // SAFETY: `kk < k`, every row of `a` has `k` values and the panel `k · NR` (checked
+        // above), so the 16 values at `b + kk·NR` and `ptrs[r] + kk` are in bounds.
+        unsafe {
+            let w = _mm512_loadu_ps(b.add(kk * NR));
+            for (r, acc_r) in acc.iter_mut().enumerate() {
+                *acc_r = _mm512_fmadd_ps(_mm512_set1_ps(*ptrs[r].add(kk)), w, *acc_r);
+            }
+        }
+    }
+    for (h, z) in halves.iter_mut().zip(acc) {
+        *h = [_mm512_castps512_ps256(z), _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(z)))];
+    }
+    halves
 }
 
 /// `out = clamp(acc + bias + pb)` for the first `out.len()` (≤ `NR`) columns.
@@ -202,7 +269,8 @@ mod tests {
         #![proptest_config(ProptestConfig::with_cases(300))]
 
         /// Against the product in f64: partial tiles in both directions, k from 1, the bias, the
-        /// position bias and the clamp.
+        /// position bias and the clamp; where the CPU has AVX-512F, the wide tile gives the same
+        /// bits.
         #[test]
         fn matches_the_f64_product(
             rows in 1usize..20, k in 1usize..70, n in 1usize..40, pb in any::<bool>(), clamp in any::<bool>(),
@@ -218,7 +286,13 @@ mod tests {
             let clamp = clamp.then_some((-0.5f32, 0.75f32));
             let e = Epilogue { bias: &bias, position_bias: pb.then_some(&map[..]), clamp };
             let mut c = vec![f32::NAN; rows * n];
-            prop_assert!(gemm(&a, &packed, &e, &mut c));
+            prop_assert!(gemm_with(&a, &packed, &e, &mut c, false));
+            if wide_available() {
+                let mut wide = vec![f32::NAN; rows * n];
+                prop_assert!(gemm_with(&a, &packed, &e, &mut wide, true));
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                prop_assert_eq!(bits(&wide), bits(&c), "the AVX-512 tile's bits are the AVX2 tile's");
+            }
             for r in 0..rows {
                 for o in 0..n {
                     let add = f64::from(bias[o]) + if pb { f64::from(map[r * n + o]) } else { 0.0 };
