@@ -167,20 +167,23 @@ fn panel_rows<const R: usize>(
     }
 }
 
+/// A tile's reduction length and its rows' and panel's first values, if every row has the same
+/// length `k` and the panel `k · NR` values (what the tiles' unchecked reads rely on).
+#[inline]
+fn tile_operands<const R: usize>(a: [&[f32]; R], panel: &[f32]) -> Option<(usize, [*const f32; R], *const f32)> {
+    let k = a[0].len();
+    (a.iter().all(|r| r.len() == k) && panel.len() == k * NR).then(|| (k, a.map(<[f32]>::as_ptr), panel.as_ptr()))
+}
+
 /// One `MR × NR` tile over the whole reduction: `acc[r] = Σ_kk a[r][kk] · panel[kk]`.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 fn tile(a: [&[f32]; MR], panel: &[f32]) -> [[__m256; 2]; MR] {
-    let k = a[0].len();
     let mut acc = [[_mm256_setzero_ps(); 2]; MR];
-    if a.iter().any(|r| r.len() != k) || panel.len() != k * NR {
-        return acc;
-    }
-    let ptrs = a.map(<[f32]>::as_ptr);
-    let b = panel.as_ptr();
+    let Some((k, ptrs, b)) = tile_operands(a, panel) else { return acc };
     for kk in 0..k {
         // SAFETY: `kk < k`, every row of `a` has `k` values and the panel `k · NR` (checked
-        // above), so `b + kk·NR .. + NR` and `ptrs[r] + kk` are in bounds.
+        // by `tile_operands`), so `b + kk·NR .. + NR` and `ptrs[r] + kk` are in bounds.
         unsafe {
             let b0 = _mm256_loadu_ps(b.add(kk * NR));
             let b1 = _mm256_loadu_ps(b.add(kk * NR + 8));
@@ -198,17 +201,12 @@ fn tile(a: [&[f32]; MR], panel: &[f32]) -> [[__m256; 2]; MR] {
 /// 8-lane halves [`store_row`] takes.
 #[target_feature(enable = "avx512f,avx2,fma")]
 fn tile_512(a: [&[f32]; MR_512], panel: &[f32]) -> [[__m256; 2]; MR_512] {
-    let k = a[0].len();
     let mut acc = [_mm512_setzero_ps(); MR_512];
     let mut halves = [[_mm256_setzero_ps(); 2]; MR_512];
-    if a.iter().any(|r| r.len() != k) || panel.len() != k * NR {
-        return halves;
-    }
-    let ptrs = a.map(<[f32]>::as_ptr);
-    let b = panel.as_ptr();
+    let Some((k, ptrs, b)) = tile_operands(a, panel) else { return halves };
     for kk in 0..k {
         // SAFETY: `kk < k`, every row of `a` has `k` values and the panel `k · NR` (checked
-        // above), so the 16 values at `b + kk·NR` and `ptrs[r] + kk` are in bounds.
+        // by `tile_operands`), so the 16 values at `b + kk·NR` and `ptrs[r] + kk` are in bounds.
         unsafe {
             let w = _mm512_loadu_ps(b.add(kk * NR));
             for (r, acc_r) in acc.iter_mut().enumerate() {
