@@ -67,13 +67,13 @@ pub fn undo_activation(activation: Activation, y: f32) -> Option<f32> {
 }
 
 /// The f32 reference of every convolution output on the calibration samples.
-pub struct BiasCorrection {
+pub struct BiasCorrection<'s> {
     /// The values produced by convolutions (`ValueId`s, in execution order).
     convs: Vec<ValueId>,
     /// `reference[sample][k]`: the f32 value `convs[k]` (HWC) on that sample.
     reference: Vec<Vec<Vec<f32>>>,
     /// The normalised `[C, H, W]` samples.
-    samples_chw: Vec<Vec<f32>>,
+    samples_chw: &'s [Vec<f32>],
 }
 
 /// Captures the outputs of chosen ops, dequantised, during one executor run.
@@ -105,10 +105,10 @@ impl OpHook for Capture<'_> {
     }
 }
 
-impl BiasCorrection {
+impl<'s> BiasCorrection<'s> {
     /// Runs `graph` in f32 on every sample (normalised `[C, H, W]`) and keeps the convolution
     /// outputs.
-    pub fn new(graph: &Graph, samples_chw: &[Vec<f32>]) -> Result<Self> {
+    pub fn new(graph: &Graph, samples_chw: &'s [Vec<f32>]) -> Result<Self> {
         let convs: Vec<ValueId> =
             graph.ops.iter().enumerate().filter(|(_, op)| matches!(op, Op::Conv(_))).map(|(i, _)| i + 1).collect();
         let interp = Interpreter::new(graph)?;
@@ -118,7 +118,7 @@ impl BiasCorrection {
             let mut trace = interp.run(&chw_to_hwc(x, c, h, w))?;
             reference.push(convs.iter().map(|&v| std::mem::take(&mut trace.values[v])).collect());
         }
-        Ok(BiasCorrection { convs, reference, samples_chw: samples_chw.to_vec() })
+        Ok(BiasCorrection { convs, reference, samples_chw })
     }
 
     /// Emits `graph` (the reference's graph or a corrected one) as int8 with `plan` and
@@ -178,8 +178,9 @@ impl BiasCorrection {
         }
         let mut diffs: Vec<Vec<Vec<f32>>> =
             which.iter().map(|&k| vec![Vec::new(); graph.shapes[self.convs[k]][0]]).collect();
+        let mut capture = Capture { model, wanted, values: vec![None; which.len()] };
         for (x, reference) in self.samples_chw.iter().zip(&self.reference) {
-            let mut capture = Capture { model, wanted: wanted.clone(), values: vec![None; which.len()] };
+            capture.values.fill(None);
             engine.run_normalized_with_hook(x, &mut capture)?;
             for (slot, &k) in which.iter().enumerate() {
                 let v = self.convs[k];

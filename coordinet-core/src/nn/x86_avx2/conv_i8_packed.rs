@@ -14,8 +14,9 @@
 //!   contribute what a zero input would), and `VPDPBUSD` (four exact u8 × i8 products per lane
 //!   added to it, no saturation): 384 multiply-adds in 20 instructions, and half the bytes of
 //!   both operands. The tile's sums are `Σ (x + 128) · w`; the true sums `Σ (x − zp) · w` are
-//!   those minus `(zp + 128) · Σ w` per channel (the weight sums kept with the panels), in
-//!   wrapping i32 like every other sum, so the bits are the same.
+//!   those minus `(zp + 128) · Σ w` per channel (the weight sums kept with the panels), taken
+//!   off the bias the output stage adds, in wrapping i32 like every other sum, so the bits are
+//!   the same.
 //!
 //! Either way the tile is [`MR`] pixels × [`NR`] channels in 12 accumulators of 8 `i32` lanes,
 //! each lane one output channel (no lane sums; the unpacked kernel widens each weight again for
@@ -115,6 +116,8 @@ struct Buffers {
     cols_i16: Vec<i16>,
     /// The im2col rows of the quads layout.
     cols_u8: Vec<u8>,
+    /// The quads layout's biases, its offset `(zp + 128) · Σ w` taken off.
+    bias: Vec<i32>,
     /// The integer sums, `[pixel][channel]`.
     sums: Vec<i32>,
 }
@@ -137,9 +140,9 @@ pub fn conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: ConvOperands<'_>
     }
     let zp = params.input_zero_point;
     BUFFERS.with_borrow_mut(|b| {
-        let Buffers { cols_i16, cols_u8, sums } = b;
+        let Buffers { cols_i16, cols_u8, bias, sums } = b;
         sums.resize(g.output_len(), 0);
-        match &packed.panels {
+        let bias: &[i32] = match &packed.panels {
             Panels::Pairs(panels) => {
                 let row_len = 2 * packed.k.div_ceil(2);
                 cols_i16.resize(g.out_h * g.out_w * row_len, 0);
@@ -150,7 +153,8 @@ pub fn conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: ConvOperands<'_>
                 });
                 // SAFETY: `handles` detected AVX2 on the running CPU, which is all `tiles` and
                 // `tile_pairs` need.
-                unsafe { tiles(cols_i16, row_len, packed.n, panels, sums, &[], |x, w| tile_pairs(x, w)) };
+                unsafe { tiles(cols_i16, row_len, packed.n, panels, sums, |x, w| tile_pairs(x, w)) };
+                ops.bias
             }
             Panels::Quads { panels, weight_sums } => {
                 if !vnni_available() {
@@ -164,22 +168,26 @@ pub fn conv(g: &Conv2dGeometry, params: &ConvI8Params<'_>, ops: ConvOperands<'_>
                         *d = (s as u8) ^ 0x80;
                     }
                 });
-                let offsets: Vec<i32> = weight_sums.iter().map(|&s| s.wrapping_mul(zp + 128)).collect();
                 // SAFETY: `handles` detected AVX2 and `vnni_available` AVX-VNNI on the running
                 // CPU, which is all `tiles` and `tile_quads` need.
-                unsafe { tiles(cols_u8, row_len, packed.n, panels, sums, &offsets, |x, w| tile_quads(x, w)) };
+                unsafe { tiles(cols_u8, row_len, packed.n, panels, sums, |x, w| tile_quads(x, w)) };
+                // The output stage adds the bias to each sum in wrapping i32, so taking the
+                // offset off the bias gives the same bits as taking it off every sum.
+                bias.clear();
+                bias.extend(ops.bias.iter().zip(weight_sums).map(|(&b, &s)| b.wrapping_sub(s.wrapping_mul(zp + 128))));
+                bias
             }
-        }
+        };
         // SAFETY: `handles` detected AVX2 (`requantize` is `#[target_feature(enable = "avx2")]`).
-        unsafe { requantize(g, params, ops.bias, sums, ops.output) };
+        unsafe { requantize(g, params, bias, sums, ops.output) };
         true
     })
 }
 
 /// Every tile's sums into `sums` (`[pixel][channel]`), in the loop order of
 /// [`super::for_each_panel_block`]: `cols` holds the im2col rows (`row_len` values each, whole
-/// steps of the layout), `panels` the packed weights of `n` channels, `tile` is the layout's
-/// tile, and `offsets` (empty, or one per channel) is subtracted from each sum.
+/// steps of the layout), `panels` the packed weights of `n` channels, and `tile` is the layout's
+/// tile.
 #[target_feature(enable = "avx2")]
 fn tiles<X, W>(
     cols: &[X],
@@ -187,7 +195,6 @@ fn tiles<X, W>(
     n: usize,
     panels: &[W],
     sums: &mut [i32],
-    offsets: &[i32],
     tile: impl Fn([&[X]; MR], &[W]) -> [[__m256i; 2]; MR],
 ) {
     let rows = cols.len() / row_len.max(1);
@@ -206,9 +213,6 @@ fn tiles<X, W>(
                 let at = (row0 + r) * n;
                 if let Some(d) = sums.get_mut(at + cols_n.start..at + cols_n.end) {
                     d.copy_from_slice(&v[..cols_n.len()]);
-                    for (d, &o) in d.iter_mut().zip(offsets.get(cols_n.clone()).unwrap_or_default()) {
-                        *d = d.wrapping_sub(o);
-                    }
                 }
             }
         }
