@@ -122,6 +122,37 @@ pub fn window_output_size(
     Some(span / stride.max(1) + 1)
 }
 
+/// The window of a sliding op (convolution, max and average pooling): kernel size, stride and
+/// padding, as the blob records it. [`Conv2dGeometry::from_window`] and
+/// [`PoolGeometry::from_window`] turn it into a kernel geometry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Window {
+    /// Kernel `[h, w]`.
+    pub kernel: [usize; 2],
+    /// Stride `[h, w]`.
+    pub stride: [usize; 2],
+    /// Padding `[top, left, bottom, right]`.
+    pub pad: [usize; 4],
+}
+
+impl Window {
+    /// Square kernel `k`, stride `s`, symmetric padding `p`.
+    pub fn new(k: usize, s: usize, p: usize) -> Self {
+        Window { kernel: [k, k], stride: [s, s], pad: [p; 4] }
+    }
+
+    /// The `[out_h, out_w]` this window produces over an `[in_h, in_w]` input with dilation
+    /// `[h, w]` ([`window_output_size`] per axis), 0 along an axis where it does not fit (which
+    /// `validate` then rejects).
+    pub fn output_size(&self, [in_h, in_w]: [usize; 2], [dilation_h, dilation_w]: [usize; 2]) -> [usize; 2] {
+        let Window { kernel: [k_h, k_w], stride: [s_h, s_w], pad: [top, left, bottom, right] } = *self;
+        [
+            window_output_size(in_h, k_h, s_h, dilation_h, top, bottom).unwrap_or(0),
+            window_output_size(in_w, k_w, s_w, dilation_w, left, right).unwrap_or(0),
+        ]
+    }
+}
+
 /// Geometry of a 2-D convolution over an HWC (NHWC, batch 1) tensor.
 ///
 /// Input `[in_h, in_w, in_c]`, output `[out_h, out_w, out_c]`, `groups` groups of
@@ -170,6 +201,8 @@ pub struct Conv2dGeometry {
 impl Conv2dGeometry {
     /// A dense (groups 1, dilation 1) convolution with symmetric padding `pad`, output size
     /// derived from the input (floor rounding). Does not validate; call [`Self::validate`].
+    // Written out rather than through `from_window`: that form compiles differently in the set-up
+    // of `coordinet-fw`'s kernel_bench and would move its executed-instruction counts.
     pub fn simple(in_h: usize, in_w: usize, in_c: usize, out_c: usize, k: usize, stride: usize, pad: usize) -> Self {
         let out = |i| window_output_size(i, k, stride, 1, pad, pad).unwrap_or(0);
         Self {
@@ -190,6 +223,42 @@ impl Conv2dGeometry {
             dilation_h: 1,
             dilation_w: 1,
             groups: 1,
+        }
+    }
+
+    /// The convolution of `window` with dilation `[h, w]` and `groups` groups from an
+    /// `[in_h, in_w, in_c]` input to an `[out_h, out_w, out_c]` output. Does not validate; call
+    /// [`Self::validate`].
+    pub fn from_window(
+        [in_h, in_w, in_c]: [usize; 3],
+        [out_h, out_w, out_c]: [usize; 3],
+        window: Window,
+        [dilation_h, dilation_w]: [usize; 2],
+        groups: usize,
+    ) -> Self {
+        let Window {
+            kernel: [k_h, k_w],
+            stride: [stride_h, stride_w],
+            pad: [pad_top, pad_left, pad_bottom, pad_right],
+        } = window;
+        Self {
+            in_h,
+            in_w,
+            in_c,
+            out_h,
+            out_w,
+            out_c,
+            k_h,
+            k_w,
+            stride_h,
+            stride_w,
+            pad_top,
+            pad_left,
+            pad_bottom,
+            pad_right,
+            dilation_h,
+            dilation_w,
+            groups,
         }
     }
 
@@ -348,21 +417,27 @@ impl PoolGeometry {
     /// A square window with symmetric padding, output size derived (floor rounding). Does not
     /// validate.
     pub fn simple(in_h: usize, in_w: usize, channels: usize, k: usize, stride: usize, pad: usize) -> Self {
-        let out = |i| window_output_size(i, k, stride, 1, pad, pad).unwrap_or(0);
+        let window = Window::new(k, stride, pad);
+        Self::from_window([in_h, in_w, channels], window.output_size([in_h, in_w], [1, 1]), window)
+    }
+
+    /// Pooling `window` over an `[in_h, in_w, channels]` input to an `[out_h, out_w]` output.
+    /// Does not validate.
+    pub fn from_window([in_h, in_w, channels]: [usize; 3], [out_h, out_w]: [usize; 2], window: Window) -> Self {
         Self {
             in_h,
             in_w,
             channels,
-            out_h: out(in_h),
-            out_w: out(in_w),
-            k_h: k,
-            k_w: k,
-            stride_h: stride,
-            stride_w: stride,
-            pad_top: pad,
-            pad_left: pad,
-            pad_bottom: pad,
-            pad_right: pad,
+            out_h,
+            out_w,
+            k_h: window.kernel[0],
+            k_w: window.kernel[1],
+            stride_h: window.stride[0],
+            stride_w: window.stride[1],
+            pad_top: window.pad[0],
+            pad_left: window.pad[1],
+            pad_bottom: window.pad[2],
+            pad_right: window.pad[3],
         }
     }
 

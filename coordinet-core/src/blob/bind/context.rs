@@ -8,6 +8,7 @@ use crate::blob::format::{ActivationCode, DType, NO_TENSOR, Storage, conv, param
 use crate::blob::record::OpRecord;
 use crate::blob::tensor::TensorInfo;
 use crate::blob::view::Model;
+use crate::nn::shape::Window;
 use crate::nn::{Activation, QuantParams, Requant};
 
 pub(super) type R<T> = Result<T, OpFault>;
@@ -108,14 +109,9 @@ impl<'a> Ctx<'_, 'a> {
     pub fn window(&self) -> R<Window> {
         let p = |slot| self.nonneg(slot);
         Ok(Window {
-            k_h: p(conv::KH)?,
-            k_w: p(conv::KW)?,
-            stride_h: p(conv::STRIDE_H)?,
-            stride_w: p(conv::STRIDE_W)?,
-            pad_top: p(conv::PAD_TOP)?,
-            pad_left: p(conv::PAD_LEFT)?,
-            pad_bottom: p(conv::PAD_BOTTOM)?,
-            pad_right: p(conv::PAD_RIGHT)?,
+            kernel: [p(conv::KH)?, p(conv::KW)?],
+            stride: [p(conv::STRIDE_H)?, p(conv::STRIDE_W)?],
+            pad: [p(conv::PAD_TOP)?, p(conv::PAD_LEFT)?, p(conv::PAD_BOTTOM)?, p(conv::PAD_RIGHT)?],
         })
     }
 
@@ -166,19 +162,6 @@ impl<'a> Ctx<'_, 'a> {
         }
         Ok(r)
     }
-}
-
-/// Kernel size, stride and padding of a sliding op.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Window {
-    pub k_h: usize,
-    pub k_w: usize,
-    pub stride_h: usize,
-    pub stride_w: usize,
-    pub pad_top: usize,
-    pub pad_left: usize,
-    pub pad_bottom: usize,
-    pub pad_right: usize,
 }
 
 /// SiLU, sigmoid and hard-swish: the activations int8 convolutions apply through a table.

@@ -36,27 +36,9 @@ pub(super) fn bind_conv<'a>(cx: &Ctx<'_, 'a>) -> R<Binding<'a>> {
 }
 
 fn geometry(cx: &Ctx<'_, '_>, x: &TensorInfo<'_>, y: &TensorInfo<'_>) -> R<Conv2dGeometry> {
-    let ([in_h, in_w, in_c], [out_h, out_w, out_c]) = (hwc(x)?, hwc(y)?);
-    let win = cx.window()?;
-    let g = Conv2dGeometry {
-        in_h,
-        in_w,
-        in_c,
-        out_h,
-        out_w,
-        out_c,
-        k_h: win.k_h,
-        k_w: win.k_w,
-        stride_h: win.stride_h,
-        stride_w: win.stride_w,
-        pad_top: win.pad_top,
-        pad_left: win.pad_left,
-        pad_bottom: win.pad_bottom,
-        pad_right: win.pad_right,
-        dilation_h: cx.nonneg(conv::DIL_H)?,
-        dilation_w: cx.nonneg(conv::DIL_W)?,
-        groups: cx.nonneg(conv::GROUPS)?,
-    };
+    let (input, output, window) = (hwc(x)?, hwc(y)?, cx.window()?);
+    let dilation = [cx.nonneg(conv::DIL_H)?, cx.nonneg(conv::DIL_W)?];
+    let g = Conv2dGeometry::from_window(input, output, window, dilation, cx.nonneg(conv::GROUPS)?);
     g.validate().map_err(|_| OpFault::Shape)?;
     Ok(g)
 }

@@ -18,22 +18,7 @@ pub(super) fn bind_window_pool<'a>(cx: &Ctx<'_, 'a>) -> R<Binding<'a>> {
     if oc != channels {
         return Err(OpFault::Shape);
     }
-    let win = cx.window()?;
-    let g = PoolGeometry {
-        in_h,
-        in_w,
-        channels,
-        out_h,
-        out_w,
-        k_h: win.k_h,
-        k_w: win.k_w,
-        stride_h: win.stride_h,
-        stride_w: win.stride_w,
-        pad_top: win.pad_top,
-        pad_left: win.pad_left,
-        pad_bottom: win.pad_bottom,
-        pad_right: win.pad_right,
-    };
+    let g = PoolGeometry::from_window([in_h, in_w, channels], [out_h, out_w], cx.window()?);
     g.validate().map_err(|_| OpFault::Shape)?;
     let int8 = x.dtype == DType::I8;
     if x.dtype == DType::I32 {

@@ -24,7 +24,7 @@ use crate::nn::activation::{Activation, QuantParams, build_lut_i8};
 use crate::nn::coordconv::{CoordSpec, coordconv_bias_map_f32, coordconv_bias_map_i32, split_coordconv_weights};
 use crate::nn::pack::{pack_conv_weights_f32, pack_conv_weights_i8, quantize_weights_per_channel};
 use crate::nn::requant::Requant;
-use crate::nn::shape::{Conv2dGeometry, PoolGeometry, window_output_size};
+use crate::nn::shape::{Conv2dGeometry, PoolGeometry, Window};
 use crate::nn::{AddI8Params, CwapWeighting, MulI8Params};
 
 /// A tensor of the model under construction.
@@ -143,25 +143,18 @@ impl ConvSpec {
     /// The kernel geometry of this convolution over an `[h, w, c]` input, producing an
     /// `[out_h, out_w]` output (not validated).
     pub fn geometry(&self, [in_h, in_w, in_c]: [usize; 3], [out_h, out_w]: [usize; 2]) -> Conv2dGeometry {
-        Conv2dGeometry {
-            in_h,
-            in_w,
-            in_c,
-            out_h,
-            out_w,
-            out_c: self.out_c,
-            k_h: self.kernel[0],
-            k_w: self.kernel[1],
-            stride_h: self.stride[0],
-            stride_w: self.stride[1],
-            pad_top: self.pad[0],
-            pad_left: self.pad[1],
-            pad_bottom: self.pad[2],
-            pad_right: self.pad[3],
-            dilation_h: self.dilation[0],
-            dilation_w: self.dilation[1],
-            groups: self.groups,
-        }
+        Conv2dGeometry::from_window(
+            [in_h, in_w, in_c],
+            [out_h, out_w, self.out_c],
+            self.window(),
+            self.dilation,
+            self.groups,
+        )
+    }
+
+    /// The kernel size, stride and padding of this convolution.
+    pub fn window(&self) -> Window {
+        Window { kernel: self.kernel, stride: self.stride, pad: self.pad }
     }
 
     /// Square kernel `k`, stride `s`, symmetric padding `p`, dense, no activation.
@@ -191,23 +184,9 @@ impl ConvSpec {
     }
 }
 
-/// A pooling window.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct PoolSpec {
-    /// Window `[h, w]`.
-    pub kernel: [usize; 2],
-    /// Stride `[h, w]`.
-    pub stride: [usize; 2],
-    /// Padding `[top, left, bottom, right]`.
-    pub pad: [usize; 4],
-}
-
-impl PoolSpec {
-    /// Square window `k`, stride `s`, symmetric padding `p`.
-    pub fn new(k: usize, s: usize, p: usize) -> Self {
-        PoolSpec { kernel: [k, k], stride: [s, s], pad: [p; 4] }
-    }
-}
+/// A pooling window: kernel `[h, w]`, stride `[h, w]` and padding `[top, left, bottom, right]`,
+/// the [`Window`] the blob records and the kernels take.
+pub type PoolSpec = Window;
 
 #[derive(Debug, Clone)]
 enum QuantSpec {
@@ -236,12 +215,20 @@ struct OpSpec {
 }
 
 impl OpSpec {
-    /// Writes the window geometry `values` into the params from slot 0 on, each as an i32.
-    fn set_geometry(&mut self, values: impl IntoIterator<Item = usize>) -> Result<(), BuildError> {
-        for (slot, v) in self.params.iter_mut().zip(values) {
-            *slot = i32::try_from(v).map_err(|_| BuildError::TooLarge)?;
+    /// Writes the counts `values` into the params `slots`, each as an i32.
+    fn set_counts<const N: usize>(&mut self, slots: [usize; N], values: [usize; N]) -> Result<(), BuildError> {
+        for (slot, v) in slots.into_iter().zip(values) {
+            self.params[slot] = i32::try_from(v).map_err(|_| BuildError::TooLarge)?;
         }
         Ok(())
+    }
+
+    /// Writes the window of a sliding op into its params slots (`conv::KH` to `conv::PAD_RIGHT`).
+    fn set_window(&mut self, w: Window) -> Result<(), BuildError> {
+        let Window { kernel: [k_h, k_w], stride: [s_h, s_w], pad: [top, left, bottom, right] } = w;
+        let slots = [conv::KH, conv::KW, conv::STRIDE_H, conv::STRIDE_W];
+        self.set_counts(slots, [k_h, k_w, s_h, s_w])?;
+        self.set_counts([conv::PAD_TOP, conv::PAD_LEFT, conv::PAD_BOTTOM, conv::PAD_RIGHT], [top, left, bottom, right])
     }
 
     /// Writes the f32 clip bounds, where the activation has them, into their params slots.
@@ -423,10 +410,7 @@ impl ModelBuilder {
     /// The validated geometry of convolution `spec` over `x`.
     fn conv_geometry(&self, x: TensorId, spec: &ConvSpec) -> Result<Conv2dGeometry, BuildError> {
         let (_, [in_h, in_w, in_c]) = self.info(x)?;
-        let out = |i, k, s, d, lo, hi| window_output_size(i, k, s, d, lo, hi).unwrap_or(0);
-        let out_h = out(in_h, spec.kernel[0], spec.stride[0], spec.dilation[0], spec.pad[0], spec.pad[2]);
-        let out_w = out(in_w, spec.kernel[1], spec.stride[1], spec.dilation[1], spec.pad[1], spec.pad[3]);
-        let g = spec.geometry([in_h, in_w, in_c], [out_h, out_w]);
+        let g = spec.geometry([in_h, in_w, in_c], spec.window().output_size([in_h, in_w], spec.dilation));
         g.validate()?;
         Ok(g)
     }
@@ -486,20 +470,8 @@ impl ModelBuilder {
         let map_dims = [g.out_h as u32, g.out_w as u32, g.out_c as u32];
         let mut o = Self::op(if coord.is_some() { OpCode::CoordConv } else { OpCode::Conv2d }, &[x]);
         o.activation = code;
-        let geo = [
-            g.k_h,
-            g.k_w,
-            g.stride_h,
-            g.stride_w,
-            g.pad_top,
-            g.pad_left,
-            g.pad_bottom,
-            g.pad_right,
-            g.dilation_h,
-            g.dilation_w,
-            g.groups,
-        ];
-        o.set_geometry(geo)?;
+        o.set_window(spec.window())?;
+        o.set_counts([conv::DIL_H, conv::DIL_W, conv::GROUPS], [g.dilation_h, g.dilation_w, g.groups])?;
         match (in_ty, out) {
             (ValueType::F32, ValueType::F32) => {
                 o.set_clip(clip);
@@ -653,27 +625,11 @@ impl ModelBuilder {
 
     fn pool(&mut self, code: OpCode, x: TensorId, p: &PoolSpec, include_pad: bool) -> Result<TensorId, BuildError> {
         let (_, [in_h, in_w, c]) = self.info(x)?;
-        let out = |i, k, s, lo, hi| window_output_size(i, k, s, 1, lo, hi).unwrap_or(0);
-        let g = PoolGeometry {
-            in_h,
-            in_w,
-            channels: c,
-            out_h: out(in_h, p.kernel[0], p.stride[0], p.pad[0], p.pad[2]),
-            out_w: out(in_w, p.kernel[1], p.stride[1], p.pad[1], p.pad[3]),
-            k_h: p.kernel[0],
-            k_w: p.kernel[1],
-            stride_h: p.stride[0],
-            stride_w: p.stride[1],
-            pad_top: p.pad[0],
-            pad_left: p.pad[1],
-            pad_bottom: p.pad[2],
-            pad_right: p.pad[3],
-        };
+        let g = PoolGeometry::from_window([in_h, in_w, c], p.output_size([in_h, in_w], [1, 1]), *p);
         g.validate()?;
         let ty = self.value_type(x)?;
         let mut o = Self::op(code, &[x]);
-        let vals = [g.k_h, g.k_w, g.stride_h, g.stride_w, g.pad_top, g.pad_left, g.pad_bottom, g.pad_right];
-        o.set_geometry(vals)?;
+        o.set_window(*p)?;
         if code == OpCode::AvgPool {
             o.params[conv::COUNT_INCLUDE_PAD] = i32::from(include_pad);
         }
