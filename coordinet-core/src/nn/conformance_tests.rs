@@ -105,34 +105,22 @@ fn general() -> impl Strategy<Value = Raw> {
         })
 }
 
+impl Raw {
+    /// A dense (one group, no dilation) `k x k` convolution over `4 * c4` input channels with
+    /// stride `s` and padding `p` on every side.
+    fn dense_square(in_h: usize, in_w: usize, c4: usize, opg: usize, k: usize, s: usize, p: usize) -> Raw {
+        Raw { in_h, in_w, groups: 1, ipg: 4 * c4, opg, k_h: k, k_w: k, stride: (s, s), dil: (1, 1), pad: (p, p, p, p) }
+    }
+}
+
 fn pointwise() -> impl Strategy<Value = Raw> {
-    (1usize..9, 1usize..15, 1usize..5, 1usize..20, 1usize..3).prop_map(|(in_h, in_w, c4, opg, s)| Raw {
-        in_h,
-        in_w,
-        groups: 1,
-        ipg: 4 * c4,
-        opg,
-        k_h: 1,
-        k_w: 1,
-        stride: (s, s),
-        dil: (1, 1),
-        pad: (0, 0, 0, 0),
-    })
+    (1usize..9, 1usize..15, 1usize..5, 1usize..20, 1usize..3)
+        .prop_map(|(in_h, in_w, c4, opg, s)| Raw::dense_square(in_h, in_w, c4, opg, 1, s, 0))
 }
 
 fn dense_3x3_multiple_of_4() -> impl Strategy<Value = Raw> {
-    (1usize..8, 1usize..10, 1usize..4, 1usize..9, 1usize..3, 0usize..3).prop_map(|(in_h, in_w, c4, opg, s, p)| Raw {
-        in_h,
-        in_w,
-        groups: 1,
-        ipg: 4 * c4,
-        opg,
-        k_h: 3,
-        k_w: 3,
-        stride: (s, s),
-        dil: (1, 1),
-        pad: (p, p, p, p),
-    })
+    (1usize..8, 1usize..10, 1usize..4, 1usize..9, 1usize..3, 0usize..3)
+        .prop_map(|(in_h, in_w, c4, opg, s, p)| Raw::dense_square(in_h, in_w, c4, opg, 3, s, p))
 }
 
 fn depthwise() -> impl Strategy<Value = Raw> {
