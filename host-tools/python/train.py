@@ -580,8 +580,12 @@ def fine_tune_qat(model, args, train, gen, targets, head, deadline: float, evalu
     opt = torch.optim.Adam(model.parameters(), lr=args.qat_lr)
     hist = {"epoch": [], "lr": [], "train_loss": [], "calib_t_median_m": [], "calib_r_median_deg": [], "epoch_s": []}
     t0, epoch = time.time(), 0
-    while True:
-        f = min(1.0, (time.time() - t0) / max(1e-9, deadline - t0))
+    while args.qat_epochs == 0 or epoch < args.qat_epochs:
+        # --qat-epochs N: the schedule runs over N epochs (deterministic); otherwise over the time left.
+        if args.qat_epochs:
+            f = epoch / args.qat_epochs
+        else:
+            f = min(1.0, (time.time() - t0) / max(1e-9, deadline - t0))
         lr = args.qat_lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * f)))
         for g in opt.param_groups:
             g["lr"] = lr
@@ -600,7 +604,7 @@ def fine_tune_qat(model, args, train, gen, targets, head, deadline: float, evalu
         print(f"qat   {epoch:4d} lr {lr:.2e} loss {tot / seen:8.4f} | epoch {ep_s:5.1f} s | calib median t (int8 "
               f"simulated) {m['t_median_m']:7.3f} m, R {m['r_median_deg']:6.2f} deg | best {best['err']:.3f} m @ "
               f"{best['epoch']}", flush=True)
-        if cut or time.time() + ep_s > deadline:
+        if cut or (args.qat_epochs == 0 and time.time() + ep_s > deadline):
             break
     model.load_state_dict(best["state"])
     end = {"int8_sim": evaluate()}
@@ -641,6 +645,9 @@ def main() -> int:
     ap.add_argument("--qat-min", type=float, default=0.0,
                     help="minutes of quantisation-aware fine-tuning (qat.py) at the end of --budget-min (0: off)")
     ap.add_argument("--qat-lr", type=float, default=2e-4)
+    ap.add_argument("--qat-epochs", type=int, default=0,
+                    help="run the QAT schedule over this many epochs (deterministic; --qat-min still caps the time; "
+                         "0: over the --qat-min minutes)")
     ap.add_argument("--init-onnx", type=Path,
                     help="start from this exported model (its BatchNorm folded) instead of training: with "
                          "--qat-min = --budget-min, QAT of a trained model")
@@ -692,6 +699,8 @@ def main() -> int:
           f"homoscedastic {args.homoscedastic}): {n_params} parameters, {macs['macs'] / 1e6:.2f} M MACs/frame")
     if args.channels_last:  # ~18 % faster CPU training; ONNX export uses a contiguous copy
         model = model.to(memory_format=torch.channels_last)
+    if args.qat_epochs < 0:
+        raise SystemExit(f"--qat-epochs {args.qat_epochs} must be >= 0")
     if args.init_onnx is not None:
         if not 0.0 < args.qat_min <= args.budget_min:
             raise SystemExit(f"--init-onnx: --qat-min {args.qat_min} must be in (0, --budget-min {args.budget_min}]")
