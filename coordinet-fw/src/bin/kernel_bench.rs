@@ -57,10 +57,15 @@ fn dw_s2() -> Conv2dGeometry {
     Conv2dGeometry::simple(16, 28, 64, 64, 3, 2, 1).with_groups(64)
 }
 
+/// 16-byte alignment, as the executor's arena places every tensor (the blob's memory plan).
+#[repr(C, align(16))]
+struct Aligned<T>(T);
+
 #[cortex_m_rt::entry]
 fn main() -> ! {
     let mut rng = Lcg(12345);
-    let mut input = [0i8; MAX_ACT];
+    let mut input = Aligned([0i8; MAX_ACT]);
+    let input = &mut input.0;
     let mut weights = [0i8; MAX_W];
     let mut bias = [0i32; MAX_C];
     let mut out_ref = [0i8; MAX_ACT];
@@ -74,7 +79,7 @@ fn main() -> ! {
     let bias_map = black_box(&bias_map);
     // ~0.0055 (multiplier 0.7071 * 2^-7 ... as a fixed pair, no float on the target).
     let requant = [Requant { multiplier: 1_518_500_250, shift: -9 }; MAX_C];
-    let (input, weights, bias) = (black_box(&input), black_box(&weights), black_box(&bias));
+    let (input, weights, bias) = (black_box(&*input), black_box(&weights), black_box(&bias));
     let requant = black_box(&requant);
     black_box(&mut scratch);
     black_box(&mut out_ref);

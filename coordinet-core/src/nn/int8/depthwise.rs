@@ -252,18 +252,17 @@ fn halo_runs(
             let (ya, yb) = valid(iy0, hr, g.in_h);
             let (xa, xb) = valid(ix0, hc, g.in_w);
             for (y, hrow) in halo.chunks_exact_mut(hc.max(1)).take(hr).enumerate() {
-                hrow.fill(zp_word);
-                if (ya..yb).contains(&y) && xa < xb {
-                    // In bounds: `0 <= iy0 + y < in_h`, `0 <= ix0 + xa`.
-                    let start = (((iy0 + y as isize) as usize) * g.in_w + (ix0 + xa as isize) as usize) * c + 4 * q;
-                    let end = start + (xb - xa - 1) * c + 4;
-                    if let (Some(src), Some(dst)) = (input.get(start..end), hrow.get_mut(xa..xb)) {
-                        for (k, d) in dst.iter_mut().enumerate() {
-                            if let Some(w) = src.get(k * c..).and_then(|s| s.first_chunk::<4>()) {
-                                *d = u32::from_le_bytes(w.map(|b| b as u8));
-                            }
-                        }
+                let inside =
+                    hrow.split_at_mut_checked(xa).and_then(|(l, r)| Some((l, r.split_at_mut_checked(xb - xa)?)));
+                match inside {
+                    Some((left, (mid, right))) if (ya..yb).contains(&y) && xa < xb => {
+                        left.fill(zp_word);
+                        right.fill(zp_word);
+                        // In bounds: `0 <= iy0 + y < in_h`, `0 <= ix0 + xa`.
+                        let start = (((iy0 + y as isize) as usize) * g.in_w + (ix0 + xa as isize) as usize) * c + 4 * q;
+                        copy_quad_column(input, start, c, mid, zp_word);
                     }
+                    _ => hrow.fill(zp_word),
                 }
             }
             let halo_bytes: &[i8] = bytemuck::cast_slice(&halo[..]);
@@ -283,6 +282,26 @@ fn halo_runs(
             ox += cols;
         }
         oy += rows;
+    }
+}
+
+/// Copies the quad's 4 input bytes of `dst.len()` consecutive pixels, starting at byte `start`
+/// (a multiple of 4) of the HWC `input` with `c` channels (a multiple of 4), into `dst` as
+/// little-endian words. On a word-aligned input (the arena's tensors are 16-byte aligned) one
+/// word load and store per pixel; otherwise byte by byte. A pixel past the input (not reached
+/// with a validated geometry) reads `zp_word`.
+fn copy_quad_column(input: &[i8], start: usize, c: usize, dst: &mut [u32], zp_word: u32) {
+    debug_assert!(start.is_multiple_of(4) && c.is_multiple_of(4) && c > 0);
+    if let Ok(words) = bytemuck::try_cast_slice::<i8, u32>(input) {
+        let (first, stride) = (start / 4, c / 4);
+        for (k, d) in dst.iter_mut().enumerate() {
+            *d = words.get(first + k * stride).map_or(zp_word, |&w| u32::from_le(w));
+        }
+        return;
+    }
+    for (k, d) in dst.iter_mut().enumerate() {
+        let bytes = input.get(start + k * c..).and_then(|s| s.first_chunk::<4>());
+        *d = bytes.map_or(zp_word, |w| u32::from_le_bytes(w.map(|b| b as u8)));
     }
 }
 
@@ -526,6 +545,33 @@ mod tests {
             let rq = [Requant { multiplier: 1 << 30, shift: -3 }; 1];
             assert!(runs_3x3_apply(&g, &plain_i8_params(&rq)));
             case(&g, 17 + i as u64, 0);
+        }
+    }
+
+    /// The halo copy's word path (aligned input) and byte path (unaligned) give the same words,
+    /// `zp` for pixels past the input.
+    #[test]
+    fn quad_column_copy_paths_agree() {
+        let words: Vec<u32> = (0..64u32).map(|i| i.wrapping_mul(0x9E37_79B9)).collect();
+        let aligned: &[i8] = bytemuck::cast_slice(&words);
+        let mut buf = vec![0i8; aligned.len() + 2];
+        let off = if (buf.as_ptr() as usize + 1).is_multiple_of(4) { 2 } else { 1 };
+        buf[off..off + aligned.len()].copy_from_slice(aligned);
+        let unaligned = &buf[off..off + aligned.len()];
+        assert!(bytemuck::try_cast_slice::<i8, u32>(unaligned).is_err());
+        let zp = 0x8181_8181;
+        for (start, c, n) in [(0, 4, 5), (8, 16, 4), (12, 32, 8), (200, 8, 10)] {
+            let want: Vec<u32> = (0..n)
+                .map(|k| {
+                    let b = aligned.get(start + k * c..).and_then(|s| s.first_chunk::<4>());
+                    b.map_or(zp, |w| u32::from_le_bytes(w.map(|b| b as u8)))
+                })
+                .collect();
+            for input in [aligned, unaligned] {
+                let mut got = vec![0u32; n];
+                copy_quad_column(input, start, c, &mut got, zp);
+                assert_eq!(got, want, "start {start}, c {c}");
+            }
         }
     }
 
