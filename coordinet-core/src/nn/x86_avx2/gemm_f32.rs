@@ -9,9 +9,11 @@
 //! accumulators; per reduction step two panel loads, six broadcasts from the rows of `A` and 12
 //! fused multiply-adds; on a CPU with AVX-512F, [`MR_512`] rows of one 16-lane `zmm` each (one
 //! panel load, 12 broadcasts, 12 FMAs: twice the flops per instruction), the same panels and the
-//! same order of the sums, so the same bits. Either the panel loop is outside the row loop (one panel, at most
-//! `k · NR · 4` bytes, stays in L2 while `A` streams past it) or blocks of about 128 KiB of `A`
-//! are (every panel streams past the block), whichever moves fewer bytes.
+//! same order of the sums, so the same bits; the rows past a block's last whole tile go through
+//! [`TAIL_512`]-row tiles of the same kind, so a short tile costs about what its rows need.
+//! Either the panel loop is outside the row loop (one panel, at most `k · NR · 4` bytes, stays
+//! in L2 while `A` streams past it) or blocks of about 128 KiB of `A` are (every panel streams
+//! past the block), whichever moves fewer bytes.
 //! Packing the weights once, at engine construction, is what `sgemm` could not do: it packed both
 //! operands on every call, 19 % of the f32 ResNet-18 time.
 
@@ -94,6 +96,11 @@ pub fn wide_available() -> bool {
 /// both give the same bits.
 pub const MR_512: usize = 12;
 
+/// Rows per tile of the AVX-512 path past the last whole [`MR_512`]-row tile of a block: four
+/// accumulators still cover the fused multiply-add's latency, and a 4-row tail (ResNet-18's
+/// 28-row last stage: two whole tiles and 4 rows) costs a third of a whole tile, not all of it.
+pub const TAIL_512: usize = 4;
+
 /// `c = clamp(a · wᵀ + bias + position bias)` for `a` of `rows × w.k()` and `c` of
 /// `rows × w.n()` (both row-major); `false` (nothing written) if the lengths do not say so or
 /// the CPU lacks AVX2/FMA. On a CPU with AVX-512F the wide tile runs ([`wide_available`]).
@@ -113,56 +120,84 @@ fn gemm_with(a: &[f32], w: &PackedWeights, epilogue: &Epilogue<'_>, c: &mut [f32
     if wide && wide_available() {
         // SAFETY: AVX2, FMA and AVX-512F were detected just above, and the lengths checked are
         // the ones the function's indexing relies on.
-        unsafe { gemm_tiles::<MR_512>(a, w, epilogue, c, |x, b| tile_512(x, b)) };
+        unsafe {
+            gemm_tiles::<MR_512, TAIL_512>(a, w, epilogue, c, |x, b| tile_512(x, b), |x, b| tile_512(x, b));
+        }
     } else {
         // SAFETY: AVX2 and FMA were detected just above, and the lengths checked are the ones
         // the function's indexing relies on.
-        unsafe { gemm_tiles::<MR>(a, w, epilogue, c, |x, b| tile(x, b)) };
+        unsafe { gemm_tiles::<MR, MR>(a, w, epilogue, c, |x, b| tile(x, b), |x, b| tile(x, b)) };
     }
     true
 }
 
+/// A register tile: `R` rows of `A` against one panel, `R` rows of `NR` sums.
+trait Tile<const R: usize>: Fn([&[f32]; R], &[f32]) -> [[__m256; 2]; R] {}
+impl<const R: usize, F: Fn([&[f32]; R], &[f32]) -> [[__m256; 2]; R]> Tile<R> for F {}
+
 /// [`gemm`] after its checks, in the loop order of [`super::for_each_panel_block`], with tiles
-/// of `R` rows computed by `tile`.
+/// of `R` rows computed by `tile` and the rows past the last whole tile of a block by `tail`
+/// (`T` rows at a time), so that a short last tile costs what its rows need, not `R` rows.
 #[target_feature(enable = "avx2,fma")]
-fn gemm_tiles<const R: usize>(
+fn gemm_tiles<const R: usize, const T: usize>(
     a: &[f32],
     w: &PackedWeights,
     e: &Epilogue<'_>,
     c: &mut [f32],
-    tile: impl Fn([&[f32]; R], &[f32]) -> [[__m256; 2]; R],
+    tile: impl Tile<R>,
+    tail: impl Tile<T>,
 ) {
     let k = w.k;
     let panels = w.n.div_ceil(NR);
     super::for_each_panel_block(a.len() / k, R, k * 4, k * NR * 4, panels, |p, range| {
-        panel_rows(a, w, e, p, range, c, &tile)
+        let Some(panel) = w.panels.get(p * k * NR..(p + 1) * k * NR) else { return };
+        let at = PanelAt::new(w, e, p);
+        let whole = range.start + range.len() / R * R;
+        for row0 in (range.start..whole).step_by(R) {
+            at.tile(a, panel, row0..whole, c, &tile);
+        }
+        for row0 in (whole..range.end).step_by(T) {
+            at.tile(a, panel, row0..range.end, c, &tail);
+        }
     });
 }
 
-/// Panel `p` over the rows `range` of `a`, stored into `c`.
-#[target_feature(enable = "avx2,fma")]
-fn panel_rows<const R: usize>(
-    a: &[f32],
-    w: &PackedWeights,
-    e: &Epilogue<'_>,
-    p: usize,
-    range: core::ops::Range<usize>,
-    c: &mut [f32],
-    tile: &impl Fn([&[f32]; R], &[f32]) -> [[__m256; 2]; R],
-) {
-    let (k, n) = (w.k, w.n);
-    let Some(panel) = w.panels.get(p * k * NR..(p + 1) * k * NR) else { return };
-    let cols = p * NR..(p * NR + NR).min(n);
-    let mut bias = [0f32; NR];
-    bias[..cols.len()].copy_from_slice(&e.bias[cols.clone()]);
-    for row0 in range.clone().step_by(R) {
-        let tile_rows = (range.end - row0).min(R);
-        // A short last tile repeats its last row; those results are not stored.
+/// The columns of one panel and what their stores add ([`store_row`]).
+struct PanelAt<'e> {
+    k: usize,
+    n: usize,
+    cols: core::ops::Range<usize>,
+    bias: [f32; NR],
+    e: &'e Epilogue<'e>,
+}
+
+impl<'e> PanelAt<'e> {
+    /// Panel `p` of `w`, with the epilogue `e`.
+    fn new(w: &PackedWeights, e: &'e Epilogue<'e>, p: usize) -> Self {
+        let cols = p * NR..(p * NR + NR).min(w.n);
+        let mut bias = [0f32; NR];
+        bias[..cols.len()].copy_from_slice(&e.bias[cols.clone()]);
+        PanelAt { k: w.k, n: w.n, cols, bias, e }
+    }
+
+    /// One tile of `R` rows from `rows.start` (at most `rows.len()` of them stored; a short tile
+    /// repeats its last row, whose results are not stored), stored into `c`.
+    #[target_feature(enable = "avx2,fma")]
+    fn tile<const R: usize>(
+        &self,
+        a: &[f32],
+        panel: &[f32],
+        rows: core::ops::Range<usize>,
+        c: &mut [f32],
+        tile: &impl Tile<R>,
+    ) {
+        let (k, n, row0) = (self.k, self.n, rows.start);
+        let tile_rows = rows.len().min(R);
         let acc = tile(core::array::from_fn(|r| &a[(row0 + r.min(tile_rows - 1)) * k..][..k]), panel);
         for (r, acc_row) in acc.iter().enumerate().take(tile_rows) {
-            let at = (row0 + r) * n + cols.start..(row0 + r) * n + cols.end;
-            let pb = e.position_bias.and_then(|pb| pb.get(at.clone()));
-            store_row(acc_row, &bias, pb, e.clamp, &mut c[at]);
+            let at = (row0 + r) * n + self.cols.start..(row0 + r) * n + self.cols.end;
+            let pb = self.e.position_bias.and_then(|pb| pb.get(at.clone()));
+            store_row(acc_row, &self.bias, pb, self.e.clamp, &mut c[at]);
         }
     }
 }
@@ -197,12 +232,12 @@ fn tile(a: [&[f32]; MR], panel: &[f32]) -> [[__m256; 2]; MR] {
     acc
 }
 
-/// [`tile`] on AVX-512F: [`MR_512`] rows, one 16-lane accumulator each, returned as the two
-/// 8-lane halves [`store_row`] takes.
+/// [`tile`] on AVX-512F: `R` rows ([`MR_512`], or [`TAIL_512`] past the last whole tile), one
+/// 16-lane accumulator each, returned as the two 8-lane halves [`store_row`] takes.
 #[target_feature(enable = "avx512f,avx2,fma")]
-fn tile_512(a: [&[f32]; MR_512], panel: &[f32]) -> [[__m256; 2]; MR_512] {
-    let mut acc = [_mm512_setzero_ps(); MR_512];
-    let mut halves = [[_mm256_setzero_ps(); 2]; MR_512];
+fn tile_512<const R: usize>(a: [&[f32]; R], panel: &[f32]) -> [[__m256; 2]; R] {
+    let mut acc = [_mm512_setzero_ps(); R];
+    let mut halves = [[_mm256_setzero_ps(); 2]; R];
     let Some((k, ptrs, b)) = tile_operands(a, panel) else { return halves };
     for kk in 0..k {
         // SAFETY: `kk < k`, every row of `a` has `k` values and the panel `k · NR` (checked
@@ -266,12 +301,13 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(300))]
 
-        /// Against the product in f64: partial tiles in both directions, k from 1, the bias, the
+        /// Against the product in f64: partial tiles in both directions (rows past whole tiles of
+        /// both paths, in one to three tail tiles of the AVX-512 path), k from 1, the bias, the
         /// position bias and the clamp; where the CPU has AVX-512F, the wide tile gives the same
         /// bits.
         #[test]
         fn matches_the_f64_product(
-            rows in 1usize..20, k in 1usize..70, n in 1usize..40, pb in any::<bool>(), clamp in any::<bool>(),
+            rows in 1usize..40, k in 1usize..70, n in 1usize..40, pb in any::<bool>(), clamp in any::<bool>(),
             seed in any::<u64>(),
         ) {
             let mut rng = Xorshift::new(seed);
