@@ -44,7 +44,16 @@ fn windows(
     Ok(())
 }
 
-fn max_pool<T: Copy + PartialOrd>(g: &PoolGeometry, input: &[T], output: &mut [T]) -> Result<(), ShapeError> {
+/// Max pooling over `T`. With `SELECT`, each update stores `v` or the kept value back (the same
+/// values: a select, which LLVM vectorises into compare-and-blend); without, it stores only when
+/// `v` wins (a conditional store, which LLVM leaves as a compare and a branch per lane). The
+/// host's f32 pooling selects (ResNet-18's stem pooling took 2 ms of 20 with branches); the
+/// embedded targets and int8 keep the branches (their code does not change).
+fn max_pool<T: Copy + PartialOrd, const SELECT: bool>(
+    g: &PoolGeometry,
+    input: &[T],
+    output: &mut [T],
+) -> Result<(), ShapeError> {
     check(g, input.len(), output.len())?;
     let (n_in, n_out, c) = (input.len(), output.len(), g.channels);
     let row = |y: usize, x: usize| {
@@ -62,7 +71,10 @@ fn max_pool<T: Copy + PartialOrd>(g: &PoolGeometry, input: &[T], output: &mut [T
             for x in x0..x1 {
                 for (o, &v) in out.iter_mut().zip(row(y, x)?) {
                     // NaN propagates as in PyTorch (a NaN is never replaced).
-                    if v > *o || v.partial_cmp(&v).is_none() {
+                    let wins = v > *o || v.partial_cmp(&v).is_none();
+                    if SELECT {
+                        *o = if wins { v } else { *o };
+                    } else if wins {
                         *o = v;
                     }
                 }
@@ -74,12 +86,12 @@ fn max_pool<T: Copy + PartialOrd>(g: &PoolGeometry, input: &[T], output: &mut [T
 
 /// Max pooling, f32. Lengths: `input` `g.input_len()`, `output` `g.output_len()`.
 pub fn max_pool_f32(g: &PoolGeometry, input: &[f32], output: &mut [f32]) -> Result<(), ShapeError> {
-    max_pool(g, input, output)
+    max_pool::<f32, { cfg!(all(feature = "std", target_arch = "x86_64")) }>(g, input, output)
 }
 
 /// Max pooling, int8 (output quantisation = input quantisation). Lengths as [`max_pool_f32`].
 pub fn max_pool_i8(g: &PoolGeometry, input: &[i8], output: &mut [i8]) -> Result<(), ShapeError> {
-    max_pool(g, input, output)
+    max_pool::<i8, false>(g, input, output)
 }
 
 fn window_count(g: &PoolGeometry, count_include_pad: bool, y: (usize, usize), x: (usize, usize)) -> usize {
@@ -228,6 +240,8 @@ pub fn global_avg_pool_i8(
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
+
     use super::*;
 
     #[test]
@@ -248,6 +262,30 @@ mod tests {
         assert_eq!(y[0], 3.0);
         max_pool_f32(&g, &x, &mut y).unwrap();
         assert_eq!(y, [5.0, 6.0, 8.0, 9.0]);
+    }
+
+    /// The select form of the max pooling gives the branch form's bits, NaNs (propagated),
+    /// signed zeros and infinities included, over windows with and without padding.
+    #[test]
+    fn max_pool_select_equals_branch() {
+        let mut rng = crate::nn::test_support::Xorshift::new(11);
+        let specials = [f32::NAN, -f32::NAN, 0.0, -0.0, f32::INFINITY, f32::NEG_INFINITY, 1.0, -1.0];
+        for (h, w, c, k, stride, pad) in
+            [(7, 9, 5, 3, 2, 1), (4, 4, 17, 2, 1, 0), (5, 6, 3, 3, 1, 1), (8, 3, 8, 3, 3, 1)]
+        {
+            let g = PoolGeometry::simple(h, w, c, k, stride, pad);
+            let x: std::vec::Vec<f32> = (0..g.input_len())
+                .map(|_| match rng.next_u64() % 4 {
+                    0 => specials[(rng.next_u64() % 8) as usize],
+                    _ => (rng.next_u64() >> 40) as f32 / (1u64 << 23) as f32 - 1.0,
+                })
+                .collect();
+            let (mut a, mut b) = (std::vec![1f32; g.output_len()], std::vec![2f32; g.output_len()]);
+            max_pool::<f32, true>(&g, &x, &mut a).unwrap();
+            max_pool::<f32, false>(&g, &x, &mut b).unwrap();
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<std::vec::Vec<_>>();
+            assert_eq!(bits(&a), bits(&b), "{g:?}");
+        }
     }
 
     #[test]
