@@ -1,7 +1,8 @@
 //! The dense f32 convolution on the host: im2col (skipped for an unpadded stride-1 1x1, whose
-//! input already is the matrix), then one matrix product by [`super::gemm_f32`] with the bias,
+//! input already is the matrix), then the matrix product by [`super::gemm_f32`] with the bias,
 //! the position bias and ReLU/Clip applied as it stores (other activations run over the output
-//! afterwards). The weights come packed from `model::HostConvWeights` (once per model) or are
+//! afterwards); where the product takes blocks of rows outer, the im2col is made and multiplied
+//! block by block, so it never leaves L2. The weights come packed from `model::HostConvWeights` (once per model) or are
 //! packed here, per call.
 //!
 //! Unlike the int8 paths this one is not bit-identical with the embedded kernels: the products
@@ -15,7 +16,7 @@ use std::vec::Vec;
 use crate::nn::conv_params::ConvF32Params;
 use crate::nn::shape::Conv2dGeometry;
 
-use super::gemm_f32::{Epilogue, PackedWeights, gemm};
+use super::gemm_f32::{self, Epilogue, PackedWeights, gemm};
 use crate::nn::Activation;
 
 std::thread_local! {
@@ -62,15 +63,11 @@ pub fn conv(
         _ => (None, true),
     };
     let epilogue = Epilogue { bias, position_bias: params.position_bias, clamp };
-    let done = COLUMNS.with_borrow_mut(|cols| {
-        let a: &[f32] = if direct && input.len() == pixels * k {
-            input
-        } else {
-            im2col(g, input, cols);
-            cols
-        };
-        gemm(a, packed, &epilogue, output)
-    });
+    let done = if direct && input.len() == pixels * k {
+        gemm(input, packed, &epilogue, output)
+    } else {
+        COLUMNS.with_borrow_mut(|cols| im2col_gemm(g, input, packed, &epilogue, cols, output))
+    };
     if !done {
         return false;
     }
@@ -82,11 +79,36 @@ pub fn conv(
     true
 }
 
-/// The `pixels x K` im2col matrix (padding 0).
-fn im2col(g: &Conv2dGeometry, input: &[f32], cols: &mut Vec<f32>) {
-    let k = g.reduction_len();
-    cols.resize(g.out_h * g.out_w * k, 0.0);
-    super::im2col(g, input, cols, k, 0.0, |dst: &mut [f32], src: &[f32]| dst.copy_from_slice(src));
+/// The product over the `pixels x K` im2col matrix (padding 0) in `cols`: made whole if the
+/// product takes its panels outer, else block by block ([`gemm_f32::row_block`]), each block
+/// multiplied while it is in L2 (the whole matrix of an early layer is many MB, written to and
+/// read back from memory). Each output row is computed once either way: the same results.
+fn im2col_gemm(
+    g: &Conv2dGeometry,
+    input: &[f32],
+    w: &PackedWeights,
+    e: &Epilogue<'_>,
+    cols: &mut Vec<f32>,
+    output: &mut [f32],
+) -> bool {
+    let (pixels, k, n) = (g.out_h * g.out_w, g.reduction_len(), w.n());
+    let block = gemm_f32::row_block(pixels, w).unwrap_or(pixels).max(1);
+    cols.resize(block.min(pixels) * k, 0.0);
+    for row0 in (0..pixels).step_by(block) {
+        let rows = row0..(row0 + block).min(pixels);
+        let (Some(a), Some(c)) = (cols.get_mut(..rows.len() * k), output.get_mut(rows.start * n..rows.end * n)) else {
+            return false;
+        };
+        super::im2col_from(g, input, rows.start, a, k, 0.0, |dst: &mut [f32], src: &[f32]| dst.copy_from_slice(src));
+        let position_bias = match e.position_bias {
+            Some(pb) => Some(pb.get(rows.start * n..rows.end * n).unwrap_or(&[])),
+            None => None,
+        };
+        if !gemm(a, w, &Epilogue { position_bias, ..*e }, c) {
+            return false;
+        }
+    }
+    true
 }
 
 #[cfg(test)]
@@ -100,6 +122,27 @@ mod tests {
     use crate::nn::Activation;
     use crate::nn::reference;
     use crate::nn::test_support::{F32Operands, dilated};
+
+    /// Block by block (an im2col of 1517 rows: ten blocks, the last one short, two panels, the
+    /// second partial), the product gives the bits of one product over the whole im2col matrix.
+    #[test]
+    fn blocked_im2col_equals_the_whole_matrix() {
+        let g = Conv2dGeometry::simple(37, 41, 24, 20, 3, 1, 1);
+        let F32Operands { input, weights, bias, map } = F32Operands::new(&g, 5);
+        let params = ConvF32Params { activation: Activation::Relu, position_bias: Some(&map[..]) };
+        let mut got = vec![f32::NAN; g.output_len()];
+        assert!(conv(&g, &params, &input, &weights, &bias, None, &mut got));
+        let (pixels, k) = (g.out_h * g.out_w, g.reduction_len());
+        let packed = PackedWeights::new(&weights, g.out_c, k).unwrap();
+        assert!(gemm_f32::row_block(pixels, &packed).is_some_and(|b| b * 9 < pixels), "several blocks");
+        let mut cols = vec![f32::NAN; pixels * k];
+        crate::nn::x86_avx2::im2col(&g, &input, &mut cols, k, 0.0, |d: &mut [f32], s: &[f32]| d.copy_from_slice(s));
+        let e = Epilogue { bias: &bias, position_bias: Some(&map[..]), clamp: Some((0.0, f32::INFINITY)) };
+        let mut want = vec![f32::NAN; g.output_len()];
+        assert!(gemm(&cols, &packed, &e, &mut want));
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&got), bits(&want));
+    }
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(300))]

@@ -101,6 +101,16 @@ pub const MR_512: usize = 12;
 /// 28-row last stage: two whole tiles and 4 rows) costs a third of a whole tile, not all of it.
 pub const TAIL_512: usize = 4;
 
+/// The rows of `A` per block if [`gemm`] over `rows` rows and `w` takes blocks of rows as its
+/// outer loop (a whole number of both paths' tiles), `None` if it takes the panels: a caller
+/// that makes `A` (an im2col) can then make and multiply it block by block, each block still in
+/// L2 when the panels pass over it, with the same results.
+pub fn row_block(rows: usize, w: &PackedWeights) -> Option<usize> {
+    super::row_block(rows, MR_512, w.k * 4, w.k * NR * 4, w.n.div_ceil(NR))
+}
+
+const _: () = assert!(MR_512.is_multiple_of(MR), "row_block's blocks are whole tiles of both paths");
+
 /// `c = clamp(a · wᵀ + bias + position bias)` for `a` of `rows × w.k()` and `c` of
 /// `rows × w.n()` (both row-major); `false` (nothing written) if the lengths do not say so or
 /// the CPU lacks AVX2/FMA. On a CPU with AVX-512F the wide tile runs ([`wide_available`]).

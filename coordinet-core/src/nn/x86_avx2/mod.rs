@@ -46,8 +46,21 @@ fn im2col<S, D: Copy>(
     pad: D,
     copy: impl Fn(&mut [D], &[S]),
 ) {
+    im2col_from(g, input, 0, rows, row_len, pad, copy);
+}
+
+/// [`im2col`] of the output pixels from `first` on: row `r` of `rows` is pixel `first + r`'s.
+fn im2col_from<S, D: Copy>(
+    g: &Conv2dGeometry,
+    input: &[S],
+    first: usize,
+    rows: &mut [D],
+    row_len: usize,
+    pad: D,
+    copy: impl Fn(&mut [D], &[S]),
+) {
     let k = g.reduction_len();
-    for (p, row) in rows.chunks_exact_mut(row_len.max(1)).enumerate() {
+    for (p, row) in (first..).zip(rows.chunks_exact_mut(row_len.max(1))) {
         let (oy, ox) = (p / g.out_w, p % g.out_w);
         let (ky0, ky1) = valid_taps(oy, g.stride_h, g.dilation_h, g.pad_top, g.k_h, g.in_h);
         let (kx0, kx1) = valid_taps(ox, g.stride_w, g.dilation_w, g.pad_left, g.k_w, g.in_w);
@@ -89,11 +102,7 @@ fn for_each_panel_block(
     panels: usize,
     mut f: impl FnMut(usize, core::ops::Range<usize>),
 ) {
-    let tile_rows = tile_rows.max(1);
-    let block = (BLOCK_BYTES / row_bytes.max(1)).max(1).div_ceil(tile_rows) * tile_rows;
-    let blocks = rows.div_ceil(block);
-    let (row_total, panel_total) = (rows * row_bytes, panels * panel_bytes);
-    if row_total + panel_total * blocks < panel_total + row_total * panels {
+    if let Some(block) = row_block(rows, tile_rows, row_bytes, panel_bytes, panels) {
         for row0 in (0..rows).step_by(block) {
             for p in 0..panels {
                 f(p, row0..(row0 + block).min(rows));
@@ -104,6 +113,16 @@ fn for_each_panel_block(
             f(p, 0..rows);
         }
     }
+}
+
+/// The order of [`for_each_panel_block`] (same arguments): `Some(rows per block)` if blocks of
+/// rows are the outer loop, `None` if the panels are.
+fn row_block(rows: usize, tile_rows: usize, row_bytes: usize, panel_bytes: usize, panels: usize) -> Option<usize> {
+    let tile_rows = tile_rows.max(1);
+    let block = (BLOCK_BYTES / row_bytes.max(1)).max(1).div_ceil(tile_rows) * tile_rows;
+    let blocks = rows.div_ceil(block);
+    let (row_total, panel_total) = (rows * row_bytes, panels * panel_bytes);
+    (row_total + panel_total * blocks < panel_total + row_total * panels).then_some(block)
 }
 
 /// `true` if this CPU runs the AVX2 paths.
