@@ -100,9 +100,10 @@ fn im2col_gemm(
             return false;
         };
         super::im2col_from(g, input, rows.start, a, k, 0.0, |dst: &mut [f32], src: &[f32]| dst.copy_from_slice(src));
-        let position_bias = match e.position_bias {
-            Some(pb) => Some(pb.get(rows.start * n..rows.end * n).unwrap_or(&[])),
-            None => None,
+        // A position bias without these rows refuses the product, as `gemm` refuses a short one.
+        let position_bias = match e.position_bias.map(|pb| pb.get(rows.start * n..rows.end * n)) {
+            Some(None) => return false,
+            rows_of_pb => rows_of_pb.flatten(),
         };
         if !gemm(a, w, &Epilogue { position_bias, ..*e }, c) {
             return false;
