@@ -12,18 +12,19 @@ calibration split and the test drive (no blob factors):
 
     python host-tools/python/calibration_variants.py RUN OUT_DIR [VARIANT_TO_EXPORT]
 """
-import sys, copy, math
+import copy, json, math, os, sys
 from pathlib import Path
 import numpy as np, torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import train as T
-S = Path(__import__('os').environ.get('WORK', '/tmp/coordinet-sample')); run = Path(sys.argv[1]); out = Path(sys.argv[2]); out.mkdir(exist_ok=True)
+S = Path(os.environ.get('WORK', '/tmp/coordinet-sample')); run = Path(sys.argv[1]); out = Path(sys.argv[2]); out.mkdir(exist_ok=True)
 torch.set_num_threads(1); torch.manual_seed(1234)
-tr = T.Split('train', [S / f'train_c{c}' for c in range(11, 17)])
 calib, test = T.Split('calib', [S / 'calib']), T.Split('test', [S / 'test'])
-offset = tr.t.mean(axis=0); dev = np.abs(tr.t - offset)[:, :2].max(); scale = float(max(1.0, math.ceil(dev)))
-conv = T.SConvention('variance', scale)
-model = T.build_model('tiny', True, 'cwap', True)
+# The run's own normalisation and network, as train.py recorded them.
+report = json.load(open(run / 'train.json')); a = report['args']
+offset, scale = np.array(report['normalisation']['t_offset']), report['normalisation']['t_scale'][0]
+conv = T.SConvention(a['s_convention'], scale)
+model = T.build_model(a['encoder'], not a['no_coordconv'], a['pooling'], a['split_head'])
 model.load_state_dict(torch.load(run / 'best.pt')); model.eval()
 def targets(split, idx):
     return (torch.from_numpy(((split.t[idx] - offset) / scale).astype(np.float32)), torch.from_numpy(split.q[idx].astype(np.float32)))
